@@ -1,0 +1,412 @@
+//! Adaptive Dormand–Prince 5(4) integration with dense output.
+//!
+//! Hand-written rather than taken from `ode_solvers` (0.6): the TLRoA engine
+//! integrates thousands of short 2-D trajectories per boundary and needs them
+//! to stop *exactly* at input breakpoints and to run backwards. `ode_solvers`'
+//! `Dopri5` stores every step of every solution in `Vec`s and has no
+//! breakpoint stops; on the 2-D PLL backward map (2.3 s, rtol 1e-8) it was
+//! ~4× slower per trajectory than this stack-only stepper in a one-off
+//! measurement (`benches/engine.rs` keeps ours measured).
+//!
+//! Reference: Hairer, Nørsett, Wanner, *Solving ODEs I*, §II.5 (DOPRI5 and
+//! its continuous extension of order 4).
+
+use nalgebra::SVector;
+
+/// Error control and limits of one integration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tolerances {
+    /// Relative tolerance per component.
+    pub rtol: f64,
+    /// Absolute tolerance per component (in the state's units).
+    pub atol: f64,
+    /// Largest step [s]; `f64::INFINITY` for none.
+    pub h_max: f64,
+    /// Steps (accepted + rejected) before giving up.
+    pub max_steps: usize,
+}
+
+impl Default for Tolerances {
+    fn default() -> Self {
+        Tolerances {
+            rtol: 1e-8,
+            atol: 1e-10,
+            h_max: f64::INFINITY,
+            max_steps: 200_000,
+        }
+    }
+}
+
+/// Why an integration stopped short.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum IntegrationError {
+    #[error("step size underflow at t = {t:.6} s (the solution is not smooth or escapes)")]
+    StepUnderflow { t: f64 },
+    #[error("more than {max_steps} steps before t = {t:.6} s")]
+    TooManySteps { t: f64, max_steps: usize },
+    #[error("the solution is not finite at t = {t:.6} s")]
+    NotFinite { t: f64 },
+}
+
+/// One accepted step with its continuous extension.
+#[derive(Debug, Clone, Copy)]
+pub struct DenseStep<const N: usize> {
+    pub t0: f64,
+    pub t1: f64,
+    r: [SVector<f64, N>; 5],
+}
+
+impl<const N: usize> DenseStep<N> {
+    /// The solution at `t` within `[t0, t1]` (4th-order interpolant).
+    #[inline]
+    pub fn at(&self, t: f64) -> SVector<f64, N> {
+        let th = (t - self.t0) / (self.t1 - self.t0);
+        let th1 = 1.0 - th;
+        let r = &self.r;
+        r[0] + (r[1] + (r[2] + (r[3] + r[4] * th1) * th) * th1) * th
+    }
+    /// State at the start of the step.
+    pub fn start(&self) -> SVector<f64, N> {
+        self.r[0]
+    }
+    /// State at the end of the step.
+    pub fn end(&self) -> SVector<f64, N> {
+        self.r[0] + self.r[1]
+    }
+}
+
+// Dormand–Prince coefficients.
+const C2: f64 = 1.0 / 5.0;
+const C3: f64 = 3.0 / 10.0;
+const C4: f64 = 4.0 / 5.0;
+const C5: f64 = 8.0 / 9.0;
+const A21: f64 = 1.0 / 5.0;
+const A31: f64 = 3.0 / 40.0;
+const A32: f64 = 9.0 / 40.0;
+const A41: f64 = 44.0 / 45.0;
+const A42: f64 = -56.0 / 15.0;
+const A43: f64 = 32.0 / 9.0;
+const A51: f64 = 19372.0 / 6561.0;
+const A52: f64 = -25360.0 / 2187.0;
+const A53: f64 = 64448.0 / 6561.0;
+const A54: f64 = -212.0 / 729.0;
+const A61: f64 = 9017.0 / 3168.0;
+const A62: f64 = -355.0 / 33.0;
+const A63: f64 = 46732.0 / 5247.0;
+const A64: f64 = 49.0 / 176.0;
+const A65: f64 = -5103.0 / 18656.0;
+const A71: f64 = 35.0 / 384.0;
+const A73: f64 = 500.0 / 1113.0;
+const A74: f64 = 125.0 / 192.0;
+const A75: f64 = -2187.0 / 6784.0;
+const A76: f64 = 11.0 / 84.0;
+const E1: f64 = 71.0 / 57600.0;
+const E3: f64 = -71.0 / 16695.0;
+const E4: f64 = 71.0 / 1920.0;
+const E5: f64 = -17253.0 / 339200.0;
+const E6: f64 = 22.0 / 525.0;
+const E7: f64 = -1.0 / 40.0;
+const D1: f64 = -12715105075.0 / 11282082432.0;
+const D3: f64 = 87487479700.0 / 32700410799.0;
+const D4: f64 = -10690763975.0 / 1880347072.0;
+const D5: f64 = 701980252875.0 / 199316789632.0;
+const D6: f64 = -1453857185.0 / 822651844.0;
+const D7: f64 = 69997945.0 / 29380423.0;
+
+/// Integrate `dx/dt = f(t, x)` from `(t0, x0)` to `t1` (either direction),
+/// restarting exactly at every breakpoint (ascending) strictly between them, and call
+/// `observe` with every accepted step. Returns `x(t1)`.
+pub fn integrate<const N: usize, F, O>(
+    f: F,
+    t0: f64,
+    x0: SVector<f64, N>,
+    t1: f64,
+    breakpoints: &[f64],
+    tol: &Tolerances,
+    mut observe: O,
+) -> Result<SVector<f64, N>, IntegrationError>
+where
+    F: Fn(f64, &SVector<f64, N>) -> SVector<f64, N>,
+    O: FnMut(&DenseStep<N>),
+{
+    let dir = if t1 >= t0 { 1.0 } else { -1.0 };
+    let inside = |b: &f64| (b - t0) * dir > 0.0 && (t1 - b) * dir > 0.0;
+    // Breakpoints are ascending: walk them forwards or backwards with the
+    // direction of travel, then finish at t1. No allocation on this path.
+    let forward = breakpoints.iter().filter(|b| dir > 0.0 && inside(b));
+    let backward = breakpoints.iter().rev().filter(|b| dir < 0.0 && inside(b));
+    let mut t = t0;
+    let mut x = x0;
+    let mut h_prev: Option<f64> = None;
+    let mut steps = 0usize;
+    for &seg_end in forward.chain(backward).chain(std::iter::once(&t1)) {
+        let (xe, h) = segment(&f, t, x, seg_end, dir, tol, h_prev, &mut steps, &mut observe)?;
+        x = xe;
+        t = seg_end;
+        h_prev = Some(h);
+    }
+    Ok(x)
+}
+
+/// Integrate one smooth segment; returns the end state and the last step size.
+#[allow(clippy::too_many_arguments)]
+fn segment<const N: usize, F, O>(
+    f: &F,
+    t0: f64,
+    x0: SVector<f64, N>,
+    t1: f64,
+    dir: f64,
+    tol: &Tolerances,
+    h_hint: Option<f64>,
+    steps: &mut usize,
+    observe: &mut O,
+) -> Result<(SVector<f64, N>, f64), IntegrationError>
+where
+    F: Fn(f64, &SVector<f64, N>) -> SVector<f64, N>,
+    O: FnMut(&DenseStep<N>),
+{
+    let span = (t1 - t0).abs();
+    if span == 0.0 {
+        return Ok((x0, h_hint.unwrap_or(0.0)));
+    }
+    // Evaluate f only strictly inside the segment: at a breakpoint the
+    // inputs may step, and each side must see its own one-sided limit.
+    let eps = 1e-12 * t0.abs().max(t1.abs()).max(1.0);
+    let (lo, hi) = if dir > 0.0 { (t0 + eps, t1 - eps) } else { (t1 + eps, t0 - eps) };
+    let inner = |s: f64| if lo < hi { s.clamp(lo, hi) } else { 0.5 * (t0 + t1) };
+    let f = |s: f64, y: &SVector<f64, N>| f(inner(s), y);
+    let mut t = t0;
+    let mut x = x0;
+    let mut k1 = f(t, &x);
+    let scale = |a: &SVector<f64, N>, b: &SVector<f64, N>, i: usize| {
+        tol.atol + tol.rtol * a[i].abs().max(b[i].abs())
+    };
+    let mut h = match h_hint {
+        Some(h) if h > 0.0 => h,
+        _ => initial_step(&f, t, &x, &k1, dir, tol),
+    }
+    .min(tol.h_max)
+    .min(span);
+    let mut err_prev: f64 = 1e-4;
+    let mut reject_last = false;
+    loop {
+        *steps += 1;
+        if *steps > tol.max_steps {
+            return Err(IntegrationError::TooManySteps {
+                t,
+                max_steps: tol.max_steps,
+            });
+        }
+        let remaining = (t1 - t).abs();
+        let last = h >= remaining * (1.0 - 1e-12);
+        if last {
+            h = remaining;
+        }
+        let hs = h * dir;
+        let k2 = f(t + C2 * hs, &(x + k1 * (A21 * hs)));
+        let k3 = f(t + C3 * hs, &(x + (k1 * A31 + k2 * A32) * hs));
+        let k4 = f(t + C4 * hs, &(x + (k1 * A41 + k2 * A42 + k3 * A43) * hs));
+        let k5 = f(
+            t + C5 * hs,
+            &(x + (k1 * A51 + k2 * A52 + k3 * A53 + k4 * A54) * hs),
+        );
+        let t_new = if last { t1 } else { t + hs };
+        let k6 = f(
+            t + hs,
+            &(x + (k1 * A61 + k2 * A62 + k3 * A63 + k4 * A64 + k5 * A65) * hs),
+        );
+        let x_new = x + (k1 * A71 + k3 * A73 + k4 * A74 + k5 * A75 + k6 * A76) * hs;
+        let k7 = f(t_new, &x_new);
+        let e = (k1 * E1 + k3 * E3 + k4 * E4 + k5 * E5 + k6 * E6 + k7 * E7) * hs;
+        let mut err = 0.0;
+        for i in 0..N {
+            let r = e[i] / scale(&x, &x_new, i);
+            err += r * r;
+        }
+        let err = (err / N as f64).sqrt();
+        if !err.is_finite() || !x_new.iter().all(|v| v.is_finite()) {
+            // Treat as a rejection with a hard shrink; give up if the step is already tiny.
+            h *= 0.1;
+            reject_last = true;
+            if h < 1e-14 * t.abs().max(1.0) {
+                return Err(IntegrationError::NotFinite { t });
+            }
+            continue;
+        }
+        if err <= 1.0 {
+            let dx = x_new - x;
+            let r3 = k1 * hs - dx;
+            let r4 = dx - k7 * hs - r3;
+            let r5 = (k1 * D1 + k3 * D3 + k4 * D4 + k5 * D5 + k6 * D6 + k7 * D7) * hs;
+            observe(&DenseStep {
+                t0: t,
+                t1: t_new,
+                r: [x, dx, r3, r4, r5],
+            });
+            t = t_new;
+            x = x_new;
+            k1 = k7;
+            // PI step-size control (Hairer's β = 0.04).
+            let fac = 0.9 * err.max(1e-10).powf(-0.2 + 0.04 * 0.75) * err_prev.powf(0.04);
+            let fac = fac.clamp(0.2, if reject_last { 1.0 } else { 10.0 });
+            err_prev = err.max(1e-4);
+            reject_last = false;
+            if last {
+                return Ok((x, h));
+            }
+            h = (h * fac).min(tol.h_max);
+        } else {
+            let fac = (0.9 * err.powf(-0.2)).clamp(0.2, 1.0);
+            h *= fac;
+            reject_last = true;
+        }
+        if h < 1e-14 * t.abs().max(1.0) {
+            return Err(IntegrationError::StepUnderflow { t });
+        }
+    }
+}
+
+/// Hairer's starting-step heuristic.
+fn initial_step<const N: usize, F>(
+    f: &F,
+    t: f64,
+    x: &SVector<f64, N>,
+    k1: &SVector<f64, N>,
+    dir: f64,
+    tol: &Tolerances,
+) -> f64
+where
+    F: Fn(f64, &SVector<f64, N>) -> SVector<f64, N>,
+{
+    let sc = |i: usize| tol.atol + tol.rtol * x[i].abs();
+    let norm = |v: &SVector<f64, N>| {
+        (v.iter()
+            .enumerate()
+            .map(|(i, a)| (a / sc(i)).powi(2))
+            .sum::<f64>()
+            / N as f64)
+            .sqrt()
+    };
+    let d0 = norm(x);
+    let d1 = norm(k1);
+    let h0 = if d0 < 1e-5 || d1 < 1e-5 {
+        1e-6
+    } else {
+        0.01 * d0 / d1
+    };
+    let x1 = x + k1 * (h0 * dir);
+    let k2 = f(t + h0 * dir, &x1);
+    let d2 = norm(&(k2 - k1)) / h0;
+    let h1 = if d1.max(d2) <= 1e-15 {
+        (h0 * 1e-3).max(1e-6)
+    } else {
+        (0.01 / d1.max(d2)).powf(0.2)
+    };
+    (100.0 * h0).min(h1)
+}
+
+/// A solution stored as its dense steps, for evaluation at any time in range.
+#[derive(Debug, Clone, Default)]
+pub struct Trajectory<const N: usize> {
+    steps: Vec<DenseStep<N>>,
+}
+
+impl<const N: usize> Trajectory<N> {
+    /// Integrate forward from `(t0, x0)` to `t1` and keep every step.
+    pub fn forward<F>(
+        f: F,
+        t0: f64,
+        x0: SVector<f64, N>,
+        t1: f64,
+        breakpoints: &[f64],
+        tol: &Tolerances,
+    ) -> Result<Self, IntegrationError>
+    where
+        F: Fn(f64, &SVector<f64, N>) -> SVector<f64, N>,
+    {
+        assert!(t1 > t0, "Trajectory::forward needs t1 > t0");
+        let mut steps = Vec::new();
+        integrate(f, t0, x0, t1, breakpoints, tol, |s| steps.push(*s))?;
+        Ok(Trajectory { steps })
+    }
+
+    /// Start and end time.
+    pub fn span(&self) -> (f64, f64) {
+        (
+            self.steps.first().map_or(0.0, |s| s.t0),
+            self.steps.last().map_or(0.0, |s| s.t1),
+        )
+    }
+
+    /// The accepted steps, in time order.
+    pub fn steps(&self) -> &[DenseStep<N>] {
+        &self.steps
+    }
+
+    /// Index of the step that contains `t` (clamped to the span).
+    #[inline]
+    pub fn step_index(&self, t: f64) -> usize {
+        let i = self.steps.partition_point(|s| s.t1 < t);
+        i.min(self.steps.len().saturating_sub(1))
+    }
+
+    /// The solution at `t` (clamped to the span).
+    #[inline]
+    pub fn at(&self, t: f64) -> SVector<f64, N> {
+        let s = &self.steps[self.step_index(t)];
+        s.at(t.clamp(s.t0, s.t1))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector2;
+
+    #[test]
+    fn harmonic_oscillator_forward_and_back() {
+        let f = |_t: f64, x: &Vector2<f64>| Vector2::new(x[1], -x[0]);
+        let tol = Tolerances::default();
+        let x1 = integrate(f, 0.0, Vector2::new(1.0, 0.0), 10.0, &[], &tol, |_| {}).unwrap();
+        assert!((x1[0] - 10f64.cos()).abs() < 1e-7, "{x1}");
+        let x0 = integrate(f, 10.0, x1, 0.0, &[], &tol, |_| {}).unwrap();
+        assert!((x0 - Vector2::new(1.0, 0.0)).norm() < 1e-7, "{x0}");
+    }
+
+    #[test]
+    fn stops_exactly_at_breakpoints_and_dense_output_is_accurate() {
+        // dx/dt = 1 before t = 0.3, then −2: a kink the stepper must not smear.
+        let f = |t: f64, _x: &Vector2<f64>| {
+            if t < 0.3 {
+                Vector2::new(1.0, 0.0)
+            } else {
+                Vector2::new(-2.0, 0.0)
+            }
+        };
+        let mut ends = vec![];
+        let x = integrate(f, 0.0, Vector2::zeros(), 1.0, &[0.3], &Tolerances::default(), |s| {
+            ends.push(s.t1)
+        })
+        .unwrap();
+        assert!((x[0] - (0.3 - 1.4)).abs() < 1e-12, "{x}");
+        assert!(ends.iter().any(|&t| t == 0.3));
+        // backwards through the same kink
+        let x0 = integrate(f, 1.0, x, 0.0, &[0.3], &Tolerances::default(), |_| {}).unwrap();
+        assert!(x0.norm() < 1e-12);
+
+        let g = |_t: f64, x: &Vector2<f64>| Vector2::new(x[1], -x[0]);
+        let tr = Trajectory::forward(g, 0.0, Vector2::new(0.0, 1.0), 6.0, &[], &Tolerances::default())
+            .unwrap();
+        for k in 0..600 {
+            let t = k as f64 * 0.01;
+            assert!((tr.at(t)[0] - t.sin()).abs() < 1e-6, "t={t}");
+        }
+    }
+
+    #[test]
+    fn escaping_solution_fails_loudly() {
+        let f = |_t: f64, x: &Vector2<f64>| Vector2::new(x[0] * x[0], 0.0);
+        let r = integrate(f, 0.0, Vector2::new(1.0, 0.0), 2.0, &[], &Tolerances::default(), |_| {});
+        assert!(r.is_err());
+    }
+}

@@ -1,0 +1,433 @@
+//! Reduced-order model of a grid-following converter's SRF-PLL on a weak grid.
+//!
+//! The current controller is ideal (the currents follow their references),
+//! the grid is `V_g ∠θ_g` behind `R + jω L`, and the PLL is a PI on the q-axis
+//! PCC voltage. With `δ = θ_pll − θ_g` and the PI integrator state ξ:
+//!
+//! $$ v_q = -V_g \sin\delta + R i_q + L \dot i_q + (\omega_g + \dot\delta) L i_d $$
+//! $$ \dot\delta = k_p v_q + \xi, \qquad \dot\xi = k_i v_q $$
+//!
+//! Eliminating the algebraic loop (`v_q` contains `δ̇`) with `M = 1 − k_p L i_d`:
+//!
+//! $$ v_q = \frac{-V_g \sin\delta + R i_q + L \dot i_q + \omega_g L i_d + L i_d \xi}{M} $$
+//!
+//! Differentiating `δ̇` once more gives the paper's swing equation (15)–(16);
+//! the first-order form needs no second derivatives of the references.
+//! All quantities SI (V and A peak, Ω, H, rad, rad/s).
+
+use super::params::{OperatingPoint, Scenario, SystemParams};
+use super::{Mat2, PlanarSystem, Vec2};
+use crate::Error;
+use std::f64::consts::PI;
+
+/// Grid voltage and converter currents at one instant, SI.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Inputs {
+    /// Grid voltage magnitude [V peak].
+    pub v_g: f64,
+    /// Active current [A peak].
+    pub i_d: f64,
+    /// Reactive current [A peak].
+    pub i_q: f64,
+    /// d i_q / dt [A/s]; zero for the ideal (stepped) references.
+    pub di_q_dt: f64,
+}
+
+impl From<OperatingPoint> for Inputs {
+    fn from(op: OperatingPoint) -> Self {
+        Inputs {
+            v_g: op.v_g_v,
+            i_d: op.i_d_a,
+            i_q: op.i_q_a,
+            di_q_dt: 0.0,
+        }
+    }
+}
+
+/// The PLL + grid model with its parameters (SI).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PllModel {
+    pub r_ohm: f64,
+    pub l_h: f64,
+    pub omega_g_rad_s: f64,
+    pub kp: f64,
+    pub ki: f64,
+}
+
+/// The two equilibria of one period: stable node/focus and saddle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Equilibria {
+    /// `asin γ` [rad]
+    pub stable_delta_rad: f64,
+    /// `π − asin γ` [rad]
+    pub saddle_delta_rad: f64,
+}
+
+impl PllModel {
+    pub fn new(p: &SystemParams) -> Self {
+        PllModel {
+            r_ohm: p.grid.r_ohm,
+            l_h: p.grid.l_h,
+            omega_g_rad_s: p.grid.omega_rad_s,
+            kp: p.pll.kp,
+            ki: p.pll.ki,
+        }
+    }
+
+    /// `M = 1 − k_p L i_d`, the equivalent inertia; must stay positive.
+    #[inline]
+    pub fn inertia(&self, i_d: f64) -> f64 {
+        1.0 - self.kp * self.l_h * i_d
+    }
+
+    /// q-axis PCC voltage in the PLL frame [V] for state (δ, ξ).
+    #[inline]
+    pub fn v_q(&self, x: &Vec2, u: &Inputs) -> f64 {
+        let (delta, xi) = (x[0], x[1]);
+        let num = -u.v_g * delta.sin()
+            + self.r_ohm * u.i_q
+            + self.l_h * u.di_q_dt
+            + self.omega_g_rad_s * self.l_h * u.i_d
+            + self.l_h * u.i_d * xi;
+        num / self.inertia(u.i_d)
+    }
+
+    /// (δ̇, ξ̇) [rad/s, rad/s²].
+    #[inline]
+    pub fn derivative(&self, x: &Vec2, u: &Inputs) -> Vec2 {
+        let vq = self.v_q(x, u);
+        Vec2::new(self.kp * vq + x[1], self.ki * vq)
+    }
+
+    /// PLL frequency deviation ω = δ̇ [rad/s], algebraic in (δ, ξ).
+    #[inline]
+    pub fn omega(&self, x: &Vec2, u: &Inputs) -> f64 {
+        self.kp * self.v_q(x, u) + x[1]
+    }
+
+    /// Inverse of [`Self::omega`]: the ξ that gives frequency deviation ω at δ.
+    #[inline]
+    pub fn xi_from_omega(&self, delta: f64, omega: f64, u: &Inputs) -> f64 {
+        // ω = (k_p a + ξ)/M with a = −V_g sin δ + R i_q + L di_q/dt + ω_g L i_d.
+        let a = -u.v_g * delta.sin()
+            + self.r_ohm * u.i_q
+            + self.l_h * u.di_q_dt
+            + self.omega_g_rad_s * self.l_h * u.i_d;
+        self.inertia(u.i_d) * omega - self.kp * a
+    }
+
+    /// State (δ, ξ) → plane (δ, ω).
+    #[inline]
+    pub fn plane(&self, x: &Vec2, u: &Inputs) -> Vec2 {
+        Vec2::new(x[0], self.omega(x, u))
+    }
+
+    /// Plane (δ, ω) → state (δ, ξ).
+    #[inline]
+    pub fn state(&self, p: &Vec2, u: &Inputs) -> Vec2 {
+        Vec2::new(p[0], self.xi_from_omega(p[0], p[1], u))
+    }
+
+    /// `sin δ̃ = γ = (R i_q + ω_g L i_d) / V_g`.
+    pub fn gamma(&self, u: &Inputs) -> f64 {
+        (self.r_ohm * u.i_q + self.omega_g_rad_s * self.l_h * u.i_d) / u.v_g
+    }
+
+    /// Equilibria for constant inputs; an error if there is none (|γ| ≥ 1,
+    /// the grid cannot carry that current) or the inertia is not positive.
+    pub fn equilibria(&self, u: &Inputs) -> Result<Equilibria, Error> {
+        if self.inertia(u.i_d) <= 0.0 {
+            return Err(Error::NoEquilibrium(format!(
+                "1 − k_p·L·i_d = {:.4} ≤ 0: the PLL has no positive inertia at i_d = {:.1} A",
+                self.inertia(u.i_d),
+                u.i_d
+            )));
+        }
+        if !(u.v_g > 0.0) {
+            return Err(Error::NoEquilibrium(format!(
+                "grid voltage {:.1} V: no synchronous equilibrium without a grid",
+                u.v_g
+            )));
+        }
+        let g = self.gamma(u);
+        if !(g.abs() < 1.0) {
+            return Err(Error::NoEquilibrium(format!(
+                "sin δ = (R i_q + ω_g L i_d)/V_g = {g:.4}: |γ| ≥ 1, the grid cannot carry this current"
+            )));
+        }
+        let s = g.asin();
+        Ok(Equilibria {
+            stable_delta_rad: s,
+            saddle_delta_rad: PI - s,
+        })
+    }
+
+    /// Jacobian of (δ̇, ω̇) at the stable equilibrium, in (δ − δ_s, ω)
+    /// coordinates (the paper's linearisation):
+    /// `A = [[0, 1], [−k_i V_g cos δ_s / M, (k_i L i_d − k_p V_g cos δ_s)/M]]`.
+    pub fn jacobian_plane(&self, u: &Inputs) -> Result<Mat2, Error> {
+        let eq = self.equilibria(u)?;
+        let m = self.inertia(u.i_d);
+        let c = eq.stable_delta_rad.cos();
+        Ok(Mat2::new(
+            0.0,
+            1.0,
+            -self.ki * u.v_g * c / m,
+            (self.ki * self.l_h * u.i_d - self.kp * u.v_g * c) / m,
+        ))
+    }
+
+    /// The jump of (δ, ξ) when the current references step from `from` to
+    /// `to` (ideal current control).
+    ///
+    /// A step Δi_q puts a Dirac of weight `L Δi_q / M` into v_q. When i_d steps
+    /// at the same instant the weight depends on the path; we take the straight
+    /// path in (i_d, i_q), which is what a first-order current loop with equal
+    /// d and q time constants follows, so the limit τ → 0 of that loop is this
+    /// jump (tested): `∫₀¹ L Δi_q / M(i_d(s)) ds = (Δi_q/Δi_d)·ln(M₀/M₁)/k_p`.
+    pub fn jump(&self, x: &Vec2, from: (f64, f64), to: (f64, f64)) -> Vec2 {
+        let (id0, iq0) = from;
+        let (id1, iq1) = to;
+        let diq = iq1 - iq0;
+        let did = id1 - id0;
+        let m0 = self.inertia(id0);
+        // Weight of the v_q Dirac [V·s].
+        let weight = if (self.kp * self.l_h * did).abs() < 1e-9 * m0 {
+            self.l_h * diq / m0
+        } else {
+            let m1 = self.inertia(id1);
+            diq / did * (m0 / m1).ln() / self.kp
+        };
+        Vec2::new(x[0] + self.kp * weight, x[1] + self.ki * weight)
+    }
+}
+
+/// The post-clearing system: V_g and i_q at their post-fault values, i_d
+/// ramping at `ramp_a_per_s` from its fault value to the target, then held.
+/// Time 0 is the clearing instant, just after the jump.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PostFault {
+    pub model: PllModel,
+    pub v_g: f64,
+    pub i_q: f64,
+    pub i_d_start: f64,
+    pub i_d_target: f64,
+    pub ramp_a_per_s: f64,
+    /// `[ramp end]` [s]
+    breakpoints: [f64; 1],
+    final_inputs: Inputs,
+    stable_delta_rad: f64,
+    jacobian: Mat2,
+}
+
+impl PostFault {
+    /// The post-clearing system of `scenario` for one ramp rate.
+    pub fn new(p: &SystemParams, scenario: &Scenario, ramp_a_per_s: f64) -> Result<Self, Error> {
+        if !(ramp_a_per_s.is_finite() && ramp_a_per_s > 0.0) {
+            return Err(Error::Config(format!(
+                "ramp rate must be positive, got {ramp_a_per_s} A/s"
+            )));
+        }
+        let model = PllModel::new(p);
+        let post = scenario.post_fault;
+        let i_d_start = scenario.fault.i_d_a;
+        let final_inputs = Inputs::from(post);
+        // Every input the ramp passes through must keep M > 0.
+        for i_d in [i_d_start, post.i_d_a] {
+            if model.inertia(i_d) <= 0.0 {
+                return Err(Error::NoEquilibrium(format!(
+                    "1 − k_p·L·i_d ≤ 0 at i_d = {i_d:.1} A"
+                )));
+            }
+        }
+        let eq = model.equilibria(&final_inputs)?;
+        let jacobian = model.jacobian_plane(&final_inputs)?;
+        let ramp_s = (post.i_d_a - i_d_start).abs() / ramp_a_per_s;
+        Ok(PostFault {
+            model,
+            v_g: post.v_g_v,
+            i_q: post.i_q_a,
+            i_d_start,
+            i_d_target: post.i_d_a,
+            ramp_a_per_s,
+            breakpoints: [ramp_s],
+            final_inputs,
+            stable_delta_rad: eq.stable_delta_rad,
+            jacobian,
+        })
+    }
+
+    /// Duration of the ramp [s].
+    pub fn ramp_s(&self) -> f64 {
+        self.breakpoints[0]
+    }
+
+    /// Inputs at time `t` after clearing.
+    #[inline]
+    pub fn inputs(&self, t: f64) -> Inputs {
+        let i_d = if t >= self.breakpoints[0] {
+            self.i_d_target
+        } else {
+            let dir = (self.i_d_target - self.i_d_start).signum();
+            self.i_d_start + dir * self.ramp_a_per_s * t.max(0.0)
+        };
+        Inputs {
+            v_g: self.v_g,
+            i_d,
+            i_q: self.i_q,
+            di_q_dt: 0.0,
+        }
+    }
+
+    /// Inputs after the ramp.
+    pub fn final_inputs(&self) -> Inputs {
+        self.final_inputs
+    }
+}
+
+impl PlanarSystem for PostFault {
+    #[inline]
+    fn derivative(&self, t: f64, x: &Vec2) -> Vec2 {
+        self.model.derivative(x, &self.inputs(t))
+    }
+    fn breakpoints(&self) -> &[f64] {
+        &self.breakpoints
+    }
+    #[inline]
+    fn to_plane(&self, t: f64, x: &Vec2) -> Vec2 {
+        self.model.plane(x, &self.inputs(t))
+    }
+    #[inline]
+    fn from_plane(&self, t: f64, p: &Vec2) -> Vec2 {
+        self.model.state(p, &self.inputs(t))
+    }
+    fn equilibrium_plane(&self) -> Vec2 {
+        Vec2::new(self.stable_delta_rad, 0.0)
+    }
+    fn jacobian_plane(&self) -> Mat2 {
+        self.jacobian
+    }
+    fn plane_velocity_final(&self, p: &Vec2) -> Vec2 {
+        // d/dt (δ, ω) with constant inputs: δ̇ = ω, ω̇ = (k_p v̇_q + ξ̇) with
+        // v̇_q = (−V_g cos δ · ω + L i_d ξ̇)/M and ξ̇ = k_i v_q.
+        let u = &self.final_inputs;
+        let m = &self.model;
+        let x = m.state(p, u);
+        let vq = m.v_q(&x, u);
+        let xi_dot = m.ki * vq;
+        let vq_dot = (-u.v_g * p[0].cos() * p[1] + m.l_h * u.i_d * xi_dot) / m.inertia(u.i_d);
+        Vec2::new(p[1], m.kp * vq_dot + xi_dot)
+    }
+    fn period(&self) -> Option<f64> {
+        Some(2.0 * PI)
+    }
+}
+
+/// The fault-on system: constant fault inputs, time 0 at fault inception
+/// (just after the inception jump).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FaultOn {
+    pub model: PllModel,
+    pub inputs: Inputs,
+}
+
+impl FaultOn {
+    /// Derivative of (δ, ξ) under the fault inputs.
+    #[inline]
+    pub fn derivative(&self, x: &Vec2) -> Vec2 {
+        self.model.derivative(x, &self.inputs)
+    }
+}
+
+/// Wrap an angle into (−π, π].
+#[inline]
+pub fn wrap_angle(a: f64) -> f64 {
+    let w = (a + PI).rem_euclid(2.0 * PI) - PI;
+    if w <= -PI {
+        w + 2.0 * PI
+    } else {
+        w
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Settings;
+
+    fn table1() -> (SystemParams, Scenario) {
+        let s = Settings::preset("paper-table1").unwrap();
+        (s.system(), s.scenario())
+    }
+
+    #[test]
+    fn linearisation_is_oscillatory_as_the_notes_say() {
+        let (p, sc) = table1();
+        let m = PllModel::new(&p);
+        let a = m.jacobian_plane(&sc.post_fault.into()).unwrap();
+        let ev = a.complex_eigenvalues();
+        assert!((ev[0].re + 2.89).abs() < 0.05, "{ev:?}");
+        assert!((ev[0].im.abs() - 21.9).abs() < 0.2, "{ev:?}");
+    }
+
+    #[test]
+    fn analytic_jacobian_matches_finite_differences_of_the_plane_flow() {
+        let (p, sc) = table1();
+        for ramp in [28.4e3, 42.6e3] {
+            let sys = PostFault::new(&p, &sc, ramp).unwrap();
+            let e = sys.equilibrium_plane();
+            let h = 1e-6;
+            let mut fd = Mat2::zeros();
+            for j in 0..2 {
+                let mut dp = Vec2::zeros();
+                dp[j] = h * if j == 0 { 1.0 } else { 10.0 };
+                let col = (sys.plane_velocity_final(&(e + dp)) - sys.plane_velocity_final(&(e - dp)))
+                    / (2.0 * dp[j]);
+                fd.set_column(j, &col);
+            }
+            let a = sys.jacobian_plane();
+            assert!((fd - a).abs().max() < 1e-5 * a.abs().max(), "{fd} vs {a}");
+        }
+    }
+
+    #[test]
+    fn chart_roundtrips_and_equilibrium_is_still() {
+        let (p, sc) = table1();
+        let sys = PostFault::new(&p, &sc, 28.4e3).unwrap();
+        let pt = Vec2::new(0.3, -7.0);
+        for t in [0.0, 0.1, 5.0] {
+            let back = sys.to_plane(t, &sys.from_plane(t, &pt));
+            assert!((back - pt).norm() < 1e-12);
+        }
+        let eq = sys.from_plane(10.0, &sys.equilibrium_plane());
+        assert!(sys.derivative(10.0, &eq).norm() < 1e-9);
+        // The paper's fault jump: i_q 0 → −1 pu at i_d = 0.01 pu gives Δδ ≈ −0.037 rad
+        // (here the clearing step, which is the reverse: +0.037).
+        let m = PllModel::new(&p);
+        let ib = p.base.current_peak_a;
+        let j = m.jump(&Vec2::zeros(), (0.01 * ib, 0.0), (0.01 * ib, -ib));
+        assert!((j[0] + 0.037).abs() < 0.001, "{j}");
+        assert!((m.jump(&j, (0.01 * ib, -ib), (0.01 * ib, 0.0))).norm() < 1e-12);
+    }
+
+    #[test]
+    fn impossible_operating_points_are_errors() {
+        let (p, mut sc) = table1();
+        sc.post_fault.i_d_a *= 2.0; // γ > 1 on SCR 1.2
+        assert!(matches!(
+            PostFault::new(&p, &sc, 28.4e3),
+            Err(Error::NoEquilibrium(_))
+        ));
+        let (p, sc) = table1();
+        assert!(PostFault::new(&p, &sc, -1.0).is_err());
+    }
+
+    #[test]
+    fn wrap_angle_range() {
+        for a in [-10.0, -PI, -3.0, 0.0, PI, 4.0, 100.0] {
+            let w = wrap_angle(a);
+            assert!(w > -PI && w <= PI);
+            assert!(((a - w) / (2.0 * PI)).fract().abs() < 1e-9 || ((a - w) / (2.0 * PI)).fract().abs() > 1.0 - 1e-9);
+        }
+    }
+}
