@@ -30,12 +30,19 @@
 //! the unit where it is not obvious (`_s`, `_rad`, `_a_per_s`).
 
 pub mod assessment;
+pub mod bench;
 pub mod integration;
+#[cfg(feature = "rerun")]
+pub mod logging;
 pub mod lyapunov;
 pub mod model;
+pub mod monitor;
 pub mod table;
 pub mod tlroa;
+#[cfg(any(feature = "zenoh", feature = "ros2"))]
+pub mod transport;
 pub mod validate;
+pub mod wire;
 
 /// Errors of the engine. The binary maps every one of them to exit code 2.
 #[derive(Debug, thiserror::Error)]

@@ -1,0 +1,1 @@
+//! Lab test-bench plant simulator (see issue 4).

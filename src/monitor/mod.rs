@@ -1,0 +1,1 @@
+//! The monitor: measurement → state estimate → fault phase → TLRoA lookup.

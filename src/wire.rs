@@ -1,0 +1,1 @@
+//! Wire types of `msgs/` (tlroa_msgs) and their CDR encoding.
