@@ -1,1 +1,299 @@
-//! tlroa
+//! The time-limited region of attraction (TLRoA).
+//!
+//! Take the Lyapunov ellipse `V ≤ c` around the final equilibrium at time
+//! `T = ramp + settle` and map its boundary backwards through the time-varying
+//! system to t = 0 (the clearing instant). By uniqueness of solutions the
+//! image of the boundary is the boundary of the image (the paper's eq. 14):
+//! the set of states at t = 0 whose solution is inside `V ≤ c` at `T`.
+//!
+//! The backward flow stretches the boundary by orders of magnitude near the
+//! saddles' stable manifolds, so the ellipse is sampled *adaptively*: a
+//! segment of the image polygon is split until it is shorter than the
+//! tolerance in the scaled metric [`Metric`]; a hard cap on the samples fails
+//! loudly instead of returning a polygon that is simply wrong.
+
+pub mod index;
+
+use crate::integration::{integrate, Tolerances};
+use crate::lyapunov::QuadraticLyapunov;
+use crate::model::{PlanarSystem, Vec2};
+use crate::Error;
+use index::PolygonIndex;
+use std::f64::consts::TAU;
+
+/// The plane metric `sqrt(Δx₁² + (Δx₂ / x2_scale)²)`: for the PLL x₁ = δ
+/// [rad] and x₂ = ω [rad/s], so distances are in rad-equivalents.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Metric {
+    /// The x₂ value that counts as one unit of x₁ (10 rad/s for the PLL by default).
+    pub x2_scale: f64,
+}
+
+impl Metric {
+    #[inline]
+    pub fn scale(&self, p: &Vec2) -> Vec2 {
+        Vec2::new(p[0], p[1] / self.x2_scale)
+    }
+    #[inline]
+    pub fn distance(&self, a: &Vec2, b: &Vec2) -> f64 {
+        self.scale(&(a - b)).norm()
+    }
+}
+
+/// How a TLRoA is computed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TlroaOptions {
+    /// Lyapunov level c of the initial set `V ≤ c`.
+    pub level: f64,
+    /// Settling time after the last breakpoint [s].
+    pub settle_s: f64,
+    /// Longest allowed polygon segment in [`Metric`] units.
+    pub boundary_tol: f64,
+    pub metric: Metric,
+    /// Uniform samples before refinement.
+    pub initial_samples: usize,
+    /// Hard cap on samples; exceeding it is an error.
+    pub max_samples: usize,
+    /// Integrator settings of each backward trajectory.
+    pub integration: Tolerances,
+}
+
+impl TlroaOptions {
+    pub fn new(level: f64, settle_s: f64, boundary_tol: f64, x2_scale: f64) -> Self {
+        TlroaOptions {
+            level,
+            settle_s,
+            boundary_tol,
+            metric: Metric { x2_scale },
+            initial_samples: 64,
+            max_samples: 200_000,
+            integration: Tolerances {
+                rtol: 1e-8,
+                atol: 1e-9,
+                h_max: f64::INFINITY,
+                max_steps: 100_000,
+            },
+        }
+    }
+}
+
+/// A TLRoA: the closed image polygon at t = 0 in plane coordinates, and its index.
+#[derive(Debug, Clone)]
+pub struct Tlroa {
+    /// Polygon vertices (x₁, x₂) in plane units, first vertex not repeated.
+    vertices: Vec<Vec2>,
+    /// The ellipse parameter θ of each vertex.
+    thetas: Vec<f64>,
+    /// Backward time `T` [s] (ramp + settle).
+    pub duration_s: f64,
+    pub level: f64,
+    pub settle_s: f64,
+    pub boundary_tol: f64,
+    pub metric: Metric,
+    pub period: Option<f64>,
+    /// Wall time of the computation [ms], for reports.
+    pub compute_ms: f64,
+    index: PolygonIndex,
+    /// Extent of the polygon in x₁ (for the periodic copies).
+    x1_range: (f64, f64),
+}
+
+impl Tlroa {
+    /// Compute the TLRoA of `sys` for the initial set `V ≤ level` of `lyap`.
+    pub fn compute<S: PlanarSystem + ?Sized>(
+        sys: &S,
+        lyap: &QuadraticLyapunov,
+        opts: &TlroaOptions,
+    ) -> Result<Tlroa, Error> {
+        let started = std::time::Instant::now();
+        if !(opts.boundary_tol > 0.0) || !(opts.level > 0.0) || !(opts.settle_s >= 0.0) {
+            return Err(Error::Config(format!(
+                "TLRoA needs level > 0, settle ≥ 0, tolerance > 0 (got {}, {}, {})",
+                opts.level, opts.settle_s, opts.boundary_tol
+            )));
+        }
+        let t_end = sys.breakpoints().last().copied().unwrap_or(0.0).max(0.0) + opts.settle_s;
+        let map = |theta: f64| -> Result<Vec2, Error> {
+            let p_end = lyap.level_point(opts.level, theta);
+            let x_end = sys.from_plane(t_end, &p_end);
+            let x0 = integrate(
+                |t, x| sys.derivative(t, x),
+                t_end,
+                x_end,
+                0.0,
+                sys.breakpoints(),
+                &opts.integration,
+                |_| {},
+            )?;
+            Ok(sys.to_plane(0.0, &x0))
+        };
+        let n0 = opts.initial_samples.max(8);
+        let mut thetas: Vec<f64> = (0..n0).map(|k| TAU * k as f64 / n0 as f64).collect();
+        let mut points: Vec<Vec2> = thetas.iter().map(|&t| map(t)).collect::<Result<_, _>>()?;
+        loop {
+            let n = thetas.len();
+            let mut new_t = Vec::with_capacity(n * 2);
+            let mut new_p = Vec::with_capacity(n * 2);
+            let mut refined = false;
+            for i in 0..n {
+                new_t.push(thetas[i]);
+                new_p.push(points[i]);
+                let j = (i + 1) % n;
+                if opts.metric.distance(&points[i], &points[j]) > opts.boundary_tol {
+                    let t_next = if j == 0 { TAU } else { thetas[j] };
+                    let mid = 0.5 * (thetas[i] + t_next);
+                    if t_next - thetas[i] < 1e-13 {
+                        return Err(Error::Boundary(format!(
+                            "neighbouring samples at θ = {mid:.15} stay {:.3} apart: the backward map is not continuous there",
+                            opts.metric.distance(&points[i], &points[j])
+                        )));
+                    }
+                    new_t.push(mid);
+                    new_p.push(map(mid)?);
+                    refined = true;
+                }
+            }
+            thetas = new_t;
+            points = new_p;
+            if thetas.len() > opts.max_samples {
+                return Err(Error::Boundary(format!(
+                    "more than {} samples needed for tolerance {} (raise --boundary-tol or the cap)",
+                    opts.max_samples, opts.boundary_tol
+                )));
+            }
+            if !refined {
+                break;
+            }
+        }
+        Ok(Self::from_polygon(
+            points,
+            thetas,
+            t_end,
+            opts,
+            sys.period(),
+            started.elapsed().as_secs_f64() * 1e3,
+        ))
+    }
+
+    fn from_polygon(
+        vertices: Vec<Vec2>,
+        thetas: Vec<f64>,
+        duration_s: f64,
+        opts: &TlroaOptions,
+        period: Option<f64>,
+        compute_ms: f64,
+    ) -> Tlroa {
+        let scaled: Vec<Vec2> = vertices.iter().map(|v| opts.metric.scale(v)).collect();
+        let index = PolygonIndex::new(scaled);
+        let x1_range = vertices
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v[0]), hi.max(v[0])));
+        Tlroa {
+            vertices,
+            thetas,
+            duration_s,
+            level: opts.level,
+            settle_s: opts.settle_s,
+            boundary_tol: opts.boundary_tol,
+            metric: opts.metric,
+            period,
+            compute_ms,
+            index,
+            x1_range,
+        }
+    }
+
+    /// Polygon vertices in plane units (δ [rad], ω [rad/s] for the PLL).
+    pub fn vertices(&self) -> &[Vec2] {
+        &self.vertices
+    }
+
+    /// Ellipse parameter of each vertex.
+    pub fn thetas(&self) -> &[f64] {
+        &self.thetas
+    }
+
+    /// Number of boundary samples.
+    pub fn samples(&self) -> usize {
+        self.vertices.len()
+    }
+
+    /// Polygon area in plane units (rad·rad/s for the PLL), one copy.
+    pub fn area(&self) -> f64 {
+        let v = &self.vertices;
+        let n = v.len();
+        0.5 * (0..n)
+            .map(|i| {
+                let j = (i + 1) % n;
+                v[i][0] * v[j][1] - v[j][0] * v[i][1]
+            })
+            .sum::<f64>()
+            .abs()
+    }
+
+    /// Signed distance to the boundary in [`Metric`] units, > 0 inside, over
+    /// all 2π copies when x₁ is an angle (the largest over the copies, which
+    /// is the distance to the union's boundary wherever copies do not overlap).
+    #[inline]
+    pub fn signed_distance(&self, p: &Vec2) -> f64 {
+        match self.period {
+            None => self.index.signed_distance(self.metric.scale(p)),
+            Some(period) => {
+                let (lo, hi) = self.x1_range;
+                let mid = 0.5 * (lo + hi);
+                // The copy whose centre is nearest, and its neighbours if the polygon is wide.
+                let k0 = ((p[0] - mid) / period).round();
+                let reach = ((hi - lo) / period * 0.5).ceil() + 1.0;
+                let mut best = f64::NEG_INFINITY;
+                let mut k = -reach;
+                while k <= reach {
+                    let q = Vec2::new(p[0] - (k0 + k) * period, p[1]);
+                    if q[0] > lo - period && q[0] < hi + period {
+                        best = best.max(self.index.signed_distance(self.metric.scale(&q)));
+                    }
+                    k += 1.0;
+                }
+                best
+            }
+        }
+    }
+
+    /// Whether `p` is inside (any 2π copy of) the TLRoA.
+    #[inline]
+    pub fn contains(&self, p: &Vec2) -> bool {
+        self.signed_distance(p) > 0.0
+    }
+
+    /// Far-field distance error bound (half a grid cell diagonal), [`Metric`] units.
+    pub fn distance_error_bound(&self) -> f64 {
+        self.index.cell_size() * std::f64::consts::FRAC_1_SQRT_2
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{Mat2, ReversedVanDerPol};
+
+    #[test]
+    fn reversed_van_der_pol_tlroa_approaches_the_limit_cycle() {
+        let sys = ReversedVanDerPol;
+        let v = QuadraticLyapunov::for_system(&sys, &Mat2::new(1.0, -0.5, -0.5, 1.0)).unwrap();
+        let mut opts = TlroaOptions::new(0.5, 40.0, 0.01, 1.0);
+        opts.integration.rtol = 1e-10;
+        opts.integration.atol = 1e-12;
+        let r = Tlroa::compute(&sys, &v, &opts).unwrap();
+        let max_x1 = r.vertices().iter().map(|p| p[0].abs()).fold(0.0, f64::max);
+        let max_x2 = r.vertices().iter().map(|p| p[1].abs()).fold(0.0, f64::max);
+        assert!((max_x1 - 2.00862).abs() < 1e-3, "max|x1| = {max_x1}");
+        assert!((max_x2 - 2.67844).abs() < 2e-3, "max|x2| = {max_x2}");
+        assert!(r.contains(&Vec2::new(0.0, 0.0)));
+        assert!(r.contains(&Vec2::new(1.9, 0.0)) != r.contains(&Vec2::new(2.1, 0.0)) || r.contains(&Vec2::new(1.5, 0.0)));
+        assert!(!r.contains(&Vec2::new(2.1, 0.0)) && !r.contains(&Vec2::new(0.0, 2.8)));
+        // every segment below the tolerance
+        let n = r.samples();
+        for i in 0..n {
+            assert!(opts.metric.distance(&r.vertices()[i], &r.vertices()[(i + 1) % n]) <= opts.boundary_tol);
+        }
+    }
+}
