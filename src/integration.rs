@@ -114,9 +114,42 @@ const D6: f64 = -1453857185.0 / 822651844.0;
 const D7: f64 = 69997945.0 / 29380423.0;
 
 /// Integrate `dx/dt = f(t, x)` from `(t0, x0)` to `t1` (either direction),
-/// restarting exactly at every breakpoint (ascending) strictly between them, and call
-/// `observe` with every accepted step. Returns `x(t1)`.
-pub fn integrate<const N: usize, F, O>(
+/// restarting exactly at every breakpoint (ascending) strictly between them.
+/// Returns `x(t1)`.
+pub fn integrate<const N: usize, F>(
+    f: F,
+    t0: f64,
+    x0: SVector<f64, N>,
+    t1: f64,
+    breakpoints: &[f64],
+    tol: &Tolerances,
+) -> Result<SVector<f64, N>, IntegrationError>
+where
+    F: Fn(f64, &SVector<f64, N>) -> SVector<f64, N>,
+{
+    drive::<N, F, _, false>(f, t0, x0, t1, breakpoints, tol, |_| {})
+}
+
+/// As [`integrate`], and call `observe` with every accepted step and its
+/// continuous extension (the extension costs one more combination of the
+/// stages per step, so it is only formed here).
+pub fn integrate_dense<const N: usize, F, O>(
+    f: F,
+    t0: f64,
+    x0: SVector<f64, N>,
+    t1: f64,
+    breakpoints: &[f64],
+    tol: &Tolerances,
+    observe: O,
+) -> Result<SVector<f64, N>, IntegrationError>
+where
+    F: Fn(f64, &SVector<f64, N>) -> SVector<f64, N>,
+    O: FnMut(&DenseStep<N>),
+{
+    drive::<N, F, O, true>(f, t0, x0, t1, breakpoints, tol, observe)
+}
+
+fn drive<const N: usize, F, O, const DENSE: bool>(
     f: F,
     t0: f64,
     x0: SVector<f64, N>,
@@ -140,7 +173,17 @@ where
     let mut h_prev: Option<f64> = None;
     let mut steps = 0usize;
     for &seg_end in forward.chain(backward).chain(std::iter::once(&t1)) {
-        let (xe, h) = segment(&f, t, x, seg_end, dir, tol, h_prev, &mut steps, &mut observe)?;
+        let (xe, h) = segment::<N, F, O, DENSE>(
+            &f,
+            t,
+            x,
+            seg_end,
+            dir,
+            tol,
+            h_prev,
+            &mut steps,
+            &mut observe,
+        )?;
         x = xe;
         t = seg_end;
         h_prev = Some(h);
@@ -150,7 +193,7 @@ where
 
 /// Integrate one smooth segment; returns the end state and the last step size.
 #[allow(clippy::too_many_arguments)]
-fn segment<const N: usize, F, O>(
+fn segment<const N: usize, F, O, const DENSE: bool>(
     f: &F,
     t0: f64,
     x0: SVector<f64, N>,
@@ -172,8 +215,18 @@ where
     // Evaluate f only strictly inside the segment: at a breakpoint the
     // inputs may step, and each side must see its own one-sided limit.
     let eps = 1e-12 * t0.abs().max(t1.abs()).max(1.0);
-    let (lo, hi) = if dir > 0.0 { (t0 + eps, t1 - eps) } else { (t1 + eps, t0 - eps) };
-    let inner = |s: f64| if lo < hi { s.clamp(lo, hi) } else { 0.5 * (t0 + t1) };
+    let (lo, hi) = if dir > 0.0 {
+        (t0 + eps, t1 - eps)
+    } else {
+        (t1 + eps, t0 - eps)
+    };
+    let inner = |s: f64| {
+        if lo < hi {
+            s.clamp(lo, hi)
+        } else {
+            0.5 * (t0 + t1)
+        }
+    };
     let f = |s: f64, y: &SVector<f64, N>| f(inner(s), y);
     let mut t = t0;
     let mut x = x0;
@@ -234,15 +287,17 @@ where
             continue;
         }
         if err <= 1.0 {
-            let dx = x_new - x;
-            let r3 = k1 * hs - dx;
-            let r4 = dx - k7 * hs - r3;
-            let r5 = (k1 * D1 + k3 * D3 + k4 * D4 + k5 * D5 + k6 * D6 + k7 * D7) * hs;
-            observe(&DenseStep {
-                t0: t,
-                t1: t_new,
-                r: [x, dx, r3, r4, r5],
-            });
+            if DENSE {
+                let dx = x_new - x;
+                let r3 = k1 * hs - dx;
+                let r4 = dx - k7 * hs - r3;
+                let r5 = (k1 * D1 + k3 * D3 + k4 * D4 + k5 * D5 + k6 * D6 + k7 * D7) * hs;
+                observe(&DenseStep {
+                    t0: t,
+                    t1: t_new,
+                    r: [x, dx, r3, r4, r5],
+                });
+            }
             t = t_new;
             x = x_new;
             k1 = k7;
@@ -326,7 +381,7 @@ impl<const N: usize> Trajectory<N> {
     {
         assert!(t1 > t0, "Trajectory::forward needs t1 > t0");
         let mut steps = Vec::new();
-        integrate(f, t0, x0, t1, breakpoints, tol, |s| steps.push(*s))?;
+        integrate_dense(f, t0, x0, t1, breakpoints, tol, |s| steps.push(*s))?;
         Ok(Trajectory { steps })
     }
 
@@ -367,9 +422,9 @@ mod tests {
     fn harmonic_oscillator_forward_and_back() {
         let f = |_t: f64, x: &Vector2<f64>| Vector2::new(x[1], -x[0]);
         let tol = Tolerances::default();
-        let x1 = integrate(f, 0.0, Vector2::new(1.0, 0.0), 10.0, &[], &tol, |_| {}).unwrap();
+        let x1 = integrate(f, 0.0, Vector2::new(1.0, 0.0), 10.0, &[], &tol).unwrap();
         assert!((x1[0] - 10f64.cos()).abs() < 1e-7, "{x1}");
-        let x0 = integrate(f, 10.0, x1, 0.0, &[], &tol, |_| {}).unwrap();
+        let x0 = integrate(f, 10.0, x1, 0.0, &[], &tol).unwrap();
         assert!((x0 - Vector2::new(1.0, 0.0)).norm() < 1e-7, "{x0}");
     }
 
@@ -384,19 +439,32 @@ mod tests {
             }
         };
         let mut ends = vec![];
-        let x = integrate(f, 0.0, Vector2::zeros(), 1.0, &[0.3], &Tolerances::default(), |s| {
-            ends.push(s.t1)
-        })
+        let x = integrate_dense(
+            f,
+            0.0,
+            Vector2::zeros(),
+            1.0,
+            &[0.3],
+            &Tolerances::default(),
+            |s: &DenseStep<2>| ends.push(s.t1),
+        )
         .unwrap();
         assert!((x[0] - (0.3 - 1.4)).abs() < 1e-12, "{x}");
         assert!(ends.iter().any(|&t| t == 0.3));
         // backwards through the same kink
-        let x0 = integrate(f, 1.0, x, 0.0, &[0.3], &Tolerances::default(), |_| {}).unwrap();
+        let x0 = integrate(f, 1.0, x, 0.0, &[0.3], &Tolerances::default()).unwrap();
         assert!(x0.norm() < 1e-12);
 
         let g = |_t: f64, x: &Vector2<f64>| Vector2::new(x[1], -x[0]);
-        let tr = Trajectory::forward(g, 0.0, Vector2::new(0.0, 1.0), 6.0, &[], &Tolerances::default())
-            .unwrap();
+        let tr = Trajectory::forward(
+            g,
+            0.0,
+            Vector2::new(0.0, 1.0),
+            6.0,
+            &[],
+            &Tolerances::default(),
+        )
+        .unwrap();
         for k in 0..600 {
             let t = k as f64 * 0.01;
             assert!((tr.at(t)[0] - t.sin()).abs() < 1e-6, "t={t}");
@@ -406,7 +474,14 @@ mod tests {
     #[test]
     fn escaping_solution_fails_loudly() {
         let f = |_t: f64, x: &Vector2<f64>| Vector2::new(x[0] * x[0], 0.0);
-        let r = integrate(f, 0.0, Vector2::new(1.0, 0.0), 2.0, &[], &Tolerances::default(), |_| {});
+        let r = integrate(
+            f,
+            0.0,
+            Vector2::new(1.0, 0.0),
+            2.0,
+            &[],
+            &Tolerances::default(),
+                    );
         assert!(r.is_err());
     }
 }

@@ -86,7 +86,9 @@ mod auto_tag {
         if s == "auto" {
             Ok(())
         } else {
-            Err(serde::de::Error::custom("level must be a number or \"auto\""))
+            Err(serde::de::Error::custom(
+                "level must be a number or \"auto\"",
+            ))
         }
     }
 }
@@ -103,7 +105,9 @@ impl std::str::FromStr for Level {
         if c.is_finite() && c > 0.0 {
             Ok(Level::Given(c))
         } else {
-            Err(format!("level must be a positive number or 'auto', got '{s}'"))
+            Err(format!(
+                "level must be a positive number or 'auto', got '{s}'"
+            ))
         }
     }
 }
@@ -232,7 +236,7 @@ impl Settings {
             q: [[1.0, 0.0], [0.0, 1.0]],
             horizon_s: 1.0,
             boundary_tol: 0.02,
-            omega_scale_rad_s: 10.0,
+            omega_scale_rad_s: 20.0,
         };
         match name {
             "paper-table1" => Ok(table1),
@@ -253,9 +257,28 @@ impl Settings {
             ($($f:ident),*) => { $( if let Some(v) = &o.$f { self.$f = v.clone(); } )* };
         }
         set!(
-            rated_mva, grid_kv_ll, freq_hz, scr, x_over_r, kp, ki, pre_vg_pu, pre_id_pu,
-            pre_iq_pu, fault_vg_pu, fault_id_pu, fault_iq_pu, post_vg_pu, post_id_pu,
-            post_iq_pu, ramp_ka_per_s, settle_s, level, q, horizon_s, boundary_tol,
+            rated_mva,
+            grid_kv_ll,
+            freq_hz,
+            scr,
+            x_over_r,
+            kp,
+            ki,
+            pre_vg_pu,
+            pre_id_pu,
+            pre_iq_pu,
+            fault_vg_pu,
+            fault_id_pu,
+            fault_iq_pu,
+            post_vg_pu,
+            post_id_pu,
+            post_iq_pu,
+            ramp_ka_per_s,
+            settle_s,
+            level,
+            q,
+            horizon_s,
+            boundary_tol,
             omega_scale_rad_s
         );
     }
@@ -299,7 +322,9 @@ impl Settings {
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(Error::Config(format!("{name} must be a positive number, got {v}")));
+                return Err(Error::Config(format!(
+                    "{name} must be a positive number, got {v}"
+                )));
             }
         }
         let finite = [
@@ -313,7 +338,9 @@ impl Settings {
         ];
         for (name, v) in finite {
             if !v.is_finite() || v.abs() > 10.0 {
-                return Err(Error::Config(format!("{name} must be a number within ±10 pu, got {v}")));
+                return Err(Error::Config(format!(
+                    "{name} must be a number within ±10 pu, got {v}"
+                )));
             }
         }
         if self.fault_vg_pu < 0.0 {

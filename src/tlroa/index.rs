@@ -49,14 +49,21 @@ impl PolygonIndex {
         let ny = (ext[1] / cell).ceil() as usize + 2;
         let n = verts.len();
         // Bin segments by the cells their bounding box touches.
-        let cell_of = |p: f64, o: f64, m: usize| (((p - o) / cell).floor().max(0.0) as usize).min(m - 1);
+        let cell_of =
+            |p: f64, o: f64, m: usize| (((p - o) / cell).floor().max(0.0) as usize).min(m - 1);
         let mut counts = vec![0u32; nx * ny + 1];
         let mut ranges = Vec::with_capacity(n);
         for i in 0..n {
             let a = verts[i];
             let b = verts[(i + 1) % n];
-            let (i0, i1) = (cell_of(a[0].min(b[0]), lo[0], nx), cell_of(a[0].max(b[0]), lo[0], nx));
-            let (j0, j1) = (cell_of(a[1].min(b[1]), lo[1], ny), cell_of(a[1].max(b[1]), lo[1], ny));
+            let (i0, i1) = (
+                cell_of(a[0].min(b[0]), lo[0], nx),
+                cell_of(a[0].max(b[0]), lo[0], nx),
+            );
+            let (j0, j1) = (
+                cell_of(a[1].min(b[1]), lo[1], ny),
+                cell_of(a[1].max(b[1]), lo[1], ny),
+            );
             ranges.push((i0, i1, j0, j1));
             for j in j0..=j1 {
                 for ii in i0..=i1 {
@@ -92,11 +99,92 @@ impl PolygonIndex {
         idx
     }
 
-    /// Exact signs by scanline per row, exact distances by unbounded ring search.
+    /// Exact signs by scanline per row. Distances: exact in cells that hold
+    /// segments, then propagated with the nearest segment's id by two raster
+    /// sweeps (a vector distance transform): O(cells), and within a small
+    /// fraction of a cell of the true distance in practice (tested).
     fn fill_center_distances(&mut self) {
         let n = self.verts.len();
+        let (nx, ny) = (self.nx, self.ny);
+        let center = |i: usize, j: usize| {
+            self.lo + Vec2::new((i as f64 + 0.5) * self.cell, (j as f64 + 0.5) * self.cell)
+        };
+        let mut nearest = vec![u32::MAX; nx * ny];
+        let mut dist = vec![f64::INFINITY; nx * ny];
+        for j in 0..ny {
+            for i in 0..nx {
+                let c = center(i, j);
+                for &s in self.cell_segments(i, j) {
+                    let (a, b) = self.seg(s);
+                    let d = point_segment_distance(c, a, b);
+                    if d < dist[j * nx + i] {
+                        dist[j * nx + i] = d;
+                        nearest[j * nx + i] = s;
+                    }
+                }
+            }
+        }
+        let relax = |i: usize, j: usize, ni: isize, nj: isize, nearest: &mut Vec<u32>, dist: &mut Vec<f64>| {
+            if ni < 0 || nj < 0 || ni as usize >= nx || nj as usize >= ny {
+                return;
+            }
+            let s = nearest[nj as usize * nx + ni as usize];
+            if s == u32::MAX {
+                return;
+            }
+            // The neighbour's nearest segment, then walk along the polygon
+            // while that gets nearer: the nearest point moves continuously.
+            let c = center(i, j);
+            let seg_d = |k: u32| {
+                let (a, b) = self.seg(k);
+                point_segment_distance(c, a, b)
+            };
+            let (mut best_s, mut best_d) = (s, seg_d(s));
+            for step in [1, n as u32 - 1] {
+                let mut k = best_s;
+                loop {
+                    let next = (k + step) % n as u32;
+                    let d = seg_d(next);
+                    if d < best_d {
+                        best_d = d;
+                        best_s = next;
+                        k = next;
+                    } else {
+                        break;
+                    }
+                }
+            }
+            if best_d < dist[j * nx + i] {
+                dist[j * nx + i] = best_d;
+                nearest[j * nx + i] = best_s;
+            }
+        };
+        for _sweep in 0..2 {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let (ii, jj) = (i as isize, j as isize);
+                    for (di, dj) in [(-1, 0), (-1, -1), (0, -1), (1, -1)] {
+                        relax(i, j, ii + di, jj + dj, &mut nearest, &mut dist);
+                    }
+                }
+                for i in (0..nx).rev() {
+                    relax(i, j, i as isize + 1, j as isize, &mut nearest, &mut dist);
+                }
+            }
+            for j in (0..ny).rev() {
+                for i in (0..nx).rev() {
+                    let (ii, jj) = (i as isize, j as isize);
+                    for (di, dj) in [(1, 0), (1, 1), (0, 1), (-1, 1)] {
+                        relax(i, j, ii + di, jj + dj, &mut nearest, &mut dist);
+                    }
+                }
+                for i in 0..nx {
+                    relax(i, j, i as isize - 1, j as isize, &mut nearest, &mut dist);
+                }
+            }
+        }
         let mut xs: Vec<f64> = Vec::new();
-        for j in 0..self.ny {
+        for j in 0..ny {
             let y = self.lo[1] + (j as f64 + 0.5) * self.cell;
             xs.clear();
             for i in 0..n {
@@ -107,12 +195,11 @@ impl PolygonIndex {
                 }
             }
             xs.sort_by(f64::total_cmp);
-            for i in 0..self.nx {
+            for i in 0..nx {
                 let x = self.lo[0] + (i as f64 + 0.5) * self.cell;
-                let crossings_left = xs.partition_point(|&c| c < x);
-                let inside = crossings_left % 2 == 1;
-                let d = self.ring_distance(Vec2::new(x, y), i, j, usize::MAX).0;
-                self.center_sd[j * self.nx + i] = if inside { d } else { -d };
+                let inside = xs.partition_point(|&c| c < x) % 2 == 1;
+                let d = dist[j * nx + i];
+                self.center_sd[j * nx + i] = if inside { d } else { -d };
             }
         }
     }
@@ -160,12 +247,19 @@ impl PolygonIndex {
     pub fn signed_distance(&self, q: Vec2) -> f64 {
         let fx = (q[0] - self.lo[0]) / self.cell;
         let fy = (q[1] - self.lo[1]) / self.cell;
-        if fx < 0.0 || fy < 0.0 || fx >= self.nx as f64 || fy >= self.ny as f64 || !fx.is_finite() || !fy.is_finite() {
+        if fx < 0.0
+            || fy < 0.0
+            || fx >= self.nx as f64
+            || fy >= self.ny as f64
+            || !fx.is_finite()
+            || !fy.is_finite()
+        {
             return self.outside_distance(q);
         }
         let (i, j) = (fx as usize, fy as usize);
         let c = j * self.nx + i;
-        let center = self.lo + Vec2::new((i as f64 + 0.5) * self.cell, (j as f64 + 0.5) * self.cell);
+        let center =
+            self.lo + Vec2::new((i as f64 + 0.5) * self.cell, (j as f64 + 0.5) * self.cell);
         // Sign: centre's sign flipped by each crossing of [centre, q].
         let mut inside = self.center_sd[c] > 0.0;
         for &s in self.cell_segments(i, j) {
@@ -175,7 +269,11 @@ impl PolygonIndex {
             }
         }
         let (d, exact) = self.ring_distance(q, i, j, EXACT_RINGS);
-        let d = if exact { d } else { d.min(self.center_sd[c].abs()) };
+        let d = if exact {
+            d
+        } else {
+            d.min(self.center_sd[c].abs())
+        };
         if inside {
             d
         } else {
@@ -191,7 +289,10 @@ impl PolygonIndex {
         }
         let hi = self.lo + Vec2::new(self.nx as f64, self.ny as f64) * self.cell;
         let eps = 1e-9 * self.cell;
-        let clamped = Vec2::new(q[0].clamp(self.lo[0] + eps, hi[0] - eps), q[1].clamp(self.lo[1] + eps, hi[1] - eps));
+        let clamped = Vec2::new(
+            q[0].clamp(self.lo[0] + eps, hi[0] - eps),
+            q[1].clamp(self.lo[1] + eps, hi[1] - eps),
+        );
         -((q - clamped).norm() + self.signed_distance(clamped).abs())
     }
 
@@ -202,7 +303,10 @@ impl PolygonIndex {
 
     /// Bounding box (lo, hi) of the indexed grid, scaled units.
     pub fn bounds(&self) -> (Vec2, Vec2) {
-        (self.lo, self.lo + Vec2::new(self.nx as f64, self.ny as f64) * self.cell)
+        (
+            self.lo,
+            self.lo + Vec2::new(self.nx as f64, self.ny as f64) * self.cell,
+        )
     }
 }
 
@@ -210,7 +314,11 @@ impl PolygonIndex {
 pub fn point_segment_distance(p: Vec2, a: Vec2, b: Vec2) -> f64 {
     let ab = b - a;
     let len2 = ab.norm_squared();
-    let t = if len2 > 0.0 { ((p - a).dot(&ab) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    let t = if len2 > 0.0 {
+        ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     (p - (a + ab * t)).norm()
 }
 
@@ -218,7 +326,8 @@ pub fn point_segment_distance(p: Vec2, a: Vec2, b: Vec2) -> f64 {
 /// shared vertex is counted once).
 #[inline]
 fn segments_cross(p: Vec2, q: Vec2, a: Vec2, b: Vec2) -> bool {
-    let orient = |u: Vec2, v: Vec2, w: Vec2| (v[0] - u[0]) * (w[1] - u[1]) - (v[1] - u[1]) * (w[0] - u[0]);
+    let orient =
+        |u: Vec2, v: Vec2, w: Vec2| (v[0] - u[0]) * (w[1] - u[1]) - (v[1] - u[1]) * (w[0] - u[0]);
     let d1 = orient(a, b, p);
     let d2 = orient(a, b, q);
     let d3 = orient(p, q, a);

@@ -25,7 +25,8 @@ use std::f64::consts::TAU;
 /// [rad] and x₂ = ω [rad/s], so distances are in rad-equivalents.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Metric {
-    /// The x₂ value that counts as one unit of x₁ (10 rad/s for the PLL by default).
+    /// The x₂ value that counts as one unit of x₁ (20 rad/s for the PLL by
+    /// default, about its natural frequency, so a linear swing is a circle).
     pub x2_scale: f64,
 }
 
@@ -67,8 +68,11 @@ impl TlroaOptions {
             metric: Metric { x2_scale },
             initial_samples: 64,
             max_samples: 200_000,
+            // rtol 1e-6 puts the samples within ~3e-4 (metric units) of a
+            // rtol 1e-12 reference on paper-eq19 (examples/probe.rs), an
+            // order below the sagitta of a 0.02 segment; 1e-8 costs 2.5×.
             integration: Tolerances {
-                rtol: 1e-8,
+                rtol: 1e-6,
                 atol: 1e-9,
                 h_max: f64::INFINITY,
                 max_steps: 100_000,
@@ -113,19 +117,22 @@ impl Tlroa {
             )));
         }
         let t_end = sys.breakpoints().last().copied().unwrap_or(0.0).max(0.0) + opts.settle_s;
+        // Integrate the deviation from the final equilibrium, so the error
+        // control is relative to the tiny initial ellipse and not to |δ_s|:
+        // errors made near T are the ones the backward flow amplifies most.
+        let x_eq = sys.from_plane(t_end, &sys.equilibrium_plane());
         let map = |theta: f64| -> Result<Vec2, Error> {
             let p_end = lyap.level_point(opts.level, theta);
-            let x_end = sys.from_plane(t_end, &p_end);
-            let x0 = integrate(
-                |t, x| sys.derivative(t, x),
+            let y_end = sys.from_plane(t_end, &p_end) - x_eq;
+            let y0 = integrate(
+                |t, y| sys.derivative(t, &(y + x_eq)),
                 t_end,
-                x_end,
+                y_end,
                 0.0,
                 sys.breakpoints(),
                 &opts.integration,
-                |_| {},
             )?;
-            Ok(sys.to_plane(0.0, &x0))
+            Ok(sys.to_plane(0.0, &(y0 + x_eq)))
         };
         let n0 = opts.initial_samples.max(8);
         let mut thetas: Vec<f64> = (0..n0).map(|k| TAU * k as f64 / n0 as f64).collect();
@@ -187,7 +194,9 @@ impl Tlroa {
         let index = PolygonIndex::new(scaled);
         let x1_range = vertices
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v[0]), hi.max(v[0])));
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+                (lo.min(v[0]), hi.max(v[0]))
+            });
         Tlroa {
             vertices,
             thetas,
@@ -288,12 +297,19 @@ mod tests {
         assert!((max_x1 - 2.00862).abs() < 1e-3, "max|x1| = {max_x1}");
         assert!((max_x2 - 2.67844).abs() < 2e-3, "max|x2| = {max_x2}");
         assert!(r.contains(&Vec2::new(0.0, 0.0)));
-        assert!(r.contains(&Vec2::new(1.9, 0.0)) != r.contains(&Vec2::new(2.1, 0.0)) || r.contains(&Vec2::new(1.5, 0.0)));
+        assert!(
+            r.contains(&Vec2::new(1.9, 0.0)) != r.contains(&Vec2::new(2.1, 0.0))
+                || r.contains(&Vec2::new(1.5, 0.0))
+        );
         assert!(!r.contains(&Vec2::new(2.1, 0.0)) && !r.contains(&Vec2::new(0.0, 2.8)));
         // every segment below the tolerance
         let n = r.samples();
         for i in 0..n {
-            assert!(opts.metric.distance(&r.vertices()[i], &r.vertices()[(i + 1) % n]) <= opts.boundary_tol);
+            assert!(
+                opts.metric
+                    .distance(&r.vertices()[i], &r.vertices()[(i + 1) % n])
+                    <= opts.boundary_tol
+            );
         }
     }
 }
