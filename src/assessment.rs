@@ -1,1 +1,240 @@
-//! assessment
+//! Assessment: the fault-on trajectory against the TLRoAs.
+//!
+//! Clearing at `t_c` applies the PLL jump of the current step (i_q back to
+//! its post-fault value; i_d does not step, its ramp starts from the fault
+//! value) to the fault-on state, and asks whether the post-clearing point
+//! lies in a TLRoA. Following `t_c` along the fault-on trajectory, the point
+//! enters and leaves the TLRoA: the stable clearing intervals, whose edges
+//! are the (multiple) critical clearing times.
+//!
+//! Pure functions of (model, state, TLRoA): no I/O, clock or logging.
+
+use crate::integration::{Tolerances, Trajectory};
+use crate::model::pll::{Inputs, PllModel};
+use crate::model::{Scenario, SystemParams, Vec2};
+use crate::table::{RampEntry, TlroaTable};
+use crate::Error;
+
+/// Edges are located to this accuracy [s] (the issue asks ≤ 0.1 ms).
+pub const EDGE_TOL_S: f64 = 1e-6;
+/// Shortest scan step [s]: windows or gaps shorter than this can be missed.
+pub const MIN_SCAN_STEP_S: f64 = 1e-4;
+/// Longest scan step [s].
+pub const MAX_SCAN_STEP_S: f64 = 5e-3;
+
+/// The fault-on trajectory of (δ, ξ) under constant fault inputs.
+#[derive(Debug, Clone)]
+pub struct FaultOnPrediction {
+    pub model: PllModel,
+    /// Inputs during the fault (SI).
+    pub fault: Inputs,
+    /// Time of the trajectory's start [s since fault inception].
+    pub start_s: f64,
+    /// Last time covered [s since fault inception].
+    pub horizon_s: f64,
+    trajectory: Trajectory<2>,
+}
+
+/// Tolerances of the fault-on integration: tight, because window edges are
+/// read off its dense output to microseconds.
+pub fn fault_on_tolerances() -> Tolerances {
+    Tolerances {
+        rtol: 1e-9,
+        atol: 1e-10,
+        h_max: 0.02,
+        max_steps: 1_000_000,
+    }
+}
+
+impl FaultOnPrediction {
+    /// From the pre-fault stable equilibrium, through the inception jump
+    /// (pre-fault → fault currents), over `[0, horizon_s]`.
+    pub fn from_pre_fault(params: &SystemParams, scenario: &Scenario, horizon_s: f64) -> Result<Self, Error> {
+        let model = PllModel::new(params);
+        let pre = Inputs::from(scenario.pre_fault);
+        let eq = model.equilibria(&pre).map_err(|e| match e {
+            Error::NoEquilibrium(m) => Error::NoEquilibrium(format!("pre-fault: {m}")),
+            other => other,
+        })?;
+        let x_pre = Vec2::new(eq.stable_delta_rad, 0.0);
+        let fault = Inputs::from(scenario.fault);
+        let x0 = model.jump(&x_pre, (pre.i_d, pre.i_q), (fault.i_d, fault.i_q));
+        Self::from_state(model, fault, 0.0, x0, horizon_s)
+    }
+
+    /// From a fault-on state (δ, ξ) at `start_s` after inception (what the
+    /// monitor has), over `[start_s, horizon_s]`.
+    pub fn from_state(model: PllModel, fault: Inputs, start_s: f64, x: Vec2, horizon_s: f64) -> Result<Self, Error> {
+        if !(horizon_s > start_s) {
+            return Err(Error::Config(format!(
+                "horizon {horizon_s} s must be after the start {start_s} s"
+            )));
+        }
+        if model.inertia(fault.i_d) <= 0.0 {
+            return Err(Error::Config(format!(
+                "fault i_d = {:.1} A makes 1 − k_p L i_d ≤ 0",
+                fault.i_d
+            )));
+        }
+        let trajectory = Trajectory::forward(
+            |_t, x| model.derivative(x, &fault),
+            start_s,
+            x,
+            horizon_s,
+            &[],
+            &fault_on_tolerances(),
+        )?;
+        Ok(FaultOnPrediction {
+            model,
+            fault,
+            start_s,
+            horizon_s,
+            trajectory,
+        })
+    }
+
+    /// Fault-on state (δ, ξ) at `t` [s since inception], before any jump.
+    #[inline]
+    pub fn state_at(&self, t: f64) -> Vec2 {
+        self.trajectory.at(t)
+    }
+
+    /// Fault-on (δ, ω) at `t`, for plots (Fig. 8's blue curve).
+    pub fn plane_at(&self, t: f64) -> Vec2 {
+        self.model.plane(&self.state_at(t), &self.fault)
+    }
+
+    /// The post-clearing point of `entry`'s TLRoA plane if cleared at `t`
+    /// (Fig. 8's red curve).
+    #[inline]
+    pub fn post_clearing_point(&self, entry: &RampEntry, t: f64) -> Vec2 {
+        post_clearing_point(&self.model, &self.fault, entry, &self.state_at(t))
+    }
+}
+
+/// Apply the clearing jump to a fault-on state and express it in the TLRoA's
+/// plane (δ, ω) at t = 0+. The current path goes from the fault currents to
+/// (ramp start i_d, post-fault i_q) — the straight-path convention of
+/// [`PllModel::jump`], so a measured fault i_d that differs from the table's
+/// ramp start is handled too.
+#[inline]
+pub fn post_clearing_point(model: &PllModel, fault: &Inputs, entry: &RampEntry, x: &Vec2) -> Vec2 {
+    let sys = &entry.system;
+    let xj = model.jump(x, (fault.i_d, fault.i_q), (sys.i_d_start, sys.i_q));
+    use crate::model::PlanarSystem;
+    sys.to_plane(0.0, &xj)
+}
+
+/// Stable clearing intervals of one ramp rate.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct RampWindows {
+    /// [A/s]
+    pub ramp_a_per_s: f64,
+    /// `[start, end]` [s since inception]; an interval open at the horizon ends there.
+    pub stable_intervals_s: Vec<[f64; 2]>,
+    /// Every instant where stability changes, inside the covered span [s].
+    pub critical_clearing_times_s: Vec<f64>,
+}
+
+impl RampWindows {
+    /// Whether clearing at `t` is inside a stable interval.
+    pub fn stable_at(&self, t: f64) -> bool {
+        self.stable_intervals_s.iter().any(|w| t >= w[0] && t <= w[1])
+    }
+}
+
+/// The stable clearing intervals of `entry` over the prediction's span.
+pub fn clearing_windows(pred: &FaultOnPrediction, entry: &RampEntry) -> RampWindows {
+    let tl = &entry.tlroa;
+    let err = tl.distance_error_bound();
+    let g = |t: f64| tl.signed_distance(&pred.post_clearing_point(entry, t));
+    let (t0, t1) = (pred.start_s, pred.horizon_s);
+    let mut intervals: Vec<[f64; 2]> = Vec::new();
+    let mut edges = Vec::new();
+    let mut t = t0;
+    let mut gt = g(t);
+    let mut open = if gt > 0.0 { Some(t0) } else { None };
+    let mut p_prev = pred.post_clearing_point(entry, t);
+    let mut speed = 0.0f64;
+    while t < t1 {
+        // Sphere tracing: the point cannot reach the boundary before it has
+        // travelled |g| (less the index's error), at about the last speed.
+        let safe = (gt.abs() - err).max(0.0);
+        let dt = if speed > 0.0 {
+            (0.5 * safe / speed).clamp(MIN_SCAN_STEP_S, MAX_SCAN_STEP_S)
+        } else {
+            MIN_SCAN_STEP_S
+        };
+        let tn = (t + dt).min(t1);
+        let pn = pred.post_clearing_point(entry, tn);
+        let gn = tl.signed_distance(&pn);
+        speed = tl.metric.distance(&pn, &p_prev) / (tn - t);
+        if (gn > 0.0) != (gt > 0.0) {
+            let (mut a, mut b) = (t, tn);
+            while b - a > EDGE_TOL_S {
+                let m = 0.5 * (a + b);
+                if (g(m) > 0.0) == (gt > 0.0) {
+                    a = m;
+                } else {
+                    b = m;
+                }
+            }
+            let edge = 0.5 * (a + b);
+            edges.push(edge);
+            match open.take() {
+                Some(s) => intervals.push([s, edge]),
+                None => open = Some(edge),
+            }
+        }
+        t = tn;
+        gt = gn;
+        p_prev = pn;
+    }
+    if let Some(s) = open {
+        intervals.push([s, t1]);
+    }
+    RampWindows {
+        ramp_a_per_s: entry.ramp_a_per_s,
+        stable_intervals_s: intervals,
+        critical_clearing_times_s: edges,
+    }
+}
+
+/// Windows of every ramp rate of the table.
+pub fn all_windows(pred: &FaultOnPrediction, table: &TlroaTable) -> Vec<RampWindows> {
+    table.entries.iter().map(|e| clearing_windows(pred, e)).collect()
+}
+
+/// The fastest ramp rate [A/s] whose TLRoA contains the post-clearing point
+/// of fault-on state `x`; `None` if no ramp rate is stable.
+pub fn recommended_ramp(model: &PllModel, fault: &Inputs, table: &TlroaTable, x: &Vec2) -> Option<f64> {
+    table
+        .entries
+        .iter()
+        .filter(|e| e.tlroa.contains(&post_clearing_point(model, fault, e, x)))
+        .map(|e| e.ramp_a_per_s)
+        .fold(None, |best: Option<f64>, r| Some(best.map_or(r, |b| b.max(r))))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Settings;
+
+    #[test]
+    fn paper_eq19_has_several_windows_at_28_4_ka_per_s() {
+        let s = Settings::preset("paper-eq19").unwrap();
+        let (p, sc) = (s.system(), s.scenario());
+        let table = TlroaTable::compute(&p, &sc, &|_| {}).unwrap();
+        let pred = FaultOnPrediction::from_pre_fault(&p, &sc, 1.0).unwrap();
+        let w = all_windows(&pred, &table);
+        eprintln!("{w:#?}");
+        assert!(w[0].stable_intervals_s.len() >= 2, "{w:?}");
+        // Cleared at once, both ramp rates are stable.
+        assert!(w.iter().all(|r| r.stable_at(0.0)));
+        // The faster ramp's first window closes earlier.
+        assert!(w[1].stable_intervals_s[0][1] < w[0].stable_intervals_s[0][1]);
+        let x = pred.state_at(0.01);
+        assert_eq!(recommended_ramp(&pred.model, &pred.fault, &table, &x), Some(42.6e3));
+    }
+}

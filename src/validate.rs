@@ -1,1 +1,188 @@
-//! validate
+//! Brute force: decide stability by simulating the whole post-clearing
+//! ramp and settling forward, and compare with the TLRoA answer.
+//!
+//! The time-limited criterion is the TLRoA's own definition: the solution
+//! from the post-clearing state is inside `V ≤ c` at `ramp + settle`,
+//! measured from the nearest 2π image of the equilibrium. The "eventually
+//! stable" answer integrates much longer; it must contain the time-limited one.
+
+use crate::assessment::{clearing_windows, FaultOnPrediction, RampWindows};
+use crate::integration::{integrate, Tolerances};
+use crate::model::{PlanarSystem, Vec2};
+use crate::table::{RampEntry, TlroaTable};
+use crate::Error;
+use rayon::prelude::*;
+
+/// Extra time after `ramp + settle` for the "eventually stable" answer [s].
+pub const EVENTUAL_EXTRA_S: f64 = 30.0;
+
+fn forward_tolerances() -> Tolerances {
+    Tolerances {
+        rtol: 1e-10,
+        atol: 1e-12,
+        h_max: 0.05,
+        max_steps: 2_000_000,
+    }
+}
+
+/// State (δ, ξ) at `t` after clearing, from the post-jump state `x0`.
+fn post_state(entry: &RampEntry, x0: &Vec2, t: f64) -> Result<Vec2, Error> {
+    let sys = &entry.system;
+    Ok(integrate(
+        |t, x| sys.derivative(t, x),
+        0.0,
+        *x0,
+        t,
+        sys.breakpoints(),
+        &forward_tolerances(),
+    )?)
+}
+
+/// Whether the post-jump state `x0` (δ, ξ) is inside `V ≤ c` at `ramp + settle`.
+pub fn time_limited_stable(table: &TlroaTable, entry: &RampEntry, x0: &Vec2) -> Result<bool, Error> {
+    let t_end = entry.tlroa.duration_s;
+    let x = post_state(entry, x0, t_end)?;
+    let p = entry.system.to_plane(t_end, &x);
+    Ok(table.lyapunov.value_periodic(&p, entry.system.period()) <= table.level)
+}
+
+/// Whether the post-jump state `x0` is inside `V ≤ c` after a long horizon.
+pub fn eventually_stable(table: &TlroaTable, entry: &RampEntry, x0: &Vec2) -> Result<bool, Error> {
+    let t_end = entry.tlroa.duration_s + EVENTUAL_EXTRA_S;
+    match post_state(entry, x0, t_end) {
+        Ok(x) => {
+            let p = entry.system.to_plane(t_end, &x);
+            Ok(table.lyapunov.value_periodic(&p, entry.system.period()) <= table.level)
+        }
+        // A solution that escapes is not stable.
+        Err(Error::Integration(_)) => Ok(false),
+        Err(e) => Err(e),
+    }
+}
+
+/// TLRoA and brute force side by side for one ramp rate.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RampValidation {
+    pub ramp_a_per_s: f64,
+    pub tlroa: RampWindows,
+    /// Intervals of the grid points the brute force found time-limited stable.
+    pub brute_force_intervals_s: Vec<[f64; 2]>,
+    /// Intervals of the grid points that are eventually stable.
+    pub eventually_stable_intervals_s: Vec<[f64; 2]>,
+    pub grid_points: usize,
+    /// Grid points where TLRoA and brute force disagree, all of them.
+    pub disagreements: usize,
+    /// Those farther than `edge_margin_s` from every TLRoA edge.
+    pub disagreements_away_from_edges: usize,
+    /// Grid points time-limited stable but not eventually stable (must be 0).
+    pub eventual_violations: usize,
+    /// TLRoA windows whose midpoint the brute force finds unstable (must be 0;
+    /// catches windows narrower than the grid).
+    pub window_midpoints_unstable: usize,
+}
+
+/// Compare on the clearing-time grid `start + k·step` up to the horizon.
+pub fn validate(
+    table: &TlroaTable,
+    pred: &FaultOnPrediction,
+    step_s: f64,
+    edge_margin_s: f64,
+    on_point: &(dyn Fn() + Sync),
+) -> Result<Vec<RampValidation>, Error> {
+    if !(step_s > 0.0) {
+        return Err(Error::Config(format!("grid step must be positive, got {step_s}")));
+    }
+    let n = ((pred.horizon_s - pred.start_s) / step_s).floor() as usize + 1;
+    let grid: Vec<f64> = (0..n).map(|k| pred.start_s + k as f64 * step_s).collect();
+    table
+        .entries
+        .iter()
+        .map(|entry| {
+            let windows = clearing_windows(pred, entry);
+            let post_jump = |t: f64| {
+                let sys = &entry.system;
+                let x = pred.state_at(t);
+                pred.model.jump(&x, (pred.fault.i_d, pred.fault.i_q), (sys.i_d_start, sys.i_q))
+            };
+            let mut window_midpoints_unstable = 0;
+            for w in &windows.stable_intervals_s {
+                if !time_limited_stable(table, entry, &post_jump(0.5 * (w[0] + w[1])))? {
+                    window_midpoints_unstable += 1;
+                }
+            }
+            let answers: Vec<(bool, bool)> = grid
+                .par_iter()
+                .map(|&t| {
+                    let x0 = post_jump(t);
+                    let r = (time_limited_stable(table, entry, &x0)?, eventually_stable(table, entry, &x0)?);
+                    on_point();
+                    Ok(r)
+                })
+                .collect::<Result<_, Error>>()?;
+            let mut disagreements = 0;
+            let mut away = 0;
+            let mut eventual_violations = 0;
+            for (k, &t) in grid.iter().enumerate() {
+                let (brute, eventual) = answers[k];
+                if brute != windows.stable_at(t) {
+                    disagreements += 1;
+                    let near = windows
+                        .critical_clearing_times_s
+                        .iter()
+                        .any(|e| (e - t).abs() <= edge_margin_s);
+                    if !near {
+                        away += 1;
+                    }
+                }
+                if brute && !eventual {
+                    eventual_violations += 1;
+                }
+            }
+            Ok(RampValidation {
+                ramp_a_per_s: entry.ramp_a_per_s,
+                brute_force_intervals_s: runs(&grid, answers.iter().map(|a| a.0)),
+                eventually_stable_intervals_s: runs(&grid, answers.iter().map(|a| a.1)),
+                tlroa: windows,
+                grid_points: n,
+                disagreements,
+                disagreements_away_from_edges: away,
+                eventual_violations,
+                window_midpoints_unstable,
+            })
+        })
+        .collect()
+}
+
+/// Maximal runs of `true` on the grid, as `[first, last]` grid times.
+fn runs(grid: &[f64], flags: impl Iterator<Item = bool>) -> Vec<[f64; 2]> {
+    let mut out = Vec::new();
+    let mut start: Option<f64> = None;
+    let mut last = 0.0;
+    for (&t, f) in grid.iter().zip(flags) {
+        match (f, start) {
+            (true, None) => start = Some(t),
+            (false, Some(s)) => {
+                out.push([s, last]);
+                start = None;
+            }
+            _ => {}
+        }
+        last = t;
+    }
+    if let Some(s) = start {
+        out.push([s, last]);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn runs_of_flags() {
+        let g = [0.0, 1.0, 2.0, 3.0, 4.0];
+        let r = runs(&g, [true, true, false, true, true].into_iter());
+        assert_eq!(r, vec![[0.0, 1.0], [3.0, 4.0]]);
+    }
+}

@@ -1,0 +1,65 @@
+//! The engine against brute force and against the paper's claims.
+
+use tlroa::assessment::{all_windows, FaultOnPrediction};
+use tlroa::model::Settings;
+use tlroa::table::TlroaTable;
+use tlroa::validate::validate;
+
+fn table(preset: &str) -> (TlroaTable, FaultOnPrediction) {
+    let s = Settings::preset(preset).unwrap();
+    let (p, sc) = (s.system(), s.scenario());
+    let t = TlroaTable::compute(&p, &sc, &|_| {}).unwrap();
+    let pred = FaultOnPrediction::from_pre_fault(&p, &sc, sc.horizon_s).unwrap();
+    (t, pred)
+}
+
+/// TLRoA windows equal brute force on a 1 ms clearing-time grid, except
+/// within 0.5 ms of an edge; and time-limited stable implies eventually stable.
+fn agrees_with_brute_force(preset: &str) {
+    let (t, pred) = table(preset);
+    let report = validate(&t, &pred, 1e-3, 0.5e-3, &|| {}).unwrap();
+    for r in &report {
+        eprintln!(
+            "{preset} {:.1} kA/s: tlroa {:?}\n  brute {:?}\n  eventually {:?}\n  disagreements {} (away from edges {}), samples {}",
+            r.ramp_a_per_s / 1e3,
+            r.tlroa.stable_intervals_s,
+            r.brute_force_intervals_s,
+            r.eventually_stable_intervals_s,
+            r.disagreements,
+            r.disagreements_away_from_edges,
+            t.entries.iter().find(|e| e.ramp_a_per_s == r.ramp_a_per_s).unwrap().tlroa.samples()
+        );
+        assert_eq!(r.grid_points, 1001);
+        assert_eq!(r.disagreements_away_from_edges, 0, "{preset} {}", r.ramp_a_per_s);
+        assert_eq!(r.eventual_violations, 0, "{preset} {}", r.ramp_a_per_s);
+        // Every TLRoA window, also those narrower than the grid (paper-table1
+        // has one of 8 µs near 0.923 s), is stable by brute force at its middle.
+        assert_eq!(r.window_midpoints_unstable, 0, "{preset} {}", r.ramp_a_per_s);
+    }
+}
+
+#[test]
+fn paper_eq19_windows_equal_brute_force() {
+    agrees_with_brute_force("paper-eq19");
+}
+
+#[test]
+fn paper_table1_windows_equal_brute_force() {
+    agrees_with_brute_force("paper-table1");
+}
+
+#[test]
+fn paper_claims_hold_on_paper_eq19() {
+    let (t, pred) = table("paper-eq19");
+    // The faster ramp has the smaller TLRoA.
+    assert!(t.entries[1].tlroa.area() < t.entries[0].tlroa.area());
+    // At 28.4 kA/s the post-clearing trajectory leaves and re-enters: ≥ 2 windows in 1 s.
+    let w = all_windows(&pred, &t);
+    assert!(w[0].stable_intervals_s.len() >= 2, "{:?}", w[0]);
+    // The first 28.4 kA/s window closes near the 0.38 s, after the 42.6 kA/s one.
+    let first_slow = w[0].stable_intervals_s[0][1];
+    let first_fast = w[1].stable_intervals_s[0][1];
+    assert!((first_slow - 0.38).abs() < 0.01, "{first_slow}");
+    assert!(first_fast < first_slow);
+}
+
