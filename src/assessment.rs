@@ -49,7 +49,11 @@ pub fn fault_on_tolerances() -> Tolerances {
 impl FaultOnPrediction {
     /// From the pre-fault stable equilibrium, through the inception jump
     /// (pre-fault → fault currents), over `[0, horizon_s]`.
-    pub fn from_pre_fault(params: &SystemParams, scenario: &Scenario, horizon_s: f64) -> Result<Self, Error> {
+    pub fn from_pre_fault(
+        params: &SystemParams,
+        scenario: &Scenario,
+        horizon_s: f64,
+    ) -> Result<Self, Error> {
         let model = PllModel::new(params);
         let pre = Inputs::from(scenario.pre_fault);
         let eq = model.equilibria(&pre).map_err(|e| match e {
@@ -64,7 +68,13 @@ impl FaultOnPrediction {
 
     /// From a fault-on state (δ, ξ) at `start_s` after inception (what the
     /// monitor has), over `[start_s, horizon_s]`.
-    pub fn from_state(model: PllModel, fault: Inputs, start_s: f64, x: Vec2, horizon_s: f64) -> Result<Self, Error> {
+    pub fn from_state(
+        model: PllModel,
+        fault: Inputs,
+        start_s: f64,
+        x: Vec2,
+        horizon_s: f64,
+    ) -> Result<Self, Error> {
         if !(horizon_s > start_s) {
             return Err(Error::Config(format!(
                 "horizon {horizon_s} s must be after the start {start_s} s"
@@ -139,7 +149,9 @@ pub struct RampWindows {
 impl RampWindows {
     /// Whether clearing at `t` is inside a stable interval.
     pub fn stable_at(&self, t: f64) -> bool {
-        self.stable_intervals_s.iter().any(|w| t >= w[0] && t <= w[1])
+        self.stable_intervals_s
+            .iter()
+            .any(|w| t >= w[0] && t <= w[1])
     }
 }
 
@@ -202,18 +214,29 @@ pub fn clearing_windows(pred: &FaultOnPrediction, entry: &RampEntry) -> RampWind
 
 /// Windows of every ramp rate of the table.
 pub fn all_windows(pred: &FaultOnPrediction, table: &TlroaTable) -> Vec<RampWindows> {
-    table.entries.iter().map(|e| clearing_windows(pred, e)).collect()
+    table
+        .entries
+        .iter()
+        .map(|e| clearing_windows(pred, e))
+        .collect()
 }
 
 /// The fastest ramp rate [A/s] whose TLRoA contains the post-clearing point
 /// of fault-on state `x`; `None` if no ramp rate is stable.
-pub fn recommended_ramp(model: &PllModel, fault: &Inputs, table: &TlroaTable, x: &Vec2) -> Option<f64> {
+pub fn recommended_ramp(
+    model: &PllModel,
+    fault: &Inputs,
+    table: &TlroaTable,
+    x: &Vec2,
+) -> Option<f64> {
     table
         .entries
         .iter()
         .filter(|e| e.tlroa.contains(&post_clearing_point(model, fault, e, x)))
         .map(|e| e.ramp_a_per_s)
-        .fold(None, |best: Option<f64>, r| Some(best.map_or(r, |b| b.max(r))))
+        .fold(None, |best: Option<f64>, r| {
+            Some(best.map_or(r, |b| b.max(r)))
+        })
 }
 
 #[cfg(test)]
@@ -235,6 +258,9 @@ mod tests {
         // The faster ramp's first window closes earlier.
         assert!(w[1].stable_intervals_s[0][1] < w[0].stable_intervals_s[0][1]);
         let x = pred.state_at(0.01);
-        assert_eq!(recommended_ramp(&pred.model, &pred.fault, &table, &x), Some(42.6e3));
+        assert_eq!(
+            recommended_ramp(&pred.model, &pred.fault, &table, &x),
+            Some(42.6e3)
+        );
     }
 }

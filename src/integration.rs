@@ -481,7 +481,7 @@ mod tests {
             2.0,
             &[],
             &Tolerances::default(),
-                    );
+        );
         assert!(r.is_err());
     }
 }

@@ -186,8 +186,8 @@ pub fn auto_level<S: PlanarSystem + ?Sized>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::{ReversedVanDerPol, Settings};
     use crate::model::pll::PostFault;
+    use crate::model::{ReversedVanDerPol, Settings};
 
     #[test]
     fn van_der_pol_eq_10_11_gives_p_equal_q() {
@@ -233,9 +233,15 @@ mod tests {
     #[test]
     fn paper_coefficients_for_both_presets() {
         let (a, b, c) = coefficients("paper-eq19");
-        assert!(within(a, 49.66, 0.005) && within(b, 0.0026, 0.005) && within(c, 0.129, 0.005), "{a} {b} {c}");
+        assert!(
+            within(a, 49.66, 0.005) && within(b, 0.0026, 0.005) && within(c, 0.129, 0.005),
+            "{a} {b} {c}"
+        );
         let (a, b, c) = coefficients("paper-table1");
-        assert!(within(a, 42.14, 0.005) && within(b, 0.00205, 0.005) && within(c, 0.0866, 0.005), "{a} {b} {c}");
+        assert!(
+            within(a, 42.14, 0.005) && within(b, 0.00205, 0.005) && within(c, 0.0866, 0.005),
+            "{a} {b} {c}"
+        );
     }
 
     #[test]

@@ -50,7 +50,12 @@ impl TlroaTable {
         let first = systems
             .first()
             .ok_or_else(|| Error::Config("at least one ramp rate is needed".into()))?;
-        let q = Mat2::new(scenario.q[0][0], scenario.q[0][1], scenario.q[1][0], scenario.q[1][1]);
+        let q = Mat2::new(
+            scenario.q[0][0],
+            scenario.q[0][1],
+            scenario.q[1][0],
+            scenario.q[1][1],
+        );
         let lyapunov = QuadraticLyapunov::for_system(first, &q)?;
         let (level, auto) = match scenario.level {
             Level::Given(c) => (c, None),
@@ -59,7 +64,12 @@ impl TlroaTable {
                 (a.level, Some(a))
             }
         };
-        let opts = TlroaOptions::new(level, scenario.settle_s, scenario.boundary_tol, scenario.omega_scale_rad_s);
+        let opts = TlroaOptions::new(
+            level,
+            scenario.settle_s,
+            scenario.boundary_tol,
+            scenario.omega_scale_rad_s,
+        );
         let entries = systems
             .into_par_iter()
             .map(|system| {

@@ -39,7 +39,11 @@ fn post_state(entry: &RampEntry, x0: &Vec2, t: f64) -> Result<Vec2, Error> {
 }
 
 /// Whether the post-jump state `x0` (δ, ξ) is inside `V ≤ c` at `ramp + settle`.
-pub fn time_limited_stable(table: &TlroaTable, entry: &RampEntry, x0: &Vec2) -> Result<bool, Error> {
+pub fn time_limited_stable(
+    table: &TlroaTable,
+    entry: &RampEntry,
+    x0: &Vec2,
+) -> Result<bool, Error> {
     let t_end = entry.tlroa.duration_s;
     let x = post_state(entry, x0, t_end)?;
     let p = entry.system.to_plane(t_end, &x);
@@ -90,7 +94,9 @@ pub fn validate(
     on_point: &(dyn Fn() + Sync),
 ) -> Result<Vec<RampValidation>, Error> {
     if !(step_s > 0.0) {
-        return Err(Error::Config(format!("grid step must be positive, got {step_s}")));
+        return Err(Error::Config(format!(
+            "grid step must be positive, got {step_s}"
+        )));
     }
     let n = ((pred.horizon_s - pred.start_s) / step_s).floor() as usize + 1;
     let grid: Vec<f64> = (0..n).map(|k| pred.start_s + k as f64 * step_s).collect();
@@ -102,7 +108,11 @@ pub fn validate(
             let post_jump = |t: f64| {
                 let sys = &entry.system;
                 let x = pred.state_at(t);
-                pred.model.jump(&x, (pred.fault.i_d, pred.fault.i_q), (sys.i_d_start, sys.i_q))
+                pred.model.jump(
+                    &x,
+                    (pred.fault.i_d, pred.fault.i_q),
+                    (sys.i_d_start, sys.i_q),
+                )
             };
             let mut window_midpoints_unstable = 0;
             for w in &windows.stable_intervals_s {
@@ -114,7 +124,10 @@ pub fn validate(
                 .par_iter()
                 .map(|&t| {
                     let x0 = post_jump(t);
-                    let r = (time_limited_stable(table, entry, &x0)?, eventually_stable(table, entry, &x0)?);
+                    let r = (
+                        time_limited_stable(table, entry, &x0)?,
+                        eventually_stable(table, entry, &x0)?,
+                    );
                     on_point();
                     Ok(r)
                 })

@@ -30,11 +30,19 @@ fn agrees_with_brute_force(preset: &str) {
             t.entries.iter().find(|e| e.ramp_a_per_s == r.ramp_a_per_s).unwrap().tlroa.samples()
         );
         assert_eq!(r.grid_points, 1001);
-        assert_eq!(r.disagreements_away_from_edges, 0, "{preset} {}", r.ramp_a_per_s);
+        assert_eq!(
+            r.disagreements_away_from_edges, 0,
+            "{preset} {}",
+            r.ramp_a_per_s
+        );
         assert_eq!(r.eventual_violations, 0, "{preset} {}", r.ramp_a_per_s);
         // Every TLRoA window, also those narrower than the grid (paper-table1
         // has one of 8 µs near 0.923 s), is stable by brute force at its middle.
-        assert_eq!(r.window_midpoints_unstable, 0, "{preset} {}", r.ramp_a_per_s);
+        assert_eq!(
+            r.window_midpoints_unstable, 0,
+            "{preset} {}",
+            r.ramp_a_per_s
+        );
     }
 }
 
@@ -62,4 +70,3 @@ fn paper_claims_hold_on_paper_eq19() {
     assert!((first_slow - 0.38).abs() < 0.01, "{first_slow}");
     assert!(first_fast < first_slow);
 }
-

@@ -381,7 +381,8 @@ mod tests {
             for j in 0..2 {
                 let mut dp = Vec2::zeros();
                 dp[j] = h * if j == 0 { 1.0 } else { 10.0 };
-                let col = (sys.plane_velocity_final(&(e + dp)) - sys.plane_velocity_final(&(e - dp)))
+                let col = (sys.plane_velocity_final(&(e + dp))
+                    - sys.plane_velocity_final(&(e - dp)))
                     / (2.0 * dp[j]);
                 fd.set_column(j, &col);
             }
@@ -427,7 +428,10 @@ mod tests {
         for a in [-10.0, -PI, -3.0, 0.0, PI, 4.0, 100.0] {
             let w = wrap_angle(a);
             assert!(w > -PI && w <= PI);
-            assert!(((a - w) / (2.0 * PI)).fract().abs() < 1e-9 || ((a - w) / (2.0 * PI)).fract().abs() > 1.0 - 1e-9);
+            assert!(
+                ((a - w) / (2.0 * PI)).fract().abs() < 1e-9
+                    || ((a - w) / (2.0 * PI)).fract().abs() > 1.0 - 1e-9
+            );
         }
     }
 }

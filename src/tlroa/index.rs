@@ -124,7 +124,12 @@ impl PolygonIndex {
                 }
             }
         }
-        let relax = |i: usize, j: usize, ni: isize, nj: isize, nearest: &mut Vec<u32>, dist: &mut Vec<f64>| {
+        let relax = |i: usize,
+                     j: usize,
+                     ni: isize,
+                     nj: isize,
+                     nearest: &mut Vec<u32>,
+                     dist: &mut Vec<f64>| {
             if ni < 0 || nj < 0 || ni as usize >= nx || nj as usize >= ny {
                 return;
             }
