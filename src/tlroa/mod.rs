@@ -121,47 +121,85 @@ impl Tlroa {
         // control is relative to the tiny initial ellipse and not to |δ_s|:
         // errors made near T are the ones the backward flow amplifies most.
         let x_eq = sys.from_plane(t_end, &sys.equilibrium_plane());
-        let map = |theta: f64| -> Result<Vec2, Error> {
+        // Precision tiers: near the saddles' stable manifolds the backward map
+        // stretches so much that integration error looks like a jump between
+        // samples 1e-9 apart in θ; there the samples are recomputed with
+        // tolerances 1e-3 and then 1e-6 times tighter before giving up.
+        const TIERS: u8 = 3;
+        const ESCALATE_BELOW_DTHETA: f64 = 1e-9;
+        let map = |theta: f64, tier: u8| -> Result<Vec2, Error> {
             let p_end = lyap.level_point(opts.level, theta);
             let y_end = sys.from_plane(t_end, &p_end) - x_eq;
+            let shrink = 1e-3f64.powi(tier as i32);
+            let tol = Tolerances {
+                rtol: (opts.integration.rtol * shrink).max(1e-13),
+                atol: (opts.integration.atol * shrink).max(1e-15),
+                max_steps: opts.integration.max_steps * (1 + 4 * tier as usize),
+                ..opts.integration
+            };
             let y0 = integrate(
                 |t, y| sys.derivative(t, &(y + x_eq)),
                 t_end,
                 y_end,
                 0.0,
                 sys.breakpoints(),
-                &opts.integration,
+                &tol,
             )?;
             Ok(sys.to_plane(0.0, &(y0 + x_eq)))
         };
         let n0 = opts.initial_samples.max(8);
         let mut thetas: Vec<f64> = (0..n0).map(|k| TAU * k as f64 / n0 as f64).collect();
-        let mut points: Vec<Vec2> = thetas.iter().map(|&t| map(t)).collect::<Result<_, _>>()?;
+        let mut points: Vec<Vec2> = thetas
+            .iter()
+            .map(|&t| map(t, 0))
+            .collect::<Result<_, _>>()?;
+        let mut tiers: Vec<u8> = vec![0; n0];
         loop {
             let n = thetas.len();
             let mut new_t = Vec::with_capacity(n * 2);
             let mut new_p = Vec::with_capacity(n * 2);
+            let mut new_tier = Vec::with_capacity(n * 2);
             let mut refined = false;
             for i in 0..n {
-                new_t.push(thetas[i]);
-                new_p.push(points[i]);
                 let j = (i + 1) % n;
-                if opts.metric.distance(&points[i], &points[j]) > opts.boundary_tol {
-                    let t_next = if j == 0 { TAU } else { thetas[j] };
-                    let mid = 0.5 * (thetas[i] + t_next);
-                    if t_next - thetas[i] < 1e-13 {
+                let t_next = if j == 0 { TAU } else { thetas[j] };
+                let far = opts.metric.distance(&points[i], &points[j]) > opts.boundary_tol;
+                let mut tier = tiers[i].max(tiers[j]);
+                if far && t_next - thetas[i] < ESCALATE_BELOW_DTHETA {
+                    if tier + 1 >= TIERS {
                         return Err(Error::Boundary(format!(
-                            "neighbouring samples at θ = {mid:.15} stay {:.3} apart: the backward map is not continuous there",
-                            opts.metric.distance(&points[i], &points[j])
+                            "neighbouring samples at θ = {:.15} stay {:.3} apart even with rtol {:.0e}: the boundary cannot be resolved there in double precision",
+                            thetas[i],
+                            opts.metric.distance(&points[i], &points[j]),
+                            opts.integration.rtol * 1e-3f64.powi(tier as i32)
                         )));
                     }
+                    tier += 1;
+                    for k in [i, j] {
+                        if tiers[k] < tier {
+                            points[k] = map(thetas[k], tier)?;
+                            tiers[k] = tier;
+                        }
+                    }
+                    if j == 0 {
+                        new_p[0] = points[0];
+                        new_tier[0] = tier;
+                    }
+                }
+                new_t.push(thetas[i]);
+                new_p.push(points[i]);
+                new_tier.push(tiers[i]);
+                if opts.metric.distance(&points[i], &points[j]) > opts.boundary_tol {
+                    let mid = 0.5 * (thetas[i] + t_next);
                     new_t.push(mid);
-                    new_p.push(map(mid)?);
+                    new_p.push(map(mid, tier)?);
+                    new_tier.push(tier);
                     refined = true;
                 }
             }
             thetas = new_t;
             points = new_p;
+            tiers = new_tier;
             if thetas.len() > opts.max_samples {
                 return Err(Error::Boundary(format!(
                     "more than {} samples needed for tolerance {} (raise --boundary-tol or the cap)",
