@@ -1,0 +1,192 @@
+//! Zenoh transport: the same CDR payloads as ROS 2, on plain keys.
+//!
+//! | key                              | direction | payload                |
+//! |----------------------------------|-----------|------------------------|
+//! | `tlroa/<id>/measurement`         | in        | `ConverterMeasurement` |
+//! | `tlroa/<id>/stability_margin`    | out       | `StabilityMargin`      |
+//! | `tlroa/<id>/clearing_windows`    | out       | `ClearingWindows`      |
+//! | `tlroa/<id>/boundary`            | out + get | `TlroaBoundary`        |
+//!
+//! The boundary key is also a queryable: a `get` on `tlroa/<id>/boundary`
+//! (or `tlroa/*/boundary`) replies with the latest boundary of every ramp
+//! rate of the matching converters; `?ramp_rate=<A/s>` selects one. All
+//! replies share the key, so query with consolidation `None` to receive them
+//! all (the default consolidation keeps one reply per key).
+//!
+//! Session: peer mode, multicast and gossip scouting off, so it talks only to
+//! the endpoints it is given.
+
+use std::{
+    collections::BTreeMap,
+    sync::{atomic::Ordering, Arc, Mutex},
+};
+
+use zenoh::{bytes::Encoding, key_expr::KeyExpr, query::Query, Wait};
+
+use super::{Config, InboundSink, Outbound, OutboundRx, Stats, TransportError};
+use crate::wire::{self, ConverterMeasurement};
+
+/// The transport's name in [`super::Inbound::Undecodable`].
+pub const NAME: &str = "zenoh";
+/// What the monitor subscribes to.
+pub const MEASUREMENT_SUBSCRIPTION: &str = "tlroa/*/measurement";
+/// What the boundary queryable answers.
+pub const BOUNDARY_QUERYABLE: &str = "tlroa/*/boundary";
+
+pub fn measurement_key(converter_id: &str) -> String {
+    format!("tlroa/{converter_id}/measurement")
+}
+pub fn stability_margin_key(converter_id: &str) -> String {
+    format!("tlroa/{converter_id}/stability_margin")
+}
+pub fn clearing_windows_key(converter_id: &str) -> String {
+    format!("tlroa/{converter_id}/clearing_windows")
+}
+pub fn boundary_key(converter_id: &str) -> String {
+    format!("tlroa/{converter_id}/boundary")
+}
+
+/// Whether `converter_id` can stand as one key chunk: non-empty, no `/` and
+/// none of Zenoh's wildcard or reserved characters.
+pub fn is_key_chunk(converter_id: &str) -> bool {
+    !converter_id.is_empty() && !converter_id.contains(['/', '*', '$', '?', '#'])
+}
+
+fn zerr(context: &str, e: impl std::fmt::Display) -> TransportError {
+    TransportError::Zenoh(format!("{context}: {e}"))
+}
+
+/// The session configuration: peer, explicit endpoints, no scouting that
+/// could reach beyond them.
+pub fn session_config(config: &Config) -> Result<zenoh::Config, TransportError> {
+    let json = |v: &Vec<String>| serde_json::to_string(v).map_err(|e| zerr("endpoints", e));
+    let mut c = zenoh::Config::default();
+    let mut set = |key: &str, value: &str| {
+        c.insert_json5(key, value)
+            .map_err(|e| zerr(&format!("config {key} = {value}"), e))
+    };
+    set("mode", r#""peer""#)?;
+    set("listen/endpoints", &json(&config.zenoh_listen)?)?;
+    set("connect/endpoints", &json(&config.zenoh_connect)?)?;
+    set("scouting/multicast/enabled", "false")?;
+    set("scouting/gossip/enabled", "false")?;
+    Ok(c)
+}
+
+/// Latest boundary payload per (converter, ramp-rate bits).
+type BoundaryStore = Arc<Mutex<BTreeMap<(String, u64), (KeyExpr<'static>, f64, Vec<u8>)>>>;
+
+pub(crate) async fn start(
+    config: &Config,
+    sink: InboundSink,
+    rx: OutboundRx,
+    stats: Arc<Stats>,
+) -> Result<tokio::task::JoinHandle<()>, TransportError> {
+    let session = zenoh::open(session_config(config)?)
+        .await
+        .map_err(|e| zerr("open", e))?;
+
+    let subscriber = session
+        .declare_subscriber(MEASUREMENT_SUBSCRIPTION)
+        .callback(move |sample| {
+            let bytes = sample.payload().to_bytes();
+            let decoded = wire::decode::<ConverterMeasurement>(&bytes)
+                .map_err(|e| format!("{}: {e}", sample.key_expr()));
+            sink.deliver(decoded, NAME);
+        })
+        .await
+        .map_err(|e| zerr("declare subscriber", e))?;
+
+    let store: BoundaryStore = Arc::default();
+    let answer_from = Arc::clone(&store);
+    let queryable = session
+        .declare_queryable(BOUNDARY_QUERYABLE)
+        .callback(move |query| answer_boundary_query(&query, &answer_from))
+        .await
+        .map_err(|e| zerr("declare queryable", e))?;
+
+    Ok(tokio::spawn(async move {
+        run(&session, rx, &store, &stats).await;
+        drop(subscriber);
+        drop(queryable);
+        if let Err(e) = session.close().await {
+            log::warn!("zenoh: close: {e}");
+        }
+    }))
+}
+
+fn answer_boundary_query(query: &Query, store: &BoundaryStore) {
+    let wanted_rate = query
+        .parameters()
+        .get("ramp_rate")
+        .and_then(|s| s.parse::<f64>().ok());
+    let replies: Vec<(KeyExpr<'static>, Vec<u8>)> = {
+        let Ok(map) = store.lock() else { return };
+        map.values()
+            .filter(|(ke, rate, _)| {
+                ke.intersects(query.key_expr())
+                    && wanted_rate
+                        .is_none_or(|w| (w - rate).abs() <= 1e-9 * w.abs().max(rate.abs()))
+            })
+            .map(|(ke, _, bytes)| (ke.clone(), bytes.clone()))
+            .collect()
+    };
+    for (ke, bytes) in replies {
+        if let Err(e) = query
+            .reply(ke, bytes)
+            .encoding(Encoding::APPLICATION_CDR)
+            .wait()
+        {
+            log::warn!("zenoh: boundary reply: {e}");
+        }
+    }
+}
+
+async fn run(session: &zenoh::Session, mut rx: OutboundRx, store: &BoundaryStore, stats: &Stats) {
+    while let Some(msg) = rx.recv().await {
+        let id = msg.converter_id();
+        if !is_key_chunk(id) {
+            stats.outbound_failed.fetch_add(1, Ordering::Relaxed);
+            log::warn!("zenoh: converter id {id:?} cannot be a key chunk; not sent");
+            continue;
+        }
+        let (key, bytes) = match &*msg {
+            Outbound::Margin(m) => (stability_margin_key(id), wire::encode(m)),
+            Outbound::Windows(w) => (clearing_windows_key(id), wire::encode(w)),
+            Outbound::Boundary(b) => (boundary_key(id), wire::encode(b)),
+        };
+        let fail = |what: String| {
+            stats.outbound_failed.fetch_add(1, Ordering::Relaxed);
+            log::warn!("zenoh: {what}");
+        };
+        let bytes = match bytes {
+            Ok(b) => b,
+            Err(e) => {
+                fail(format!("{key}: {e}"));
+                continue;
+            }
+        };
+        let ke = match KeyExpr::try_from(key) {
+            Ok(k) => k,
+            Err(e) => {
+                fail(format!("key for converter {id:?}: {e}"));
+                continue;
+            }
+        };
+        if let Outbound::Boundary(b) = &*msg {
+            if let Ok(mut map) = store.lock() {
+                map.insert(
+                    (b.converter_id.clone(), b.ramp_rate.to_bits()),
+                    (ke.clone(), b.ramp_rate, bytes.clone()),
+                );
+            }
+        }
+        if let Err(e) = session
+            .put(&ke, bytes)
+            .encoding(Encoding::APPLICATION_CDR)
+            .await
+        {
+            fail(format!("put {ke}: {e}"));
+        }
+    }
+}

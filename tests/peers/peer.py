@@ -1,0 +1,305 @@
+#!/usr/bin/env python3
+"""Real-peer side of tests/transport.rs: PyPI eclipse-zenoh, cyclonedds, rclpy.
+
+Every subcommand prints one JSON object per line on stdout ("events") and
+exits 0 when it saw everything it was told to expect, 1 on time-out:
+
+  {"event": "sent", "type": "ConverterMeasurement", "value": {...}}
+  {"event": "received", "type": "StabilityMargin", "key": "...", "value": {...}}
+  {"event": "query", "selector": "...", "values": [{...}, ...]}
+  {"event": "late", "type": "TlroaBoundary", "value": {...}}   (DDS transient local)
+  {"event": "graph", "nodes": [...], "topics": {...}}
+  {"event": "done", "ok": true}
+
+Values are the decoded messages as JSON (NaN -> null, as serde_json writes
+it), so the Rust test compares them field by field with what it sent.
+Types come from msgs/msg/*.msg via tlroa_idl; nothing is written twice.
+
+Traffic: Zenoh only to the given tcp/127.0.0.1 endpoint with scouting off;
+DDS only inside the private network namespace the test runs in.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+
+def emit(**event) -> None:
+    print(json.dumps(event, allow_nan=False), flush=True)
+
+
+def measurement(idl, converter: str, k: int):
+    Time = idl.TYPES["ConverterMeasurement"].__annotations__["stamp"]
+    return idl.TYPES["ConverterMeasurement"](
+        stamp=Time(sec=1000 + k, nanosec=1000 * k + 7),
+        converter_id=converter,
+        v_d=563.4 + k,
+        v_q=-1.5 * k,
+        i_d=100.0 + 0.5 * k,
+        i_q=-20.25,
+        pll_angle=0.1 * k,
+        pll_frequency=2.0 * math.pi * 50.0 + 0.01 * k,
+    )
+
+
+# Payloads that must come out as Inbound::Undecodable, not as a panic.
+GARBAGE = [
+    b"",
+    b"\x00\x01\x00",
+    b"not cdr at all, not even the header",
+    b"\x00\x01\x00\x00\xff\xff\xff\xff\xff\xff\xff\xff\xff\xff\xff\xff",
+]
+
+
+class Expect:
+    """Counts what arrived per type against what is expected."""
+
+    def __init__(self, wanted: dict[str, int]):
+        self.wanted = {k: v for k, v in wanted.items() if v > 0}
+        self.got = {k: 0 for k in self.wanted}
+
+    def add(self, name: str) -> None:
+        self.got[name] = self.got.get(name, 0) + 1
+
+    def satisfied(self) -> bool:
+        return all(self.got.get(k, 0) >= v for k, v in self.wanted.items())
+
+
+def zenoh_peer(args) -> int:
+    import zenoh
+
+    import tlroa_idl as idl
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("connect/endpoints", json.dumps([args.endpoint]))
+    conf.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("scouting/gossip/enabled", "false")
+    session = zenoh.open(conf)
+
+    expect = Expect(
+        {"StabilityMargin": args.margins, "ClearingWindows": args.windows, "TlroaBoundary": args.boundaries}
+    )
+    keys = {
+        "StabilityMargin": "tlroa/*/stability_margin",
+        "ClearingWindows": "tlroa/*/clearing_windows",
+        "TlroaBoundary": "tlroa/*/boundary",
+    }
+    subs = []
+    for name, key in keys.items():
+
+        def on_sample(sample, name=name):
+            value = idl.TYPES[name].deserialize(bytes(sample.payload.to_bytes()))
+            emit(event="received", type=name, key=str(sample.key_expr), value=idl.to_jsonable(value))
+            expect.add(name)
+
+        subs.append(session.declare_subscriber(key, on_sample))
+
+    deadline = time.monotonic() + args.timeout
+    k = 0
+    while (not expect.satisfied() or k < len(GARBAGE)) and time.monotonic() < deadline:
+        m = measurement(idl, args.converter, k)
+        session.put(f"tlroa/{args.converter}/measurement", m.serialize(), encoding=zenoh.Encoding.APPLICATION_CDR)
+        emit(event="sent", type="ConverterMeasurement", value=idl.to_jsonable(m))
+        if k < len(GARBAGE):
+            session.put(f"tlroa/{args.converter}/measurement", GARBAGE[k])
+            emit(event="sent_garbage", hex=GARBAGE[k].hex())
+        k += 1
+        time.sleep(0.05)
+
+    ok = expect.satisfied()
+    for selector in (f"tlroa/{args.converter}/boundary", f"tlroa/{args.converter}/boundary?ramp_rate={args.query_ramp}"):
+        values = []
+        for reply in session.get(selector, consolidation=zenoh.ConsolidationMode.NONE, timeout=5.0):
+            if reply.ok is not None:
+                v = idl.TYPES["TlroaBoundary"].deserialize(bytes(reply.ok.payload.to_bytes()))
+                values.append(idl.to_jsonable(v))
+            else:
+                values.append({"error": str(reply.err.payload.to_string())})
+        emit(event="query", selector=selector, values=values)
+    for s in subs:
+        s.undeclare()
+    session.close()
+    emit(event="done", ok=ok, got=expect.got)
+    return 0 if ok else 1
+
+
+CYCLONE_LO = (
+    '<CycloneDDS><Domain Id="any"><General><Interfaces>'
+    '<NetworkInterface name="lo" multicast="true"/>'
+    "</Interfaces></General></Domain></CycloneDDS>"
+)
+
+
+def require_netns() -> None:
+    if os.environ.get("TLROA_NETNS") != "1":
+        sys.exit("DDS peers run only inside launch-scripts/netns-run.sh (private network namespace)")
+
+
+def dds_peer(args) -> int:
+    require_netns()
+    os.environ.setdefault("CYCLONEDDS_URI", CYCLONE_LO)
+    from cyclonedds.core import Policy, Qos
+    from cyclonedds.domain import DomainParticipant
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.sub import DataReader
+    from cyclonedds.topic import Topic
+    from cyclonedds.util import duration
+
+    import tlroa_idl as idl
+
+    dp = DomainParticipant(args.domain)
+    ns = args.namespace.rstrip("/")
+    reliable = [Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(256)]
+    latched = reliable + [Policy.Durability.TransientLocal]
+    topic = {
+        name: Topic(dp, f"rt{ns}/tlroa/{base}", idl.TYPES[name])
+        for name, base in [
+            ("ConverterMeasurement", "measurement"),
+            ("StabilityMargin", "stability_margin"),
+            ("ClearingWindows", "clearing_windows"),
+            ("TlroaBoundary", "boundary"),
+        ]
+    }
+    writer = DataWriter(dp, topic["ConverterMeasurement"], qos=Qos(*reliable))
+    readers = {
+        "StabilityMargin": DataReader(dp, topic["StabilityMargin"], qos=Qos(*reliable)),
+        "ClearingWindows": DataReader(dp, topic["ClearingWindows"], qos=Qos(*reliable)),
+        "TlroaBoundary": DataReader(dp, topic["TlroaBoundary"], qos=Qos(*latched)),
+    }
+    expect = Expect(
+        {"StabilityMargin": args.margins, "ClearingWindows": args.windows, "TlroaBoundary": args.boundaries}
+    )
+    deadline = time.monotonic() + args.timeout
+    k = 0
+    while not expect.satisfied() and time.monotonic() < deadline:
+        m = measurement(idl, args.converter, k)
+        writer.write(m)
+        emit(event="sent", type="ConverterMeasurement", value=idl.to_jsonable(m))
+        k += 1
+        time.sleep(0.05)
+        for name, reader in readers.items():
+            for sample in reader.take(N=64):
+                if isinstance(sample, idl.TYPES[name]):
+                    emit(event="received", type=name, key=f"rt{ns}/tlroa", value=idl.to_jsonable(sample))
+                    expect.add(name)
+    ok = expect.satisfied()
+
+    # A late joiner gets the boundaries from the writer's history
+    # (reliable + transient local).
+    late_wanted = args.boundaries if ok else 0
+    late = DataReader(dp, topic["TlroaBoundary"], qos=Qos(*latched))
+    late_got = 0
+    late_deadline = time.monotonic() + 10.0
+    while late_got < late_wanted and time.monotonic() < late_deadline:
+        for sample in late.take(N=64):
+            if isinstance(sample, idl.TYPES["TlroaBoundary"]):
+                emit(event="late", type="TlroaBoundary", value=idl.to_jsonable(sample))
+                late_got += 1
+        time.sleep(0.05)
+    ok = ok and late_got >= late_wanted
+    emit(event="done", ok=ok, got=expect.got, late=late_got)
+    return 0 if ok else 1
+
+
+def dds_garbage(args) -> int:
+    """Writes a *different* struct under the ConverterMeasurement type name, so
+    the Rust reader gets bytes that end too early: must be Undecodable."""
+    require_netns()
+    os.environ.setdefault("CYCLONEDDS_URI", CYCLONE_LO)
+    from cyclonedds.core import Policy, Qos
+    from cyclonedds.domain import DomainParticipant
+    from cyclonedds.idl import make_idl_struct
+    from cyclonedds.idl import types as t
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.topic import Topic
+    from cyclonedds.util import duration
+
+    Short = make_idl_struct(
+        "ConverterMeasurement_", "tlroa_msgs::msg::dds_::ConverterMeasurement_", {"v_d": t.float64}
+    )
+    dp = DomainParticipant(args.domain)
+    ns = args.namespace.rstrip("/")
+    tp = Topic(dp, f"rt{ns}/tlroa/measurement", Short)
+    w = DataWriter(dp, tp, qos=Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(16)))
+    deadline = time.monotonic() + args.timeout
+    n = 0
+    while time.monotonic() < deadline:
+        w.write(Short(v_d=1.0 + n))
+        emit(event="sent_garbage", n=n)
+        n += 1
+        time.sleep(0.1)
+    emit(event="done", ok=True)
+    return 0
+
+
+def rclpy_graph(args) -> int:
+    """Waits until real rclpy (Fast DDS) sees the node and the topic types."""
+    require_netns()
+    os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    import rclpy
+
+    rclpy.init(domain_id=args.domain)
+    node = rclpy.create_node("tlroa_graph_probe")
+    want_topics = dict(t.split("=", 1) for t in args.expect_topic)
+    deadline = time.monotonic() + args.timeout
+    ok = False
+    nodes, topics = [], {}
+    while time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.2)
+        nodes = [f"{ns.rstrip('/')}/{n}" for n, ns in node.get_node_names_and_namespaces()]
+        topics = {name: types for name, types in node.get_topic_names_and_types()}
+        if args.expect_node in nodes and all(
+            ty in topics.get(name, []) for name, ty in want_topics.items()
+        ):
+            ok = True
+            break
+    emit(event="graph", nodes=sorted(nodes), topics=topics)
+    node.destroy_node()
+    rclpy.shutdown()
+    emit(event="done", ok=ok)
+    return 0 if ok else 1
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    def common(sp, timeout=20.0):
+        sp.add_argument("--converter", default="wt1")
+        sp.add_argument("--timeout", type=float, default=timeout)
+        sp.add_argument("--margins", type=int, default=1)
+        sp.add_argument("--windows", type=int, default=1)
+        sp.add_argument("--boundaries", type=int, default=1)
+
+    z = sub.add_parser("zenoh")
+    z.add_argument("--endpoint", required=True, help="tcp/127.0.0.1:PORT of the Rust side")
+    z.add_argument("--query-ramp", type=float, default=20.0)
+    common(z)
+    for name in ("dds", "dds-garbage", "rclpy-graph"):
+        d = sub.add_parser(name)
+        d.add_argument("--domain", type=int, default=0)
+        d.add_argument("--namespace", default="/")
+        if name == "rclpy-graph":
+            d.add_argument("--timeout", type=float, default=30.0)
+            d.add_argument("--expect-node", required=True)
+            d.add_argument("--expect-topic", action="append", default=[], help="NAME=TYPE")
+        else:
+            common(d)
+    args = p.parse_args()
+    return {"zenoh": zenoh_peer, "dds": dds_peer, "dds-garbage": dds_garbage, "rclpy-graph": rclpy_graph}[
+        args.cmd
+    ](args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
