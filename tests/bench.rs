@@ -144,8 +144,7 @@ fn averaged_plant_converges_to_the_rom_as_the_current_loop_gets_faster() {
     let rom_ok = records(&base(0.4, ""));
     let mut errors = vec![];
     for bw in [100.0, 300.0, 1000.0, 3000.0] {
-        let plant =
-            format!("[plant]\nkind = \"averaged\"\ncurrent_bandwidth_hz = {bw}\nrk4_step_us = 5\n");
+        let plant = format!("[plant]\nkind = \"averaged\"\ncurrent_bandwidth_hz = {bw}\n");
         let avg = base(0.4, &plant);
         errors.push(delta_error(&rom_ok, &records(&avg)));
         let rom_v = bench::run(&base(0.4, "")).unwrap().faults[0].verdict;
@@ -182,7 +181,7 @@ fn rk4_at_its_default_step_matches_dormand_prince() {
             &format!("[plant]\nkind = \"averaged\"\n{solver}"),
         )
     };
-    let rk4 = records(&scenario(&text("")));
+    let rk4 = records(&scenario(&text("solver = \"rk4\"\n")));
     let dp5 = records(&scenario(&text("solver = \"dopri5\"\n")));
     let mut worst = (0.0f64, 0.0f64, 0.0f64);
     for (a, b) in rk4.iter().zip(&dp5) {
@@ -205,7 +204,7 @@ fn rk4_at_its_default_step_matches_dormand_prince() {
 fn averaged_plant_rests_at_the_pre_fault_equilibrium() {
     let sc = scenario(
         "duration_s = 0.5\n[system]\npreset = \"paper-eq19\"\n\
-         [plant]\nkind = \"averaged\"\nvoltage_feedforward_hz = 2000\nrk4_step_us = 10\n",
+         [plant]\nkind = \"averaged\"\nvoltage_feedforward_hz = 2000\nsolver = \"rk4\"\nrk4_step_us = 10\n",
     );
     for r in records(&sc) {
         assert!(r.truth.omega_rad_s.abs() < 1e-9, "{r:?}");
@@ -221,7 +220,7 @@ fn filtered_feed_forward_approaches_the_ideal_one() {
             "paper-table1",
             28.4,
             0.3,
-            &format!("[plant]\nkind = \"averaged\"\nrk4_step_us = 5\n{ff}"),
+            &format!("[plant]\nkind = \"averaged\"\nsolver = \"rk4\"\nrk4_step_us = 5\n{ff}"),
         )
     };
     let ideal = records(&scenario(&text("")));
@@ -283,7 +282,7 @@ fn bad_scenarios_give_one_clear_error() {
             "exclusive",
         ),
         ("duration_s = 2\n[plant]\ncurrent_bandwidth_hz = 500\n", "only applies"),
-        ("duration_s = 2\n[plant]\nkind = \"averaged\"\nrk4_step_us = 400\n", "too long"),
+        ("duration_s = 2\n[plant]\nkind = \"averaged\"\nsolver = \"rk4\"\nrk4_step_us = 400\n", "too long"),
         ("duration_s = 2\noutput_rate_hz = 0\n", "output_rate_hz"),
         ("duration_s = 2\n[noise]\nseed = 1\njitter_std_us = -3\n", "jitter"),
     ];

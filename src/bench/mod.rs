@@ -24,7 +24,7 @@ mod scenario;
 mod schedule;
 mod sim;
 
-pub use outcome::{FaultOutcome, Outcome, Verdict};
+pub use outcome::{FaultOutcome, Outcome, Verdict, RUNAWAY_RAD_S};
 pub use output::{write_samples, write_samples_to_file, Format, CSV_HEADER, CSV_TRUTH_HEADER};
 pub use scenario::{
     AveragedConfig, Fault, FaultFile, Noise, NoiseFile, OutcomeCriteria, OutcomeFile, PlantConfig,

@@ -12,6 +12,11 @@ use serde::Serialize;
 use std::f64::consts::PI;
 
 use super::scenario::OutcomeCriteria;
+
+/// |δ̇| beyond which a post-fault PLL has run away [rad/s]: an unlimited
+/// SRF-PLL that slipped winds up exponentially (the `δ̇·L i_d` term in v_q
+/// feeds ξ) and never resynchronises, so [`super::run`] stops there.
+pub const RUNAWAY_RAD_S: f64 = 1000.0;
 use super::schedule::FaultTargets;
 
 /// What became of the converter after one fault.
@@ -31,7 +36,8 @@ pub enum Verdict {
     LostSynchronism {
         /// First slip [s from the start of the run].
         at_s: f64,
-        /// Cells crossed from clearing to the window's end (net).
+        /// Cells crossed from clearing to the window's end (net; to the
+        /// runaway, [`RUNAWAY_RAD_S`], when [`super::run`] stopped there).
         pole_slips: u32,
     },
     /// Neither: still swinging when the window ended (make the run longer).
@@ -94,6 +100,7 @@ struct Track {
     first_slip_s: Option<f64>,
     in_band_since: Option<f64>,
     last_t: f64,
+    runaway: bool,
 }
 
 /// Push-driven: fed every sample's truth in time order.
@@ -116,6 +123,7 @@ impl OutcomeTracker {
                     first_slip_s: None,
                     in_band_since: None,
                     last_t: target.clearing_s,
+                    runaway: false,
                 })
                 .collect(),
             crit,
@@ -154,6 +162,12 @@ impl OutcomeTracker {
         }
         tr.last_cell = cell;
         tr.last_t = t;
+        tr.runaway |= tr.first_slip_s.is_some() && omega_rad_s.abs() > RUNAWAY_RAD_S;
+    }
+
+    /// The last fault's PLL slipped and ran away: nothing later can change the outcome.
+    pub fn decided(&self) -> bool {
+        self.active + 1 == self.tracks.len() && self.tracks[self.active].runaway
     }
 
     /// The outcome of what has been pushed so far.
@@ -168,11 +182,14 @@ impl OutcomeTracker {
                     .clear_cell
                     .map_or(0, |c| (tr.last_cell - c).unsigned_abs() as u32);
                 let verdict = match (tr.in_band_since, tr.first_slip_s) {
-                    (Some(at), _) if tr.last_t - at >= self.crit.min_hold_s => Verdict::Settled {
-                        at_s: at,
-                        equilibrium_delta_rad: g.stable_delta_rad + 2.0 * PI * tr.last_cell as f64,
-                        pole_slips: slips,
-                    },
+                    (Some(at), _) if tr.last_t - at >= self.crit.min_hold_s && !tr.runaway => {
+                        Verdict::Settled {
+                            at_s: at,
+                            equilibrium_delta_rad: g.stable_delta_rad
+                                + 2.0 * PI * tr.last_cell as f64,
+                            pole_slips: slips,
+                        }
+                    }
                     (_, Some(at)) => Verdict::LostSynchronism {
                         at_s: at,
                         pole_slips: slips,

@@ -133,9 +133,12 @@ pub(crate) const AVG_N: usize = 8;
 /// axis, independent of the grid, and α → ∞ is the engine's model. A filtered
 /// feed-forward makes the loop see `L_f + L` above its cut-off.
 ///
-/// PLL: `δ̇ = sat(k_p v_q + ξ)`, `ξ̇ = k_i v_q` frozen while saturated in the
-/// direction of `v_q` (conditional-integration anti-windup). `v_q` contains
-/// `L di_q/dt` and `δ̇ L i_d`, so `δ̇` is solved from a linear algebraic loop.
+/// PLL: `δ̇ = sat(k_p v_q + ξ)`, `ξ̇ = k_i v_q − (k_p v_q + ξ − δ̇)/T_t`
+/// (back-calculation anti-windup, tracking time `T_t = k_p/k_i`, the PI's
+/// integral time). Back-calculation keeps the vector field continuous;
+/// conditional integration would slide along the limit and stall the
+/// adaptive integrator. `v_q` contains `L di_q/dt` and `δ̇ L i_d`, so `δ̇`
+/// is solved from a linear algebraic loop.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Averaged {
     pub cfg: AveragedConfig,
@@ -212,10 +215,9 @@ impl Plant<AVG_N> for Averaged {
         let w_free = (m.kp * c0 + xi) / (1.0 - m.kp * beta);
         // δ − sat(k_p v_q(δ̇) + ξ) is increasing in δ̇ (k_p β < 1), so clamping the
         // unsaturated solution is the unique solution of the saturated loop.
-        let (omega, sat) = match self.cfg.pll_frequency_limit_rad_s {
-            Some(lim) if w_free > lim => (lim, 1.0),
-            Some(lim) if w_free < -lim => (-lim, -1.0),
-            _ => (w_free, 0.0),
+        let omega = match self.cfg.pll_frequency_limit_rad_s {
+            Some(lim) => w_free.clamp(-lim, lim),
+            None => w_free,
         };
         let v_q = c0 + beta * omega;
         let w = wg + omega;
@@ -224,7 +226,9 @@ impl Plant<AVG_N> for Averaged {
             Some((fd, fq, lt)) => ((fd + w * l * i_q) / lt, (fq - w * l * i_d) / lt),
         };
         let v_d = vg * c + r * i_d + l * did - w * l * i_q;
-        let xi_dot = if sat * v_q > 0.0 { 0.0 } else { m.ki * v_q };
+        // The PI's unlimited output minus the limited one, fed back over T_t = k_p/k_i.
+        let windup = m.kp * v_q + xi - omega;
+        let xi_dot = m.ki * v_q - windup * m.ki / m.kp;
         let mut dx = SVector::<f64, AVG_N>::zeros();
         dx[ix::DELTA] = omega;
         dx[ix::XI] = xi_dot;

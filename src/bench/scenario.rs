@@ -109,11 +109,17 @@ pub enum PlantKind {
 /// Integration method of the averaged plant.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "kebab-case")]
+///
+/// Dormand–Prince is the default because it measured faster *and* more
+/// accurate (`benches/plant.rs`): with the voltage feed-forward the fast
+/// current modes are excited only at events, and between them the adaptive
+/// step grows to milliseconds, while RK4 must keep ≤ 50 µs throughout.
+/// RK4 stays for a fixed cost per sample.
 pub enum SolverKind {
-    /// Classic fixed-step RK4 (fast; the default).
-    #[default]
+    /// Classic fixed-step RK4.
     Rk4,
-    /// The adaptive Dormand–Prince 5(4) of [`crate::integration`] (reference).
+    /// The adaptive Dormand–Prince 5(4) of [`crate::integration`] (the default).
+    #[default]
     Dopri5,
 }
 
@@ -134,9 +140,9 @@ pub struct PlantFile {
     pub voltage_feedforward_hz: Option<f64>,
     /// PLL frequency limiter |f_pll − f_g| ≤ limit [Hz], with anti-windup; unset = none.
     pub pll_frequency_limit_hz: Option<f64>,
-    /// Integration method (default `rk4`).
+    /// Integration method (default `dopri5`).
     pub solver: Option<SolverKind>,
-    /// Largest RK4 step [µs] (default 25 µs).
+    /// Largest RK4 step [µs] (default 25 µs; only with `solver = "rk4"`).
     pub rk4_step_us: Option<f64>,
     /// Relative tolerance of `dopri5` (default 1e-9).
     pub dopri5_rtol: Option<f64>,

@@ -334,9 +334,10 @@ impl Simulation {
         self.tracker.outcome()
     }
 
-    /// Run the remaining samples (truth only) and return the outcome.
+    /// Run the remaining samples (truth only) and return the outcome. Stops
+    /// early once the last fault's PLL has slipped and run away.
     pub fn finish(mut self) -> Result<Outcome, BenchError> {
-        while self.next_k <= self.last_k {
+        while self.next_k <= self.last_k && !self.tracker.decided() {
             self.step(false)?;
         }
         Ok(self.tracker.outcome())
