@@ -257,6 +257,17 @@ async fn exchange(config: Config, mut peers: Vec<Peer>, budget: Duration) -> Exc
 /// Every measurement the Rust side decoded is one the peer sent, field by
 /// field; the peer decoded every fixture field by field.
 fn check_common(ex: &Exchange) {
+    eprintln!(
+        "exchange: {} measurements in, {} undecodable, {} peer events ({} received), peer exit {:?}",
+        ex.measurements.len(),
+        ex.undecodable.len(),
+        ex.events.len(),
+        ex.of("received").count(),
+        ex.exit
+    );
+    if let Some((t, e)) = ex.undecodable.first() {
+        eprintln!("first undecodable ({t}): {e}");
+    }
     assert_eq!(ex.exit, Some(0), "peer failed; events: {:#?}", ex.events);
     let sent: Vec<&Value> = ex.of("sent").map(|e| &e["value"]).collect::<Vec<_>>();
     assert!(!ex.measurements.is_empty(), "no measurement arrived");
@@ -488,4 +499,11 @@ fn rclpy_sees_node_and_topic_types() {
         Some(0),
         "rclpy did not see the node/topics: {events:#?}"
     );
+    let graph = events
+        .iter()
+        .find(|e| e["event"] == "graph")
+        .expect("graph event");
+    eprintln!("rclpy graph: {graph}");
+    let nodes = graph["nodes"].as_array().cloned().unwrap_or_default();
+    assert!(nodes.contains(&Value::from("/tlroa_monitor")), "{nodes:?}");
 }

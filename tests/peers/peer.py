@@ -26,13 +26,21 @@ import json
 import math
 import os
 import sys
+import threading
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 
+_emit_lock = threading.Lock()
+
+
 def emit(**event) -> None:
-    print(json.dumps(event, allow_nan=False), flush=True)
+    """One JSON line; callbacks run on the middleware's threads, hence the lock."""
+    line = json.dumps(event, allow_nan=False) + "\n"
+    with _emit_lock:
+        sys.stdout.write(line)
+        sys.stdout.flush()
 
 
 def measurement(idl, converter: str, k: int):
