@@ -507,3 +507,46 @@ fn rclpy_sees_node_and_topic_types() {
     let nodes = graph["nodes"].as_array().cloned().unwrap_or_default();
     assert!(nodes.contains(&Value::from("/tlroa_monitor")), "{nodes:?}");
 }
+
+/// ROS 2's own `.msg` parser (rosidl_adapter, from the rclpy wheels) reads
+/// `msgs/msg/*.msg` exactly as `wire::Message` describes the Rust types.
+#[test]
+fn rosidl_parser_agrees_with_wire() {
+    let mut peer = Peer::spawn(&["msg-spec"]);
+    assert_eq!(
+        peer.wait(Duration::from_secs(60)),
+        Some(0),
+        "peer.py msg-spec failed"
+    );
+    let mut spec = None;
+    while let Ok(e) = peer.events.try_recv() {
+        if e["event"] == "msg_spec" {
+            spec = Some(e["specs"].clone());
+        }
+    }
+    let spec = spec.expect("msg_spec event");
+    fn rust<M: Message>() -> (String, Value) {
+        let fields: Vec<Value> = M::FIELDS
+            .iter()
+            .map(|(n, t)| serde_json::json!([n, t]))
+            .collect();
+        let consts: Vec<Value> = M::CONSTANTS
+            .iter()
+            .map(|(n, t, v)| serde_json::json!([n, t, v]))
+            .collect();
+        (
+            M::NAME.to_string(),
+            serde_json::json!({"fields": fields, "constants": consts}),
+        )
+    }
+    let want: serde_json::Map<String, Value> = [
+        rust::<ConverterMeasurement>(),
+        rust::<RampMargin>(),
+        rust::<StabilityMargin>(),
+        rust::<ClearingWindows>(),
+        rust::<TlroaBoundary>(),
+    ]
+    .into_iter()
+    .collect();
+    assert_eq!(spec, Value::Object(want));
+}

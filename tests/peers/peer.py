@@ -278,6 +278,25 @@ def rclpy_graph(args) -> int:
     return 0 if ok else 1
 
 
+def msg_spec(args) -> int:
+    """The .msg files as ROS 2's own parser (rosidl_adapter) reads them."""
+    from rosidl_adapter.parser import parse_message_file
+
+    import tlroa_idl as idl
+
+    specs = {}
+    for path in sorted(idl.MSG_DIR.glob("*.msg")):
+        spec = parse_message_file(idl.PACKAGE, str(path))
+        own = f"{idl.PACKAGE}/"
+        specs[path.stem] = {
+            "fields": [[f.name, str(f.type).removeprefix(own)] for f in spec.fields],
+            "constants": [[c.name, str(c.type), c.value] for c in spec.constants],
+        }
+    emit(event="msg_spec", specs=specs)
+    emit(event="done", ok=True)
+    return 0
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -303,8 +322,9 @@ def main() -> int:
             d.add_argument("--expect-topic", action="append", default=[], help="NAME=TYPE")
         else:
             common(d)
+    sub.add_parser("msg-spec")
     args = p.parse_args()
-    return {"zenoh": zenoh_peer, "dds": dds_peer, "dds-garbage": dds_garbage, "rclpy-graph": rclpy_graph}[
+    return {"msg-spec": msg_spec, "zenoh": zenoh_peer, "dds": dds_peer, "dds-garbage": dds_garbage, "rclpy-graph": rclpy_graph}[
         args.cmd
     ](args)
 
