@@ -279,6 +279,11 @@ impl PostFault {
         }
     }
 
+    /// The final stable equilibrium angle δ_s [rad].
+    pub fn stable_delta_rad(&self) -> f64 {
+        self.stable_delta_rad
+    }
+
     /// Inputs after the ramp.
     pub fn final_inputs(&self) -> Inputs {
         self.final_inputs

@@ -1,1 +1,663 @@
 //! The monitor: measurement → state estimate → fault phase → TLRoA lookup.
+//!
+//! Push-driven and pure: [`Monitor::push`] takes one decoded measurement and
+//! returns what to publish ([`Output`]); it never blocks, allocates little,
+//! and does no I/O, so tests drive it synchronously and the transports only
+//! adapt. Many converters share one TLRoA table, keyed by `converter_id`.
+//!
+//! Bad input never panics: each class is counted ([`Stats`]), reported as an
+//! [`Event::Rejected`], and a converter whose data cannot be trusted is
+//! published as *not* stable (`stable_if_cleared_now = false`, NaN distance
+//! and recommendation) until enough good samples have arrived.
+
+pub mod estimate;
+pub mod phase;
+
+use crate::assessment::{clearing_windows, post_clearing_point, FaultOnPrediction, RampWindows};
+use crate::model::pll::{wrap_angle, Inputs, PllModel};
+use crate::model::OperatingPoint;
+use crate::table::TlroaTable;
+use crate::wire::{
+    ClearingWindows, ConverterMeasurement, Phase, RampMargin, StabilityMargin, Time, TlroaBoundary,
+};
+use estimate::{Estimate, StateEstimator};
+use phase::{PhaseConfig, PhaseMachine, Transition};
+use std::collections::HashMap;
+use std::sync::Arc;
+
+/// Monitor settings. Voltages are given per-unit of the table's base here
+/// (the edge) and converted to SI once in [`Monitor::new`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct MonitorConfig {
+    /// Estimated |v_g| below this starts a fault [pu].
+    pub fault_enter_pu: f64,
+    /// … above this ends it [pu].
+    pub fault_exit_pu: f64,
+    /// Below this |v_g| δ is propagated, not read from the voltage [pu].
+    pub observable_min_pu: f64,
+    pub debounce_samples: u32,
+    /// Margin rate outside faults [Hz] (every sample during FAULT and RECOVERY).
+    pub normal_margin_rate_hz: f64,
+    /// Clearing-window refresh period during a fault [s] (0 = every sample).
+    pub windows_period_s: f64,
+    /// Prediction horizon ahead of the current instant [s].
+    pub horizon_ahead_s: f64,
+    /// Gap between samples that breaks trust [s].
+    pub max_gap_s: f64,
+    /// Good samples needed to trust a converter again.
+    pub trust_after_samples: u32,
+    /// Largest |v|, |i| accepted [pu]; larger is absurd.
+    pub max_magnitude_pu: f64,
+    /// Largest |pll_frequency − ω_g| accepted [rad/s].
+    pub max_frequency_deviation_rad_s: f64,
+    /// Converters tracked at most; measurements of others are rejected.
+    pub max_converters: usize,
+    /// Pre-fault (i_d, i_q) drift that asks for a new table [pu].
+    pub retable_drift_pu: f64,
+}
+
+impl Default for MonitorConfig {
+    fn default() -> Self {
+        MonitorConfig {
+            fault_enter_pu: 0.8,
+            fault_exit_pu: 0.85,
+            observable_min_pu: 0.2,
+            debounce_samples: 3,
+            normal_margin_rate_hz: 10.0,
+            windows_period_s: 0.005,
+            horizon_ahead_s: 1.0,
+            max_gap_s: 0.005,
+            trust_after_samples: 20,
+            max_magnitude_pu: 5.0,
+            // A PLL that lost synchronism can run tens of Hz off; beyond a
+            // full ω_g either way the frame is nonsense.
+            max_frequency_deviation_rad_s: 2.0 * std::f64::consts::PI * 50.0,
+            max_converters: 1024,
+            retable_drift_pu: 0.05,
+        }
+    }
+}
+
+/// Why a measurement was not used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum BadInput {
+    NotFinite,
+    TimeBackwards,
+    Duplicate,
+    /// Accepted, but the gap breaks trust.
+    Gap,
+    AbsurdMagnitude,
+    TooManyConverters,
+    /// A payload that did not decode (counted by the transport adapter).
+    Undecodable,
+}
+
+/// Counters of everything the monitor saw.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Stats {
+    pub accepted: u64,
+    pub not_finite: u64,
+    pub time_backwards: u64,
+    pub duplicates: u64,
+    pub gaps: u64,
+    pub absurd: u64,
+    pub too_many_converters: u64,
+    pub undecodable: u64,
+}
+
+impl Stats {
+    fn count(&mut self, b: BadInput) {
+        match b {
+            BadInput::NotFinite => self.not_finite += 1,
+            BadInput::TimeBackwards => self.time_backwards += 1,
+            BadInput::Duplicate => self.duplicates += 1,
+            BadInput::Gap => self.gaps += 1,
+            BadInput::AbsurdMagnitude => self.absurd += 1,
+            BadInput::TooManyConverters => self.too_many_converters += 1,
+            BadInput::Undecodable => self.undecodable += 1,
+        }
+    }
+    /// Everything rejected or suspicious.
+    pub fn rejected(&self) -> u64 {
+        self.not_finite
+            + self.time_backwards
+            + self.duplicates
+            + self.absurd
+            + self.too_many_converters
+            + self.undecodable
+    }
+}
+
+/// Something worth a line in the event log.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    FaultDetected {
+        converter_id: String,
+        inception_s: f64,
+    },
+    FaultCleared {
+        converter_id: String,
+        clearing_s: f64,
+        fault_duration_s: f64,
+        predicted_stable_ramps_a_per_s: Vec<f64>,
+    },
+    Settled {
+        converter_id: String,
+        t_s: f64,
+    },
+    LostSync {
+        converter_id: String,
+        t_s: f64,
+    },
+    Rejected {
+        converter_id: String,
+        reason: BadInput,
+    },
+    /// The measured operating point drifted; a new table is wanted for it.
+    TableRequested {
+        converter_id: String,
+        pre_fault: OperatingPoint,
+    },
+}
+
+/// What one measurement produced.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Output {
+    pub margin: Option<StabilityMargin>,
+    pub windows: Vec<ClearingWindows>,
+    pub events: Vec<Event>,
+    /// The estimate behind the margin (for logging), if the sample was used.
+    pub estimate: Option<Estimate>,
+}
+
+/// What is known about the current fault.
+#[derive(Debug, Clone)]
+struct FaultContext {
+    inception_s: f64,
+    /// Filtered fault inputs (measured V_g, i_d, i_q).
+    inputs: Inputs,
+    samples: u32,
+    /// Windows per ramp rate, [s since inception].
+    windows: Vec<RampWindows>,
+    /// End of the last prediction [s since inception].
+    horizon_s: f64,
+    last_windows_s: f64,
+    /// Per-ramp margins frozen at clearing (published during RECOVERY).
+    at_clearing: Option<Vec<RampMargin>>,
+}
+
+#[derive(Debug, Clone)]
+struct Converter {
+    estimator: StateEstimator,
+    phase: PhaseMachine,
+    last_t_s: Option<f64>,
+    good_streak: u32,
+    last_margin_s: f64,
+    fault: Option<FaultContext>,
+    /// Filtered pre-fault (i_d, i_q) [A].
+    pre_fault: Option<(f64, f64)>,
+    table_requested: bool,
+}
+
+/// The monitor of many converters.
+pub struct Monitor {
+    table: Arc<TlroaTable>,
+    model: PllModel,
+    cfg: MonitorConfig,
+    phase_cfg: PhaseConfig,
+    observable_min_v: f64,
+    max_v: f64,
+    max_i: f64,
+    converters: HashMap<String, Converter>,
+    stats: Stats,
+}
+
+impl Monitor {
+    pub fn new(table: Arc<TlroaTable>, cfg: MonitorConfig) -> Self {
+        let base = table.params.base;
+        let v = base.voltage_peak_v;
+        let max_ramp = table
+            .scenario
+            .ramp_rates_a_per_s
+            .iter()
+            .cloned()
+            .fold(f64::INFINITY, f64::min);
+        let ramp_s =
+            (table.scenario.post_fault.i_d_a - table.scenario.fault.i_d_a).abs() / max_ramp;
+        let phase_cfg = PhaseConfig {
+            fault_enter_v: cfg.fault_enter_pu * v,
+            fault_exit_v: cfg.fault_exit_pu * v,
+            debounce_samples: cfg.debounce_samples.max(1),
+            settle_delta_rad: 0.05,
+            settle_omega_rad_s: 1.0,
+            settle_hold_s: 0.05,
+            recovery_timeout_s: ramp_s + table.scenario.settle_s + 2.0,
+        };
+        Monitor {
+            model: PllModel::new(&table.params),
+            observable_min_v: cfg.observable_min_pu * v,
+            max_v: cfg.max_magnitude_pu * v,
+            max_i: cfg.max_magnitude_pu * base.current_peak_a,
+            table,
+            cfg,
+            phase_cfg,
+            converters: HashMap::new(),
+            stats: Stats::default(),
+        }
+    }
+
+    pub fn table(&self) -> &Arc<TlroaTable> {
+        &self.table
+    }
+
+    pub fn stats(&self) -> &Stats {
+        &self.stats
+    }
+
+    /// Count a payload that a transport could not decode.
+    pub fn count_undecodable(&mut self) {
+        self.stats.count(BadInput::Undecodable);
+    }
+
+    /// Swap in a table computed in the background (same ramp rates or not).
+    pub fn swap_table(&mut self, table: Arc<TlroaTable>) {
+        let cfg = self.cfg.clone();
+        let converters = std::mem::take(&mut self.converters);
+        let stats = self.stats.clone();
+        *self = Monitor::new(table, cfg);
+        self.converters = converters;
+        self.stats = stats;
+        for c in self.converters.values_mut() {
+            c.table_requested = false;
+        }
+    }
+
+    /// The boundary messages of the current table, for `converter_id`.
+    pub fn boundaries(&self, converter_id: &str) -> Vec<TlroaBoundary> {
+        self.table
+            .entries
+            .iter()
+            .map(|e| TlroaBoundary {
+                converter_id: converter_id.to_string(),
+                ramp_rate: e.ramp_a_per_s,
+                settle_time: e.tlroa.settle_s,
+                level: e.tlroa.level,
+                delta: e.tlroa.vertices().iter().map(|p| p[0]).collect(),
+                omega: e.tlroa.vertices().iter().map(|p| p[1]).collect(),
+            })
+            .collect()
+    }
+
+    fn check(&self, m: &ConverterMeasurement) -> Result<(), BadInput> {
+        let vals = [m.v_d, m.v_q, m.i_d, m.i_q, m.pll_angle, m.pll_frequency];
+        if !vals.iter().all(|v| v.is_finite()) {
+            return Err(BadInput::NotFinite);
+        }
+        if m.v_d.hypot(m.v_q) > self.max_v
+            || m.i_d.hypot(m.i_q) > self.max_i
+            || (m.pll_frequency - self.model.omega_g_rad_s).abs()
+                > self.cfg.max_frequency_deviation_rad_s
+            || m.pll_angle.abs() > 1e12
+        {
+            return Err(BadInput::AbsurdMagnitude);
+        }
+        Ok(())
+    }
+
+    /// Process one measurement.
+    pub fn push(&mut self, m: &ConverterMeasurement) -> Output {
+        let mut out = Output::default();
+        let t = m.stamp.as_secs_f64();
+        if let Err(b) = self.check(m) {
+            self.reject(&mut out, &m.converter_id, b);
+            // A converter sending garbage is not trusted for a while.
+            if let Some(c) = self.converters.get_mut(&m.converter_id) {
+                c.good_streak = 0;
+            }
+            return out;
+        }
+        if !self.converters.contains_key(&m.converter_id) {
+            if self.converters.len() >= self.cfg.max_converters {
+                self.reject(&mut out, &m.converter_id, BadInput::TooManyConverters);
+                return out;
+            }
+            let c = Converter {
+                estimator: StateEstimator::new(self.model, self.observable_min_v),
+                phase: PhaseMachine::new(self.phase_cfg),
+                last_t_s: None,
+                good_streak: 0,
+                last_margin_s: f64::NEG_INFINITY,
+                fault: None,
+                pre_fault: None,
+                table_requested: false,
+            };
+            self.converters.insert(m.converter_id.clone(), c);
+        }
+        let c = self
+            .converters
+            .get_mut(&m.converter_id)
+            .expect("inserted above");
+        if let Some(last) = c.last_t_s {
+            if t < last {
+                self.stats.count(BadInput::TimeBackwards);
+                c.good_streak = 0;
+                out.events.push(Event::Rejected {
+                    converter_id: m.converter_id.clone(),
+                    reason: BadInput::TimeBackwards,
+                });
+                return out;
+            }
+            if t == last {
+                self.stats.count(BadInput::Duplicate);
+                out.events.push(Event::Rejected {
+                    converter_id: m.converter_id.clone(),
+                    reason: BadInput::Duplicate,
+                });
+                return out;
+            }
+            if t - last > self.cfg.max_gap_s {
+                self.stats.count(BadInput::Gap);
+                out.events.push(Event::Rejected {
+                    converter_id: m.converter_id.clone(),
+                    reason: BadInput::Gap,
+                });
+                c.good_streak = 0;
+                // Across a gap during a dip the grid angle cannot be propagated.
+                if c.fault.is_some() {
+                    c.estimator.reset();
+                }
+            }
+        }
+        c.last_t_s = Some(t);
+        c.good_streak = c.good_streak.saturating_add(1);
+        self.stats.accepted += 1;
+        let est = c.estimator.update(m, t);
+        out.estimate = Some(est);
+        let trusted = c.good_streak >= self.cfg.trust_after_samples && est.delta_observed;
+        let delta_s = self.table.entries[0].system.stable_delta_rad();
+        let transition = c
+            .phase
+            .push(t, est.v_g_v, est.delta_rad, est.omega_rad_s, delta_s);
+        let id = &m.converter_id;
+        match transition {
+            Some(Transition::FaultDetected { inception_s }) => {
+                c.fault = Some(FaultContext {
+                    inception_s,
+                    inputs: est.inputs(),
+                    samples: 0,
+                    windows: Vec::new(),
+                    horizon_s: 0.0,
+                    last_windows_s: f64::NEG_INFINITY,
+                    at_clearing: None,
+                });
+                out.events.push(Event::FaultDetected {
+                    converter_id: id.clone(),
+                    inception_s,
+                });
+            }
+            Some(Transition::Cleared { clearing_s }) => {
+                let inception = c.fault.as_ref().map_or(clearing_s, |f| f.inception_s);
+                let stable: Vec<f64> = c
+                    .fault
+                    .as_ref()
+                    .and_then(|f| f.at_clearing.as_ref())
+                    .map(|r| {
+                        r.iter()
+                            .filter(|m| m.stable_if_cleared_now)
+                            .map(|m| m.ramp_rate)
+                            .collect()
+                    })
+                    .unwrap_or_default();
+                out.events.push(Event::FaultCleared {
+                    converter_id: id.clone(),
+                    clearing_s,
+                    fault_duration_s: clearing_s - inception,
+                    predicted_stable_ramps_a_per_s: stable,
+                });
+            }
+            Some(Transition::Settled { t_s }) => {
+                c.fault = None;
+                out.events.push(Event::Settled {
+                    converter_id: id.clone(),
+                    t_s,
+                });
+            }
+            Some(Transition::LostSync { t_s }) => out.events.push(Event::LostSync {
+                converter_id: id.clone(),
+                t_s,
+            }),
+            None => {}
+        }
+        let phase = c.phase.phase();
+        let table = &self.table;
+        let model = &self.model;
+        match phase {
+            Phase::Fault => {
+                let f = c.fault.as_mut().expect("a fault context exists in FAULT");
+                // The first samples after inception carry the step's transient.
+                f.samples += 1;
+                let a = if f.samples <= 2 { 1.0 } else { 0.1 };
+                let u = est.inputs();
+                f.inputs.v_g += a * (u.v_g - f.inputs.v_g);
+                f.inputs.i_d += a * (u.i_d - f.inputs.i_d);
+                f.inputs.i_q += a * (u.i_q - f.inputs.i_q);
+                let elapsed = t - f.inception_s;
+                if t - f.last_windows_s >= self.cfg.windows_period_s || f.windows.is_empty() {
+                    f.last_windows_s = t;
+                    if let Ok(pred) = FaultOnPrediction::from_state(
+                        *model,
+                        f.inputs,
+                        elapsed,
+                        est.state(),
+                        elapsed + self.cfg.horizon_ahead_s,
+                    ) {
+                        let fresh: Vec<RampWindows> = table
+                            .entries
+                            .iter()
+                            .map(|e| clearing_windows(&pred, e))
+                            .collect();
+                        f.windows = if f.windows.is_empty() {
+                            fresh
+                        } else {
+                            merge_windows(&f.windows, fresh, elapsed)
+                        };
+                        let horizon = elapsed + self.cfg.horizon_ahead_s;
+                        f.horizon_s = horizon;
+                        for w in &f.windows {
+                            out.windows.push(ClearingWindows {
+                                stamp: m.stamp,
+                                converter_id: id.clone(),
+                                fault_inception: Time::from_secs_f64(f.inception_s),
+                                horizon,
+                                ramp_rate: w.ramp_a_per_s,
+                                window_start: w.stable_intervals_s.iter().map(|i| i[0]).collect(),
+                                window_end: w.stable_intervals_s.iter().map(|i| i[1]).collect(),
+                            });
+                        }
+                    }
+                }
+                let ramps = ramp_margins(
+                    model,
+                    &f.inputs,
+                    table,
+                    &est,
+                    &f.windows,
+                    elapsed,
+                    f.horizon_s,
+                    trusted,
+                );
+                f.at_clearing = Some(ramps.clone());
+                out.margin = Some(margin_msg(m, Phase::Fault, elapsed, &est, ramps));
+                c.last_margin_s = t;
+            }
+            Phase::Recovery | Phase::LostSync => {
+                let (elapsed, ramps) = match &c.fault {
+                    Some(f) => (t - f.inception_s, f.at_clearing.clone().unwrap_or_default()),
+                    None => (0.0, Vec::new()),
+                };
+                let ramps = ramps
+                    .into_iter()
+                    .map(|r| RampMargin {
+                        stable_if_cleared_now: r.stable_if_cleared_now && phase == Phase::Recovery,
+                        ..r
+                    })
+                    .collect();
+                out.margin = Some(margin_msg(m, phase, elapsed, &est, ramps));
+                c.last_margin_s = t;
+            }
+            Phase::Normal => {
+                // Track the operating point; ask for a new table when it drifts.
+                let pf = c.pre_fault.get_or_insert((est.i_d_a, est.i_q_a));
+                pf.0 += 0.01 * (est.i_d_a - pf.0);
+                pf.1 += 0.01 * (est.i_q_a - pf.1);
+                let ib = table.params.base.current_peak_a;
+                let want = table.scenario.post_fault;
+                let drift =
+                    ((pf.0 - want.i_d_a) / ib).hypot((pf.1 - table.scenario.pre_fault.i_q_a) / ib);
+                if drift > self.cfg.retable_drift_pu && !c.table_requested && c.good_streak > 1000 {
+                    c.table_requested = true;
+                    out.events.push(Event::TableRequested {
+                        converter_id: id.clone(),
+                        pre_fault: OperatingPoint {
+                            v_g_v: table.scenario.pre_fault.v_g_v,
+                            i_d_a: pf.0,
+                            i_q_a: pf.1,
+                        },
+                    });
+                }
+                if t - c.last_margin_s >= 1.0 / self.cfg.normal_margin_rate_hz {
+                    c.last_margin_s = t;
+                    // As if a fault with the configured currents began and was cleared now.
+                    let fault = Inputs::from(table.scenario.fault);
+                    let ramps = ramp_margins(model, &fault, table, &est, &[], 0.0, 0.0, trusted);
+                    out.margin = Some(margin_msg(m, Phase::Normal, 0.0, &est, ramps));
+                }
+            }
+        }
+        out
+    }
+
+    fn reject(&mut self, out: &mut Output, id: &str, b: BadInput) {
+        self.stats.count(b);
+        out.events.push(Event::Rejected {
+            converter_id: id.to_string(),
+            reason: b,
+        });
+    }
+}
+
+/// Keep the windows already lived through from `old` (up to `now`) and take
+/// the fresh prediction from `now` on; intervals that meet at `now` join.
+fn merge_windows(old: &[RampWindows], fresh: Vec<RampWindows>, now: f64) -> Vec<RampWindows> {
+    fresh
+        .into_iter()
+        .map(|mut f| {
+            let Some(o) = old.iter().find(|o| o.ramp_a_per_s == f.ramp_a_per_s) else {
+                return f;
+            };
+            let mut iv: Vec<[f64; 2]> = o
+                .stable_intervals_s
+                .iter()
+                .filter(|w| w[0] < now)
+                .map(|w| [w[0], w[1].min(now)])
+                .collect();
+            for w in f.stable_intervals_s {
+                match iv.last_mut() {
+                    Some(last) if (w[0] - last[1]).abs() < 1e-9 => last[1] = w[1],
+                    _ => iv.push(w),
+                }
+            }
+            let mut edges: Vec<f64> = o
+                .critical_clearing_times_s
+                .iter()
+                .copied()
+                .filter(|&e| e < now)
+                .collect();
+            edges.extend(
+                f.critical_clearing_times_s
+                    .iter()
+                    .copied()
+                    .filter(|&e| e >= now),
+            );
+            f.stable_intervals_s = iv;
+            f.critical_clearing_times_s = edges;
+            f
+        })
+        .collect()
+}
+
+fn ramp_margins(
+    model: &PllModel,
+    fault: &Inputs,
+    table: &TlroaTable,
+    est: &Estimate,
+    windows: &[RampWindows],
+    elapsed: f64,
+    horizon: f64,
+    trusted: bool,
+) -> Vec<RampMargin> {
+    let x = est.state();
+    table
+        .entries
+        .iter()
+        .map(|e| {
+            let p = post_clearing_point(model, fault, e, &x);
+            let d = e.tlroa.signed_distance(&p);
+            let w = windows.iter().find(|w| w.ramp_a_per_s == e.ramp_a_per_s);
+            let (close, next) = match w {
+                Some(w) => {
+                    let current = w
+                        .stable_intervals_s
+                        .iter()
+                        .find(|i| elapsed >= i[0] && elapsed <= i[1]);
+                    // A window that reaches the horizon is open: no closing time known.
+                    let close = match current {
+                        Some(i) if i[1] < horizon - 1e-9 => i[1] - elapsed,
+                        _ => f64::NAN,
+                    };
+                    let next = if current.is_some() {
+                        f64::NAN
+                    } else {
+                        w.stable_intervals_s
+                            .iter()
+                            .find(|i| i[0] > elapsed)
+                            .map_or(f64::NAN, |i| i[0] - elapsed)
+                    };
+                    (close, next)
+                }
+                None => (f64::NAN, f64::NAN),
+            };
+            RampMargin {
+                ramp_rate: e.ramp_a_per_s,
+                stable_if_cleared_now: trusted && d > 0.0,
+                boundary_distance: if trusted { d } else { f64::NAN },
+                time_to_window_close: if trusted { close } else { f64::NAN },
+                time_to_next_window: if trusted { next } else { f64::NAN },
+            }
+        })
+        .collect()
+}
+
+fn margin_msg(
+    m: &ConverterMeasurement,
+    phase: Phase,
+    elapsed: f64,
+    est: &Estimate,
+    ramps: Vec<RampMargin>,
+) -> StabilityMargin {
+    let recommended = ramps
+        .iter()
+        .filter(|r| r.stable_if_cleared_now)
+        .map(|r| r.ramp_rate)
+        .fold(f64::NAN, f64::max);
+    StabilityMargin {
+        stamp: m.stamp,
+        converter_id: m.converter_id.clone(),
+        phase: phase.into(),
+        fault_elapsed: elapsed,
+        delta: wrap_angle(est.delta_rad),
+        omega: est.omega_rad_s,
+        recommended_ramp_rate: recommended,
+        ramps,
+    }
+}

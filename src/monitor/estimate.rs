@@ -1,0 +1,116 @@
+//! State estimate from one dq measurement.
+//!
+//! The PLL frame is the converter's own, so the grid voltage behind the
+//! impedance follows from the measured PCC voltage and current,
+//! `v_g = v − R i − jω L i` (the `L di/dt` term is left out: at 10 kHz its
+//! finite difference turns current noise into volts of voltage noise, and
+//! during a 2 pu/s ramp it is 0.5 % of V_g). In the PLL frame the grid vector
+//! is `V_g (cos δ, −sin δ)`, so δ = atan2(−v_gq, v_gd) while |v_g| is large
+//! enough to trust; in a deep dip the grid angle is propagated at nominal
+//! frequency from the last trusted instant. ω is the measured PLL frequency
+//! less ω_g, and the PI integrator state is exact from what the PLL sees:
+//! ξ = ω − k_p v_q.
+
+use crate::model::pll::{wrap_angle, Inputs, PllModel};
+use crate::model::Vec2;
+use crate::wire::ConverterMeasurement;
+
+/// One estimate, SI.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    /// Sample time [s].
+    pub t_s: f64,
+    /// δ = θ_pll − θ_g wrapped into (−π, π] [rad].
+    pub delta_rad: f64,
+    /// PLL frequency deviation [rad/s].
+    pub omega_rad_s: f64,
+    /// PI integrator state ξ [rad/s].
+    pub xi_rad_s: f64,
+    /// Estimated grid voltage magnitude behind the impedance [V peak].
+    pub v_g_v: f64,
+    /// Whether δ came from the measured voltage (true) or was propagated.
+    pub delta_observed: bool,
+    pub i_d_a: f64,
+    pub i_q_a: f64,
+}
+
+impl Estimate {
+    /// (δ, ξ): the model's state.
+    pub fn state(&self) -> Vec2 {
+        Vec2::new(self.delta_rad, self.xi_rad_s)
+    }
+    /// The measured inputs (V_g, i_d, i_q).
+    pub fn inputs(&self) -> Inputs {
+        Inputs {
+            v_g: self.v_g_v,
+            i_d: self.i_d_a,
+            i_q: self.i_q_a,
+            di_q_dt: 0.0,
+        }
+    }
+}
+
+/// Keeps the grid angle between samples.
+#[derive(Debug, Clone)]
+pub struct StateEstimator {
+    model: PllModel,
+    /// Below this |v_g| [V] δ is not read from the voltage.
+    observable_min_v: f64,
+    /// Grid angle θ_g at `grid_t_s` [rad], unwrapped as the PLL angle is.
+    grid_angle: Option<(f64, f64)>,
+}
+
+impl StateEstimator {
+    pub fn new(model: PllModel, observable_min_v: f64) -> Self {
+        StateEstimator {
+            model,
+            observable_min_v,
+            grid_angle: None,
+        }
+    }
+
+    /// Forget the grid angle (after a gap in the data it cannot be propagated).
+    pub fn reset(&mut self) {
+        self.grid_angle = None;
+    }
+
+    /// Whether a grid angle is known (observed now or propagated from before).
+    pub fn has_grid_angle(&self) -> bool {
+        self.grid_angle.is_some()
+    }
+
+    pub fn update(&mut self, m: &ConverterMeasurement, t_s: f64) -> Estimate {
+        let md = &self.model;
+        let omega_pll = m.pll_frequency;
+        // Grid voltage behind R + jωL in the PLL frame.
+        let v_gd = m.v_d - md.r_ohm * m.i_d + omega_pll * md.l_h * m.i_q;
+        let v_gq = m.v_q - md.r_ohm * m.i_q - omega_pll * md.l_h * m.i_d;
+        let v_g = v_gd.hypot(v_gq);
+        let observed = v_g >= self.observable_min_v;
+        let delta = if observed {
+            let d = (-v_gq).atan2(v_gd);
+            self.grid_angle = Some((t_s, m.pll_angle - d));
+            d
+        } else {
+            match self.grid_angle {
+                Some((t0, theta0)) => {
+                    let theta = theta0 + md.omega_g_rad_s * (t_s - t0);
+                    wrap_angle(m.pll_angle - theta)
+                }
+                // Never seen the grid: the PLL is at best locked to where it was.
+                None => 0.0,
+            }
+        };
+        let omega = omega_pll - md.omega_g_rad_s;
+        Estimate {
+            t_s,
+            delta_rad: wrap_angle(delta),
+            omega_rad_s: omega,
+            xi_rad_s: omega - md.kp * m.v_q,
+            v_g_v: v_g,
+            delta_observed: observed || self.grid_angle.is_some(),
+            i_d_a: m.i_d,
+            i_q_a: m.i_q,
+        }
+    }
+}

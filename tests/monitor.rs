@@ -1,0 +1,173 @@
+//! The monitor, in process: synthetic measurement streams from the bench's
+//! reduced-order plant (exactly the engine's model) for the paper scenario.
+
+use std::sync::Arc;
+use tlroa::assessment::{all_windows, FaultOnPrediction};
+use tlroa::bench::{Scenario as BenchScenario, Simulation};
+use tlroa::model::Settings;
+use tlroa::monitor::{Event, Monitor, MonitorConfig, Output};
+use tlroa::table::TlroaTable;
+use tlroa::wire::{ConverterMeasurement, Phase, Time};
+
+fn table() -> Arc<TlroaTable> {
+    let s = Settings::preset("paper-eq19").unwrap();
+    Arc::new(TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}).unwrap())
+}
+
+fn scenario(clearing_s: f64, ramp_ka: f64, extra: &str) -> BenchScenario {
+    let toml = format!(
+        r#"
+converter_id = "wt-01"
+duration_s = 4.5
+output_rate_hz = 10000
+[system]
+preset = "paper-eq19"
+[[fault]]
+inception_s = 0.1
+clearing_s = {clearing_s}
+ramp_ka_per_s = {ramp_ka}
+[plant]
+kind = "reduced-order"
+{extra}
+"#
+    );
+    BenchScenario::from_toml_str(&toml).unwrap()
+}
+
+fn measurement(s: &tlroa::bench::Sample) -> ConverterMeasurement {
+    ConverterMeasurement {
+        stamp: Time::from_secs_f64(s.time),
+        converter_id: s.converter_id.clone(),
+        v_d: s.v_d,
+        v_q: s.v_q,
+        i_d: s.i_d,
+        i_q: s.i_q,
+        pll_angle: s.pll_angle,
+        pll_frequency: s.pll_frequency,
+    }
+}
+
+fn run(monitor: &mut Monitor, sc: &BenchScenario) -> Vec<Output> {
+    Simulation::new(sc)
+        .unwrap()
+        .map(|r| monitor.push(&measurement(&r.unwrap().sample)))
+        .collect()
+}
+
+#[test]
+fn published_windows_agree_with_the_offline_answer() {
+    let t = table();
+    let offline = {
+        let pred = FaultOnPrediction::from_pre_fault(&t.params, &t.scenario, 1.0).unwrap();
+        all_windows(&pred, &t)
+    };
+    let mut monitor = Monitor::new(t.clone(), MonitorConfig::default());
+    let outs = run(&mut monitor, &scenario(0.9, 28.4, ""));
+    // The first ClearingWindows of the fault, per ramp rate, vs `tlroa windows`.
+    let first: Vec<_> = outs
+        .iter()
+        .flat_map(|o| o.windows.iter())
+        .take(t.entries.len())
+        .collect();
+    assert_eq!(first.len(), 2);
+    for (w, off) in first.iter().zip(&offline) {
+        assert_eq!(w.ramp_rate, off.ramp_a_per_s);
+        assert_eq!(
+            w.window_start.len(),
+            off.stable_intervals_s.len(),
+            "{w:?} vs {off:?}"
+        );
+        for (k, iv) in off.stable_intervals_s.iter().enumerate() {
+            // The monitor sees the fault a few samples late and predicts from
+            // its own estimate; edges inside the horizon agree within 1 ms.
+            if iv[0] > 0.0 {
+                assert!(
+                    (w.window_start[k] - iv[0]).abs() < 1e-3,
+                    "start {k}: {} vs {}",
+                    w.window_start[k],
+                    iv[0]
+                );
+            }
+            if iv[1] < 0.99 {
+                assert!(
+                    (w.window_end[k] - iv[1]).abs() < 1e-3,
+                    "end {k}: {} vs {}",
+                    w.window_end[k],
+                    iv[1]
+                );
+            }
+        }
+    }
+    // Every later refresh agrees too (the estimate follows the same trajectory).
+    let last: Vec<_> = outs
+        .iter()
+        .flat_map(|o| o.windows.iter())
+        .filter(|w| w.ramp_rate == 28.4e3)
+        .collect();
+    assert!(
+        last.len() > 100,
+        "windows at ≥ 100 Hz: {} refreshes over 0.8 s",
+        last.len()
+    );
+    let mid = last[last.len() / 2];
+    for (k, iv) in offline[0].stable_intervals_s.iter().enumerate() {
+        if iv[1] < 0.99 && iv[1] > 0.5 {
+            assert!((mid.window_end[k] - iv[1]).abs() < 1e-3);
+        }
+    }
+    // During the fault a margin for every measurement.
+    let fault_samples = outs
+        .iter()
+        .filter(|o| {
+            o.margin
+                .as_ref()
+                .is_some_and(|m| m.phase == Phase::Fault as u8)
+        })
+        .count();
+    assert!((7990..=8000).contains(&fault_samples), "{fault_samples}");
+}
+
+fn events(outs: &[Output]) -> Vec<&Event> {
+    outs.iter().flat_map(|o| o.events.iter()).collect()
+}
+
+#[test]
+fn phases_and_verdicts_follow_the_true_outcome() {
+    let t = table();
+    // Inside the first window of both ramps, between the two critical times,
+    // in the gap after the first 28.4 kA/s window, and in the second window.
+    for (clear_after, ramp, stable_ramps, settles) in [
+        (0.10, 42.6, vec![28.4e3, 42.6e3], true),
+        (0.25, 28.4, vec![28.4e3], true),
+        // (0.25 s at 42.6 kA/s is not time-limited stable but settles
+        // eventually: the brute force's "eventually" interval runs to 0.284 s.)
+        (0.30, 42.6, vec![28.4e3], false),
+        (0.42, 28.4, vec![], false),
+        (0.55, 28.4, vec![28.4e3], true),
+    ] {
+        let mut monitor = Monitor::new(t.clone(), MonitorConfig::default());
+        let outs = run(&mut monitor, &scenario(0.1 + clear_after, ramp, ""));
+        let ev = events(&outs);
+        let cleared = ev.iter().find_map(|e| match e {
+            Event::FaultCleared {
+                predicted_stable_ramps_a_per_s,
+                fault_duration_s,
+                ..
+            } => Some((predicted_stable_ramps_a_per_s.clone(), *fault_duration_s)),
+            _ => None,
+        });
+        let (predicted, duration) = cleared.expect("a clearing event");
+        assert!((duration - clear_after).abs() < 1e-3, "{duration}");
+        assert_eq!(predicted, stable_ramps, "cleared after {clear_after} s");
+        let settled = ev.iter().any(|e| matches!(e, Event::Settled { .. }));
+        let lost = ev.iter().any(|e| matches!(e, Event::LostSync { .. }));
+        assert_eq!(
+            settled, settles,
+            "cleared after {clear_after} s at {ramp} kA/s: {ev:?}"
+        );
+        assert_eq!(lost, !settles);
+        if settles {
+            assert_eq!(monitor.stats().rejected(), 0);
+        }
+    }
+}
