@@ -171,3 +171,108 @@ fn phases_and_verdicts_follow_the_true_outcome() {
         }
     }
 }
+
+/// Each class of bad input is counted, never panics, and a converter fed
+/// bad data during a fault is never reported stable.
+#[test]
+fn bad_input_is_counted_and_never_reported_stable() {
+    let t = table();
+    let mut monitor = Monitor::new(t.clone(), MonitorConfig::default());
+    let samples: Vec<_> = Simulation::new(&scenario(0.3, 28.4, ""))
+        .unwrap()
+        .map(|r| measurement(&r.unwrap().sample))
+        .collect();
+    // Run into the fault (inception at 0.1 s; 0.15 s is inside the first window).
+    let k_fault = 1500;
+    for m in &samples[..k_fault] {
+        monitor.push(m);
+    }
+    let good = monitor.push(&samples[k_fault]).margin.unwrap();
+    assert_eq!(good.phase, Phase::Fault as u8);
+    assert!(good.ramps[0].stable_if_cleared_now, "{good:?}");
+    let mut k = k_fault + 1;
+    let mut next = || {
+        k += 1;
+        samples[k].clone()
+    };
+    let never_stable = |o: &Output| {
+        o.margin.as_ref().is_none_or(|m| {
+            m.ramps.iter().all(|r| !r.stable_if_cleared_now) && m.recommended_ramp_rate.is_nan()
+        })
+    };
+
+    // NaN / Inf
+    let mut m = next();
+    m.v_d = f64::NAN;
+    assert!(never_stable(&monitor.push(&m)));
+    let mut m = next();
+    m.i_q = f64::INFINITY;
+    assert!(never_stable(&monitor.push(&m)));
+    assert_eq!(monitor.stats().not_finite, 2);
+    // Right after bad data the converter is not trusted, even with good samples.
+    let o = monitor.push(&next());
+    assert!(never_stable(&o), "{o:?}");
+    // Time going backwards, duplicates.
+    let m = next();
+    monitor.push(&m);
+    let mut back = m.clone();
+    back.stamp = Time::from_secs_f64(m.stamp.as_secs_f64() - 0.01);
+    assert!(never_stable(&monitor.push(&back)));
+    assert!(never_stable(&monitor.push(&m)));
+    assert_eq!(monitor.stats().time_backwards, 1);
+    assert_eq!(monitor.stats().duplicates, 1);
+    // Absurd magnitudes.
+    let mut m = next();
+    m.i_d = 1e9;
+    assert!(never_stable(&monitor.push(&m)));
+    let mut m = next();
+    m.pll_frequency = -1e4;
+    assert!(never_stable(&monitor.push(&m)));
+    assert_eq!(monitor.stats().absurd, 2);
+    // Trust returns after enough good samples (inside the first window still).
+    let mut last = Output::default();
+    for _ in 0..30 {
+        last = monitor.push(&next());
+    }
+    assert!(
+        last.margin.as_ref().unwrap().ramps[0].stable_if_cleared_now,
+        "{last:?}"
+    );
+    // A gap during a deep dip: the grid angle cannot be propagated across
+    // it, so the converter stays untrusted until the voltage is back.
+    for _ in 0..100 {
+        next();
+    }
+    let o = monitor.push(&next());
+    assert_eq!(monitor.stats().gaps, 1);
+    assert!(never_stable(&o));
+    for _ in 0..100 {
+        assert!(never_stable(&monitor.push(&next())));
+    }
+    // Undecodable payloads are counted by the adapter.
+    monitor.count_undecodable();
+    assert_eq!(monitor.stats().undecodable, 1);
+}
+
+#[test]
+fn unknown_converters_beyond_the_limit_are_rejected() {
+    let t = table();
+    let cfg = MonitorConfig {
+        max_converters: 3,
+        ..MonitorConfig::default()
+    };
+    let mut monitor = Monitor::new(t, cfg);
+    let s = Simulation::new(&scenario(0.3, 28.4, ""))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .sample;
+    for k in 0..5 {
+        let mut m = measurement(&s);
+        m.converter_id = format!("wt-{k}");
+        let o = monitor.push(&m);
+        assert_eq!(o.events.is_empty(), k < 3, "{k}: {o:?}");
+    }
+    assert_eq!(monitor.stats().too_many_converters, 2);
+}
