@@ -277,7 +277,6 @@ pub async fn start(
         #[cfg(not(feature = "ros2"))]
         return Err(TransportError::NotCompiled("ros2"));
     }
-    let _ = &sink;
     Ok(Publisher {
         inner: Arc::new(Inner {
             lanes,
