@@ -1,5 +1,6 @@
 //! The `tlroa` command line: a file per subcommand; `main` maps errors to exit codes.
 
+pub mod bench;
 pub mod engine;
 pub mod params;
 pub mod progress;
@@ -25,6 +26,8 @@ pub enum Command {
     Boundary(engine::EngineArgs),
     /// Compare the TLRoA answer with brute-force forward simulation.
     Validate(engine::ValidateArgs),
+    /// Lab test-bench plant: run a scenario, or `bench validate` the windows against it.
+    Bench(bench::BenchArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -32,5 +35,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Windows(a) => engine::windows(a),
         Command::Boundary(a) => engine::boundary(a),
         Command::Validate(a) => engine::validate_cmd(a),
+        Command::Bench(a) => bench::run(a),
     }
 }

@@ -1,0 +1,690 @@
+//! `tlroa bench --scenario FILE.toml` (run the lab test-bench plant) and
+//! `tlroa bench validate` (the TLRoA's clearing windows against the plant).
+//!
+//! ## What "stable" means here
+//!
+//! The TLRoA criterion is *inside `V ≤ c` at clearing + ramp + settle*
+//! (`c` = 0.001 for the paper: |Δδ| ≲ 4.5 mrad, |ω| ≲ 0.09 rad/s), measured
+//! from the nearest 2π image of the post-fault equilibrium. The bench's own
+//! verdict ([`tlroa::bench::Verdict`]) uses bands (0.02 rad, 0.5 rad/s by
+//! default) that are 4–6 times wider, so "in the bands by the deadline" is
+//! reached about half a second earlier than "in the ellipse" and its window
+//! edges are not the TLRoA's. `bench validate` therefore decides *observed
+//! time-limited stable* exactly as the TLRoA does: `V` of the plant's true
+//! (δ, ω) at the deadline (linearly interpolated between the two samples
+//! around it) against the table's level. The bench's band verdicts are
+//! reported beside it: settled in the bands by the deadline, and
+//! *eventually* settled (the run extended by `--extra-s`).
+
+use super::params::ParamArgs;
+use super::progress;
+use anyhow::{bail, Result};
+use clap::{Args, Subcommand, ValueEnum};
+use rayon::prelude::*;
+use serde::Serialize;
+use serde_json::json;
+use std::io::Write;
+use std::path::PathBuf;
+use tlroa::assessment::{all_windows, FaultOnPrediction, RampWindows};
+use tlroa::bench::{
+    self, BenchError, FaultFile, FaultOutcome, Outcome, PlantFile, PlantKind, Scenario,
+    ScenarioFile, Simulation, Verdict, RUNAWAY_RAD_S,
+};
+use tlroa::model::{Overrides, Settings};
+use tlroa::table::TlroaTable;
+
+/// `tlroa bench`: run a scenario, or `tlroa bench validate`.
+#[derive(Debug, Args)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct BenchArgs {
+    #[command(subcommand)]
+    pub action: Option<BenchAction>,
+    #[command(flatten)]
+    pub run: RunArgs,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum BenchAction {
+    /// Predicted clearing-window edges against the plant, cleared just before and after each.
+    Validate(ValidateArgs),
+}
+
+/// Flags of a scenario run.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Scenario file (see launch-scripts/scenarios/*.toml).
+    #[arg(long, value_name = "FILE.toml")]
+    pub scenario: Option<PathBuf>,
+    /// Write the measurements to a file instead of publishing them (.csv or .jsonl).
+    #[arg(long, value_name = "FILE.csv|FILE.jsonl")]
+    pub out: Option<PathBuf>,
+    /// Append the ground truth (true δ, ω, grid angle, phase) to every line of --out.
+    #[arg(long, requires = "out")]
+    pub truth: bool,
+    /// Print the outcome as one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Which plant `bench validate` runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PlantChoice {
+    /// dq current loops, L-grid current, SRF-PLL (the default).
+    Averaged,
+    /// The engine's own model (ideal current control): must agree exactly.
+    ReducedOrder,
+}
+
+/// Flags of `bench validate`.
+#[derive(Debug, Args)]
+pub struct ValidateArgs {
+    #[command(flatten)]
+    pub params: ParamArgs,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Clear this long before and after each predicted edge [s].
+    #[arg(long = "offset-s", default_value_t = 2e-3)]
+    pub offset_s: f64,
+    /// Also locate the observed critical clearing time near each edge by bisection.
+    #[arg(long)]
+    pub bisect: bool,
+    /// Bisection tolerance on the clearing time [s].
+    #[arg(long = "bisect-tol-s", default_value_t = 1e-4)]
+    pub bisect_tol_s: f64,
+    /// If the two sides do not straddle an observed edge, search this far from the predicted one [s].
+    #[arg(long = "search-s", default_value_t = 20e-3)]
+    pub search_s: f64,
+    /// Plant to run.
+    #[arg(long, value_enum, default_value_t = PlantChoice::Averaged)]
+    pub plant: PlantChoice,
+    /// Closed-loop current-control bandwidth of the averaged plant [Hz].
+    #[arg(long = "current-bandwidth-hz", default_value_t = bench::DEFAULT_CURRENT_BANDWIDTH_HZ)]
+    pub current_bandwidth_hz: f64,
+    /// Run on this long after the deadline for the "eventually settled" verdict [s].
+    #[arg(long = "extra-s", default_value_t = 3.0)]
+    pub extra_s: f64,
+    /// Sample rate of the plant runs [Hz] (the deadline state is interpolated between samples).
+    #[arg(long = "output-rate-hz", default_value_t = 2000.0)]
+    pub output_rate_hz: f64,
+}
+
+pub fn run(args: &BenchArgs) -> Result<()> {
+    match &args.action {
+        Some(BenchAction::Validate(v)) => validate_cmd(v),
+        None => run_scenario(&args.run),
+    }
+}
+
+// ---------------------------------------------------------------------------
+// tlroa bench --scenario
+// ---------------------------------------------------------------------------
+
+/// A bench error on one line: the TOML parser's multi-line report (location,
+/// source snippet, message) becomes `origin: line L, column C: message`.
+pub fn one_line(e: &BenchError) -> String {
+    match e {
+        BenchError::Parse { origin, message } if message.contains('\n') => {
+            let lines: Vec<&str> = message.lines().map(str::trim).collect();
+            let at = lines[0]
+                .trim_start_matches("TOML parse error at ")
+                .to_string();
+            // The snippet lines are "|", "N | text" or "| ^^^"; the message follows them.
+            let is_snippet = |l: &str| {
+                l.is_empty()
+                    || l.starts_with('|')
+                    || l.split_once(" |")
+                        .is_some_and(|(n, _)| n.trim().parse::<u64>().is_ok())
+            };
+            let msg: Vec<&str> = lines[1..]
+                .iter()
+                .copied()
+                .filter(|l| !is_snippet(l))
+                .collect();
+            format!("scenario {origin}: {at}: {}", msg.join("; "))
+        }
+        other => other.to_string().replace('\n', " "),
+    }
+}
+
+fn bench_err(e: BenchError) -> anyhow::Error {
+    anyhow::anyhow!(one_line(&e))
+}
+
+fn run_scenario(args: &RunArgs) -> Result<()> {
+    let Some(path) = args.scenario.as_deref() else {
+        bail!("give --scenario FILE.toml (or use `tlroa bench validate`)");
+    };
+    let sc = Scenario::from_toml_file(path).map_err(bench_err)?;
+    let Some(out_path) = args.out.as_deref() else {
+        bail!(
+            "publishing measurements over Zenoh / ROS 2 is not available yet \
+             (the transports have no ConverterMeasurement publisher); use --out FILE.csv|FILE.jsonl"
+        );
+    };
+    let started = std::time::Instant::now();
+    let outcome = bench::write_samples_to_file(&sc, out_path, args.truth).map_err(bench_err)?;
+    let wall_s = started.elapsed().as_secs_f64();
+    let samples = (sc.duration_s * sc.output_rate_hz + 1e-9).floor() as u64 + 1;
+    let mut out = std::io::stdout().lock();
+    if args.json {
+        let doc = json!({
+            "scenario": path,
+            "out": out_path,
+            "samples": samples,
+            "duration_s": sc.duration_s,
+            "wall_s": wall_s,
+            "all_settled": outcome.all_settled(),
+            "outcome": outcome,
+        });
+        writeln!(out, "{}", serde_json::to_string(&doc)?)?;
+        return Ok(());
+    }
+    writeln!(
+        out,
+        "{}: {samples} samples of {} s at {} Hz written to {} in {wall_s:.2} s",
+        sc.converter_id,
+        sc.duration_s,
+        sc.output_rate_hz,
+        out_path.display()
+    )?;
+    for line in outcome_words(&outcome) {
+        writeln!(out, "{line}")?;
+    }
+    Ok(())
+}
+
+/// The true outcome of a run, one sentence per fault.
+pub fn outcome_words(o: &Outcome) -> Vec<String> {
+    o.faults.iter().map(fault_words).collect()
+}
+
+fn fault_words(f: &FaultOutcome) -> String {
+    let head = format!(
+        "fault {} (on at {:.3} s, cleared at {:.3} s after {:.1} ms):",
+        f.fault,
+        f.inception_s,
+        f.clearing_s,
+        (f.clearing_s - f.inception_s) * 1e3
+    );
+    match f.verdict {
+        Verdict::Settled {
+            at_s,
+            equilibrium_delta_rad,
+            pole_slips,
+        } => {
+            let by = if f.time_limited_stable() {
+                format!("within the TLRoA horizon ({:.3} s)", f.deadline_s)
+            } else {
+                format!("after the TLRoA horizon ({:.3} s)", f.deadline_s)
+            };
+            let slips = match pole_slips {
+                0 => "without a pole slip".to_string(),
+                1 => format!("after 1 pole slip, at δ = {equilibrium_delta_rad:.3} rad"),
+                n => format!("after {n} pole slips, at δ = {equilibrium_delta_rad:.3} rad"),
+            };
+            format!("{head} resynchronised, settled at {at_s:.3} s {by}, {slips}.")
+        }
+        Verdict::LostSynchronism { at_s, pole_slips } => format!(
+            "{head} LOST SYNCHRONISM: first pole slip at {at_s:.3} s, {pole_slips} slip(s), never settled."
+        ),
+        Verdict::Undecided => format!(
+            "{head} undecided: still swinging when its window ended (make duration_s longer)."
+        ),
+    }
+}
+
+// ---------------------------------------------------------------------------
+// tlroa bench validate
+// ---------------------------------------------------------------------------
+
+/// Fault inception in the validation runs [s from the start of the run].
+pub const INCEPTION_S: f64 = 0.1;
+
+/// What one plant run says about one clearing time.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Observation {
+    /// Clearing time [s since fault inception].
+    pub clearing_s: f64,
+    /// `V` of the true (δ, ω) at clearing + ramp + settle (∞ after a runaway).
+    pub v_at_deadline: f64,
+    /// `V ≤ c` at the deadline: the TLRoA's definition.
+    pub time_limited_stable: bool,
+    /// The bench's band verdict, settled by the deadline (when the run went on past it).
+    pub band_settled_by_deadline: Option<bool>,
+    /// The bench's band verdict over the extended run.
+    pub eventually_settled: Option<bool>,
+}
+
+/// A bench scenario of the settings' fault for one ramp rate; the clearing
+/// time and duration are set per run by [`observe`].
+pub fn template(
+    settings: &Settings,
+    plant: PlantChoice,
+    current_bandwidth_hz: f64,
+    output_rate_hz: f64,
+) -> Result<Scenario, BenchError> {
+    let plant = match plant {
+        PlantChoice::ReducedOrder => PlantFile::default(),
+        PlantChoice::Averaged => PlantFile {
+            kind: PlantKind::Averaged,
+            current_bandwidth_hz: Some(current_bandwidth_hz),
+            ..PlantFile::default()
+        },
+    };
+    ScenarioFile {
+        converter_id: Some("bench-validate".into()),
+        duration_s: INCEPTION_S + 1.0,
+        output_rate_hz: Some(output_rate_hz),
+        system: overrides_of(settings),
+        faults: vec![FaultFile {
+            inception_s: INCEPTION_S,
+            clearing_s: INCEPTION_S + 0.01,
+            ..FaultFile::default()
+        }],
+        plant,
+        ..ScenarioFile::default()
+    }
+    .resolve()
+}
+
+/// Every field of `s` as an override (so the bench resolves to exactly `s`).
+fn overrides_of(s: &Settings) -> Overrides {
+    Overrides {
+        preset: None,
+        rated_mva: Some(s.rated_mva),
+        grid_kv_ll: Some(s.grid_kv_ll),
+        freq_hz: Some(s.freq_hz),
+        scr: Some(s.scr),
+        x_over_r: Some(s.x_over_r),
+        kp: Some(s.kp),
+        ki: Some(s.ki),
+        pre_vg_pu: Some(s.pre_vg_pu),
+        pre_id_pu: Some(s.pre_id_pu),
+        pre_iq_pu: Some(s.pre_iq_pu),
+        fault_vg_pu: Some(s.fault_vg_pu),
+        fault_id_pu: Some(s.fault_id_pu),
+        fault_iq_pu: Some(s.fault_iq_pu),
+        post_vg_pu: Some(s.post_vg_pu),
+        post_id_pu: Some(s.post_id_pu),
+        post_iq_pu: Some(s.post_iq_pu),
+        ramp_ka_per_s: Some(s.ramp_ka_per_s.clone()),
+        settle_s: Some(s.settle_s),
+        level: Some(s.level),
+        q: Some(s.q),
+        horizon_s: Some(s.horizon_s),
+        boundary_tol: Some(s.boundary_tol),
+        omega_scale_rad_s: Some(s.omega_scale_rad_s),
+    }
+}
+
+/// Run the plant cleared `clearing_s` after inception at `ramp_a_per_s` and
+/// judge it. `extra_s = None` stops at the deadline (enough for the TLRoA
+/// verdict, for bisection); `Some(x)` runs `x` longer for the band verdicts.
+pub fn observe(
+    template: &Scenario,
+    table: &TlroaTable,
+    ramp_a_per_s: f64,
+    clearing_s: f64,
+    extra_s: Option<f64>,
+) -> Result<Observation, BenchError> {
+    let mut sc = template.clone();
+    let f = &mut sc.faults[0];
+    f.clearing_s = f.inception_s + clearing_s;
+    f.ramp_a_per_s = ramp_a_per_s;
+    let ramp_s = (f.post.i_d_a - f.during.i_d_a).abs() / ramp_a_per_s;
+    let t_clear = f.clearing_s;
+    let deadline = t_clear + ramp_s + sc.settle_s;
+    let period = sc.output_period_s();
+    sc.duration_s = deadline + extra_s.unwrap_or(2.0 * period);
+    let mut sim = Simulation::new(&sc)?;
+    let mut prev: Option<(f64, f64, f64)> = None;
+    let mut at_deadline: Option<(f64, f64)> = None;
+    let mut runaway = false;
+    for r in sim.by_ref() {
+        let t = r?.truth;
+        if t.time_s > t_clear && t.omega_rad_s.abs() > RUNAWAY_RAD_S {
+            runaway = true;
+            break;
+        }
+        if t.time_s >= deadline {
+            let (d, w) = match prev {
+                Some((t0, d0, w0)) if t.time_s > t0 => {
+                    let s = (deadline - t0) / (t.time_s - t0);
+                    (d0 + s * (t.delta_rad - d0), w0 + s * (t.omega_rad_s - w0))
+                }
+                _ => (t.delta_rad, t.omega_rad_s),
+            };
+            at_deadline = Some((d, w));
+            break;
+        }
+        prev = Some((t.time_s, t.delta_rad, t.omega_rad_s));
+    }
+    let v = match (runaway, at_deadline) {
+        (false, Some((d, w))) => table.lyapunov.value_periodic(
+            &tlroa::model::Vec2::new(d, w),
+            Some(2.0 * std::f64::consts::PI),
+        ),
+        _ => f64::INFINITY,
+    };
+    let (band, eventually) = match extra_s {
+        None => (None, None),
+        Some(_) => {
+            let o = sim.finish()?;
+            let fo = &o.faults[0];
+            (Some(fo.time_limited_stable()), Some(fo.settled()))
+        }
+    };
+    Ok(Observation {
+        clearing_s,
+        v_at_deadline: v,
+        time_limited_stable: v <= table.level,
+        band_settled_by_deadline: band,
+        eventually_settled: eventually,
+    })
+}
+
+/// One predicted window edge and what the plant does around it.
+#[derive(Debug, Clone, Serialize)]
+pub struct EdgeCheck {
+    pub ramp_ka_per_s: f64,
+    /// Predicted critical clearing time [s since inception].
+    pub edge_s: f64,
+    /// Predicted stability just before and just after the edge.
+    pub expected_before: bool,
+    pub expected_after: bool,
+    pub before: Observation,
+    pub after: Observation,
+    /// Observed time-limited stability equals the prediction on both sides.
+    pub agree: bool,
+    /// Observed critical clearing time by bisection [s since inception], if asked and found.
+    pub observed_edge_s: Option<f64>,
+    /// `observed_edge_s − edge_s` [s].
+    pub difference_s: Option<f64>,
+}
+
+/// Settings of one validation.
+#[derive(Debug, Clone, Copy)]
+pub struct CheckOptions {
+    pub offset_s: f64,
+    /// `Some(tol)`: bisect to `tol` [s].
+    pub bisect_tol_s: Option<f64>,
+    pub search_s: f64,
+    pub extra_s: f64,
+}
+
+/// Check every predicted edge of every ramp rate (in parallel, one task per edge).
+pub fn check_edges(
+    template: &Scenario,
+    table: &TlroaTable,
+    windows: &[RampWindows],
+    opts: &CheckOptions,
+    on_done: &(dyn Fn() + Sync),
+) -> Result<Vec<EdgeCheck>, BenchError> {
+    let cases: Vec<(&RampWindows, f64)> = windows
+        .iter()
+        .flat_map(|w| w.critical_clearing_times_s.iter().map(move |&e| (w, e)))
+        .collect();
+    cases
+        .par_iter()
+        .map(|&(w, edge)| {
+            let r = check_edge(template, table, w, edge, opts);
+            on_done();
+            r
+        })
+        .collect()
+}
+
+fn check_edge(
+    template: &Scenario,
+    table: &TlroaTable,
+    w: &RampWindows,
+    edge: f64,
+    opts: &CheckOptions,
+) -> Result<EdgeCheck, BenchError> {
+    let ramp = w.ramp_a_per_s;
+    let (t_b, t_a) = (edge - opts.offset_s, edge + opts.offset_s);
+    let expected_before = w.stable_at(t_b);
+    let expected_after = w.stable_at(t_a);
+    let (before, after) = rayon::join(
+        || observe(template, table, ramp, t_b.max(0.0), Some(opts.extra_s)),
+        || observe(template, table, ramp, t_a, Some(opts.extra_s)),
+    );
+    let (before, after) = (before?, after?);
+    let agree = before.time_limited_stable == expected_before
+        && after.time_limited_stable == expected_after;
+    let observed_edge_s = match opts.bisect_tol_s {
+        None => None,
+        Some(tol) => {
+            let stable = |t: f64| -> Result<bool, BenchError> {
+                Ok(observe(template, table, ramp, t, None)?.time_limited_stable)
+            };
+            let bracket = find_bracket(
+                edge,
+                opts.offset_s,
+                opts.search_s,
+                expected_before,
+                (before.time_limited_stable, after.time_limited_stable),
+                &stable,
+            )?;
+            match bracket {
+                None => None,
+                Some((mut a, mut b)) => {
+                    while b - a > tol {
+                        let m = 0.5 * (a + b);
+                        if stable(m)? == expected_before {
+                            a = m;
+                        } else {
+                            b = m;
+                        }
+                    }
+                    Some(0.5 * (a + b))
+                }
+            }
+        }
+    };
+    Ok(EdgeCheck {
+        ramp_ka_per_s: ramp / 1e3,
+        edge_s: edge,
+        expected_before,
+        expected_after,
+        before,
+        after,
+        agree,
+        difference_s: observed_edge_s.map(|o| o - edge),
+        observed_edge_s,
+    })
+}
+
+/// A clearing-time bracket `[a, b]` with `stable(a) == left` and
+/// `stable(b) != left` nearest to `edge`: first `edge ± offset` (already
+/// known), then outwards in steps of `offset` up to `search` from the edge.
+fn find_bracket(
+    edge: f64,
+    offset: f64,
+    search: f64,
+    left: bool,
+    known: (bool, bool),
+    stable: &(dyn Fn(f64) -> Result<bool, BenchError> + Sync),
+) -> Result<Option<(f64, f64)>, BenchError> {
+    let mut pts: Vec<(f64, bool)> = vec![(edge - offset, known.0), (edge + offset, known.1)];
+    let brackets = |pts: &[(f64, bool)]| -> Option<(f64, f64)> {
+        pts.windows(2)
+            .filter(|p| p[0].1 == left && p[1].1 != left)
+            .map(|p| (p[0].0, p[1].0))
+            .min_by(|x, y| {
+                let d = |b: &(f64, f64)| (0.5 * (b.0 + b.1) - edge).abs();
+                d(x).total_cmp(&d(y))
+            })
+    };
+    let kmax = (search / offset).ceil().max(1.0) as usize;
+    for k in 1..=kmax {
+        if let Some(b) = brackets(&pts) {
+            return Ok(Some(b));
+        }
+        if k == kmax {
+            break;
+        }
+        let (lo, hi) = (
+            edge - (k + 1) as f64 * offset,
+            edge + (k + 1) as f64 * offset,
+        );
+        let (l, h) = rayon::join(|| (lo >= 0.0).then(|| stable(lo)), || stable(hi));
+        if let Some(l) = l {
+            pts.insert(0, (lo, l?));
+        }
+        pts.push((hi, h?));
+    }
+    Ok(brackets(&pts))
+}
+
+fn validate_cmd(args: &ValidateArgs) -> Result<()> {
+    for (name, v) in [
+        ("--offset-s", args.offset_s),
+        ("--bisect-tol-s", args.bisect_tol_s),
+        ("--search-s", args.search_s),
+        ("--extra-s", args.extra_s),
+        ("--output-rate-hz", args.output_rate_hz),
+        ("--current-bandwidth-hz", args.current_bandwidth_hz),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            bail!("{name} must be a positive number, got {v}");
+        }
+    }
+    if args.output_rate_hz < 200.0 {
+        bail!(
+            "--output-rate-hz must be ≥ 200 Hz (the deadline state is interpolated between samples), got {}",
+            args.output_rate_hz
+        );
+    }
+    let settings = args.params.resolve()?;
+    let table = super::engine::compute_table(&settings)?;
+    let pred =
+        FaultOnPrediction::from_pre_fault(&table.params, &table.scenario, settings.horizon_s)?;
+    let windows = all_windows(&pred, &table);
+    let template = template(
+        &settings,
+        args.plant,
+        args.current_bandwidth_hz,
+        args.output_rate_hz,
+    )
+    .map_err(bench_err)?;
+    let opts = CheckOptions {
+        offset_s: args.offset_s,
+        bisect_tol_s: args.bisect.then_some(args.bisect_tol_s),
+        search_s: args.search_s,
+        extra_s: args.extra_s,
+    };
+    let n: usize = windows
+        .iter()
+        .map(|w| w.critical_clearing_times_s.len())
+        .sum();
+    let bar = progress::bar(n as u64, "plant runs per edge");
+    let started = std::time::Instant::now();
+    let checks =
+        check_edges(&template, &table, &windows, &opts, &|| bar.inc(1)).map_err(bench_err)?;
+    bar.finish_and_clear();
+    let wall_s = started.elapsed().as_secs_f64();
+    let all_agree = checks.iter().all(|c| c.agree);
+    let max_diff = checks
+        .iter()
+        .filter_map(|c| c.difference_s)
+        .map(f64::abs)
+        .fold(None, |m: Option<f64>, d| Some(m.map_or(d, |m| m.max(d))));
+    let plant = match args.plant {
+        PlantChoice::Averaged => format!(
+            "averaged (current loop {} Hz, filter {} pu)",
+            args.current_bandwidth_hz,
+            bench::DEFAULT_FILTER_L_PU
+        ),
+        PlantChoice::ReducedOrder => "reduced-order (the engine's model)".to_string(),
+    };
+    let mut out = std::io::stdout().lock();
+    if args.json {
+        let doc = json!({
+            "settings": settings,
+            "plant": plant,
+            "current_bandwidth_hz": (args.plant == PlantChoice::Averaged).then_some(args.current_bandwidth_hz),
+            "level": table.level,
+            "lyapunov_abc": table.lyapunov.coefficients(),
+            "offset_s": args.offset_s,
+            "bisect_tol_s": opts.bisect_tol_s,
+            "extra_s": args.extra_s,
+            "output_rate_hz": args.output_rate_hz,
+            "windows": windows,
+            "edges": checks,
+            "all_agree": all_agree,
+            "max_abs_difference_s": max_diff,
+            "wall_s": wall_s,
+        });
+        writeln!(out, "{}", serde_json::to_string(&doc)?)?;
+        return Ok(());
+    }
+    writeln!(
+        out,
+        "Plant: {plant}; preset {}; cleared {:.1} ms before and after each predicted edge.",
+        args.params.preset.as_deref().unwrap_or("paper-eq19"),
+        args.offset_s * 1e3
+    )?;
+    writeln!(
+        out,
+        "Stable = inside V ≤ {:.1e} at clearing + ramp + {} s (the TLRoA's definition) from the plant's true δ, ω;\n\
+         'eventually' = the bench's band verdict after {} s more.",
+        table.level, settings.settle_s, args.extra_s
+    )?;
+    let sw = |s: bool| if s { "stable" } else { "unstable" };
+    let so = |s: Option<bool>| s.map_or("-", |s| if s { "stable" } else { "unstable" });
+    writeln!(
+        out,
+        "\n{:>7}  {:>8}  {:>19}  {:>19}  {:>19}  {:>5}  {:>10}  {:>8}",
+        "kA/s",
+        "edge s",
+        "expected −/+",
+        "observed −/+",
+        "eventually −/+",
+        "agree",
+        "observed s",
+        "Δ ms"
+    )?;
+    for c in &checks {
+        writeln!(
+            out,
+            "{:>7.1}  {:>8.4}  {:>19}  {:>19}  {:>19}  {:>5}  {:>10}  {:>8}",
+            c.ramp_ka_per_s,
+            c.edge_s,
+            format!("{}/{}", sw(c.expected_before), sw(c.expected_after)),
+            format!(
+                "{}/{}",
+                sw(c.before.time_limited_stable),
+                sw(c.after.time_limited_stable)
+            ),
+            format!(
+                "{}/{}",
+                so(c.before.eventually_settled),
+                so(c.after.eventually_settled)
+            ),
+            if c.agree { "yes" } else { "NO" },
+            c.observed_edge_s.map_or(
+                if args.bisect {
+                    "not found".into()
+                } else {
+                    "-".into()
+                },
+                |t| format!("{t:.4}")
+            ),
+            c.difference_s
+                .map_or("-".into(), |d| format!("{:+.2}", d * 1e3)),
+        )?;
+    }
+    writeln!(
+        out,
+        "\n{} of {} edges agree on both sides{}; the plant runs took {wall_s:.1} s.",
+        checks.iter().filter(|c| c.agree).count(),
+        checks.len(),
+        max_diff.map_or(String::new(), |d| format!(
+            "; observed critical clearing times within {:.2} ms of the predicted ones",
+            d * 1e3
+        )),
+    )?;
+    Ok(())
+}
