@@ -1,29 +1,142 @@
-//! Speed targets of the engine (release, one core unless stated):
-//! one TLRoA (paper-eq19, 28.4 kA/s, tolerance 0.02) ≤ 20 ms; clearing
-//! windows over 1 s for two ramp rates given the TLRoAs ≤ 0.5 ms.
+//! Speed targets of the engine and the monitor (release, this 2-core machine):
+//! - one TLRoA (paper-eq19, 28.4 kA/s, tolerance 0.02), one core: ≤ 20 ms;
+//! - clearing windows over a 1 s horizon for two ramp rates, given the TLRoAs: ≤ 0.5 ms;
+//! - a table over many ramp rates uses both cores (rayon);
+//! - monitor cost per measurement, transport excluded: ≤ 2 µs median;
+//! - sustained ≥ 200 000 measurements/s across many converters.
 
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
 use std::hint::black_box;
+use std::sync::Arc;
+use tlroa::assessment::{all_windows, FaultOnPrediction};
+use tlroa::bench::{Scenario as BenchScenario, Simulation};
 use tlroa::lyapunov::QuadraticLyapunov;
 use tlroa::model::pll::PostFault;
 use tlroa::model::{Mat2, Settings};
+use tlroa::monitor::{Monitor, MonitorConfig};
+use tlroa::table::TlroaTable;
 use tlroa::tlroa::{Tlroa, TlroaOptions};
+use tlroa::wire::{ConverterMeasurement, Time};
+
+fn paper() -> Settings {
+    Settings::preset("paper-eq19").unwrap()
+}
 
 fn one_tlroa(c: &mut Criterion) {
-    let s = Settings::preset("paper-eq19").unwrap();
+    let s = paper();
     let (p, sc) = (s.system(), s.scenario());
     let sys = PostFault::new(&p, &sc, 28.4e3).unwrap();
     let v = QuadraticLyapunov::for_system(&sys, &Mat2::identity()).unwrap();
     let opts = TlroaOptions::new(0.001, 2.25, 0.02, sc.omega_scale_rad_s);
-    let r = Tlroa::compute(&sys, &v, &opts).unwrap();
-    eprintln!("samples: {}", r.samples());
     let mut g = c.benchmark_group("tlroa");
     g.sample_size(10);
-    g.bench_function("paper_eq19_28.4kA_per_s_tol_0.02", |b| {
+    g.bench_function("one_paper_eq19_28.4kA_per_s_tol_0.02", |b| {
         b.iter(|| Tlroa::compute(black_box(&sys), &v, &opts).unwrap())
+    });
+    let mut many = sc.clone();
+    many.ramp_rates_a_per_s = (2..=7).map(|k| k as f64 * 7.1e3).collect();
+    g.bench_function("table_6_ramp_rates_14_to_50_kA_per_s_both_cores", |b| {
+        b.iter(|| TlroaTable::compute(&p, black_box(&many), &|_| {}).unwrap())
     });
     g.finish();
 }
 
-criterion_group!(benches, one_tlroa);
+fn windows(c: &mut Criterion) {
+    let s = paper();
+    let (p, sc) = (s.system(), s.scenario());
+    let table = TlroaTable::compute(&p, &sc, &|_| {}).unwrap();
+    let mut g = c.benchmark_group("windows");
+    g.bench_function("two_ramp_rates_1s_horizon_from_pre_fault", |b| {
+        b.iter(|| {
+            let pred = FaultOnPrediction::from_pre_fault(&p, &sc, 1.0).unwrap();
+            all_windows(black_box(&pred), &table)
+        })
+    });
+    g.finish();
+}
+
+fn samples(converters: usize) -> Vec<ConverterMeasurement> {
+    let sc = BenchScenario::from_toml_str(
+        r#"
+converter_id = "wt"
+duration_s = 1.2
+output_rate_hz = 10000
+[system]
+preset = "paper-eq19"
+[[fault]]
+inception_s = 0.1
+clearing_s = 0.4
+ramp_ka_per_s = 28.4
+[plant]
+kind = "reduced-order"
+"#,
+    )
+    .unwrap();
+    let base: Vec<_> = Simulation::new(&sc)
+        .unwrap()
+        .map(|r| r.unwrap().sample)
+        .collect();
+    let mut out = Vec::with_capacity(base.len() * converters);
+    for s in &base {
+        for k in 0..converters {
+            out.push(ConverterMeasurement {
+                stamp: Time::from_secs_f64(s.time),
+                converter_id: format!("wt-{k:03}"),
+                v_d: s.v_d,
+                v_q: s.v_q,
+                i_d: s.i_d,
+                i_q: s.i_q,
+                pll_angle: s.pll_angle,
+                pll_frequency: s.pll_frequency,
+            });
+        }
+    }
+    out
+}
+
+fn monitor(c: &mut Criterion) {
+    let s = paper();
+    let table = Arc::new(TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}).unwrap());
+    let stream = samples(1);
+    let mut g = c.benchmark_group("monitor");
+    // Per measurement in each phase: the median over a whole fault event is
+    // what the target speaks of; NORMAL dominates a real stream.
+    for (name, range) in [
+        ("normal", 0..900),
+        ("fault", 1100..3900),
+        ("recovery", 4200..7000),
+    ] {
+        g.bench_function(format!("per_measurement_{name}"), |b| {
+            b.iter_batched_ref(
+                || {
+                    let mut m = Monitor::new(table.clone(), MonitorConfig::default());
+                    for x in &stream[..range.start] {
+                        m.push(x);
+                    }
+                    (m, range.start)
+                },
+                |(m, k)| {
+                    let out = m.push(&stream[*k]);
+                    *k = (*k + 1).min(range.end);
+                    out
+                },
+                BatchSize::NumIterations(range.len() as u64),
+            )
+        });
+    }
+    let many = samples(50);
+    g.throughput(Throughput::Elements(many.len() as u64));
+    g.sample_size(10);
+    g.bench_function("sustained_50_converters_whole_event", |b| {
+        b.iter(|| {
+            let mut m = Monitor::new(table.clone(), MonitorConfig::default());
+            for x in &many {
+                black_box(m.push(x));
+            }
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, one_tlroa, windows, monitor);
 criterion_main!(benches);

@@ -73,6 +73,7 @@ pub fn windows(args: &EngineArgs) -> Result<()> {
                     "critical_clearing_times_s": w.critical_clearing_times_s,
                     "boundary_samples": e.tlroa.samples(),
                     "tlroa_area_rad2_per_s": e.tlroa.area(),
+                    "integrations_per_tier": e.tlroa.integrations_per_tier,
                     "compute_ms": e.tlroa.compute_ms,
                 })
             })

@@ -21,6 +21,16 @@ use crate::Error;
 use index::PolygonIndex;
 use std::f64::consts::TAU;
 
+/// (rtol, atol) of a precision tier: the configured ones, then at most 1e-9
+/// and 1e-12 (the last is near what double precision can integrate).
+fn tier_tolerances(base: &Tolerances, tier: u8) -> (f64, f64) {
+    match tier {
+        0 => (base.rtol, base.atol),
+        1 => (base.rtol.min(1e-9), base.atol.min(1e-12)),
+        _ => (base.rtol.min(1e-12), base.atol.min(1e-15)),
+    }
+}
+
 /// The plane metric `sqrt(Δx₁² + (Δx₂ / x2_scale)²)`: for the PLL x₁ = δ
 /// [rad] and x₂ = ω [rad/s], so distances are in rad-equivalents.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -68,11 +78,13 @@ impl TlroaOptions {
             metric: Metric { x2_scale },
             initial_samples: 64,
             max_samples: 200_000,
-            // rtol 1e-6 puts the samples within ~3e-4 (metric units) of a
-            // rtol 1e-12 reference on paper-eq19 (examples/probe.rs), an
-            // order below the sagitta of a 0.02 segment; 1e-8 costs 2.5×.
+            // rtol 1e-5 puts the samples within ~1e-3 (metric units) of a
+            // rtol 1e-12 reference on paper-eq19 (examples/probe.rs): the
+            // post-clearing point moves that far in about 0.1 ms, well inside
+            // the 0.5 ms that brute force is compared to. 1e-6 costs 1.4×,
+            // 1e-8 3.5×; precision escalates where samples stay apart.
             integration: Tolerances {
-                rtol: 1e-6,
+                rtol: 1e-5,
                 atol: 1e-9,
                 h_max: f64::INFINITY,
                 max_steps: 100_000,
@@ -97,6 +109,9 @@ pub struct Tlroa {
     pub period: Option<f64>,
     /// Wall time of the computation [ms], for reports.
     pub compute_ms: f64,
+    /// Backward trajectories integrated in total, including the ones redone
+    /// at tighter tolerance, per precision tier (configured rtol, 1e-9, 1e-12).
+    pub integrations_per_tier: [usize; 3],
     index: PolygonIndex,
     /// Extent of the polygon in x₁ (for the periodic copies).
     x1_range: (f64, f64),
@@ -126,14 +141,20 @@ impl Tlroa {
         // samples 1e-9 apart in θ; there the samples are recomputed with
         // tolerances 1e-3 and then 1e-6 times tighter before giving up.
         const TIERS: u8 = 3;
-        const ESCALATE_BELOW_DTHETA: f64 = 1e-9;
+        // Gaps in θ below which a tier is not trusted; the last one is the
+        // resolution of θ itself (a few ulps of 2π).
+        const ESCALATE_BELOW_DTHETA: [f64; 3] = [1e-9, 1e-11, 1e-14];
+        let counts = std::cell::Cell::new([0usize; 3]);
         let map = |theta: f64, tier: u8| -> Result<Vec2, Error> {
+            let mut c = counts.get();
+            c[tier as usize] += 1;
+            counts.set(c);
             let p_end = lyap.level_point(opts.level, theta);
             let y_end = sys.from_plane(t_end, &p_end) - x_eq;
-            let shrink = 1e-3f64.powi(tier as i32);
+            let (rtol, atol) = tier_tolerances(&opts.integration, tier);
             let tol = Tolerances {
-                rtol: (opts.integration.rtol * shrink).max(1e-13),
-                atol: (opts.integration.atol * shrink).max(1e-15),
+                rtol,
+                atol,
                 max_steps: opts.integration.max_steps * (1 + 4 * tier as usize),
                 ..opts.integration
             };
@@ -165,13 +186,13 @@ impl Tlroa {
                 let t_next = if j == 0 { TAU } else { thetas[j] };
                 let far = opts.metric.distance(&points[i], &points[j]) > opts.boundary_tol;
                 let mut tier = tiers[i].max(tiers[j]);
-                if far && t_next - thetas[i] < ESCALATE_BELOW_DTHETA {
+                if far && t_next - thetas[i] < ESCALATE_BELOW_DTHETA[tier as usize] {
                     if tier + 1 >= TIERS {
                         return Err(Error::Boundary(format!(
                             "neighbouring samples at θ = {:.15} stay {:.3} apart even with rtol {:.0e}: the boundary cannot be resolved there in double precision",
                             thetas[i],
                             opts.metric.distance(&points[i], &points[j]),
-                            opts.integration.rtol * 1e-3f64.powi(tier as i32)
+                            tier_tolerances(&opts.integration, tier).0
                         )));
                     }
                     tier += 1;
@@ -189,7 +210,11 @@ impl Tlroa {
                 new_t.push(thetas[i]);
                 new_p.push(points[i]);
                 new_tier.push(tiers[i]);
-                if opts.metric.distance(&points[i], &points[j]) > opts.boundary_tol {
+                let d = opts.metric.distance(&points[i], &points[j]);
+                if d > opts.boundary_tol {
+                    // Halve: where the map stretches it is far from linear
+                    // in θ, and splitting by the chord's length overshoots
+                    // into the unresolvable neighbourhood of a saddle manifold.
                     let mid = 0.5 * (thetas[i] + t_next);
                     new_t.push(mid);
                     new_p.push(map(mid, tier)?);
@@ -210,14 +235,16 @@ impl Tlroa {
                 break;
             }
         }
-        Ok(Self::from_polygon(
+        let mut tl = Self::from_polygon(
             points,
             thetas,
             t_end,
             opts,
             sys.period(),
             started.elapsed().as_secs_f64() * 1e3,
-        ))
+        );
+        tl.integrations_per_tier = counts.get();
+        Ok(tl)
     }
 
     fn from_polygon(
@@ -245,6 +272,7 @@ impl Tlroa {
             metric: opts.metric,
             period,
             compute_ms,
+            integrations_per_tier: [0; 3],
             index,
             x1_range,
         }
