@@ -109,12 +109,9 @@ fn rom_plant_outcomes_equal_the_tlroa_prediction() {
             tested += 1;
         }
     }
-    assert_eq!(
-        tested,
-        6 * 3 + 1 + 1 * 2 + 2,
-        "edges ±2 ms and window/gap middles"
-    );
-    // For the record: the band verdict alone would call these stable.
+    // 7 edges (6 at 28.4 kA/s, 1 at 42.6 kA/s) ±2 ms, and 7 + 2 window/gap middles.
+    assert_eq!(tested, 2 * 7 + 9, "edges ±2 ms and window/gap middles");
+    // For the record: where the band verdict alone differs from the TLRoA.
     eprintln!("band verdict differs from the TLRoA at {band_disagreements:?}");
 }
 
