@@ -42,7 +42,15 @@ if ((${#missing[@]})); then
   DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq "${missing[@]}" >/dev/null
 fi
 
-[[ -x "$venv/bin/python" ]] || "$python" -m venv "$venv"
+if [[ ! -x "$venv/bin/python" ]]; then
+  # Debian's python3.11 keeps venv/ensurepip in python3-venv.
+  if ! "$python" -m venv "$venv" >/dev/null 2>&1; then
+    rm -rf "$venv"
+    as_root apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq python3-venv >/dev/null
+    "$python" -m venv "$venv"
+  fi
+fi
 "$venv/bin/python" -m pip install -q --disable-pip-version-check --upgrade pip >/dev/null
 "$venv/bin/python" -m pip install -q --disable-pip-version-check "${pins[@]}"
 # Import smoke check before writing the stamp.

@@ -285,3 +285,34 @@ pub async fn start(
         }),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `publish` never waits: a full lane drops and counts.
+    #[test]
+    fn full_queue_drops_instead_of_blocking() {
+        let (tx, mut rx) = mpsc::channel(2);
+        let publisher = Publisher {
+            inner: Arc::new(Inner {
+                lanes: vec![Lane { name: "test", tx }],
+                stats: Arc::default(),
+                tasks: std::sync::Mutex::new(vec![]),
+            }),
+        };
+        for _ in 0..5 {
+            publisher.publish(Outbound::Boundary(TlroaBoundary::default()));
+        }
+        assert_eq!(publisher.stats().outbound_dropped, 3);
+        assert!(rx.try_recv().is_ok() && rx.try_recv().is_ok() && rx.try_recv().is_err());
+        assert_eq!(publisher.transports(), vec!["test"]);
+    }
+
+    #[test]
+    fn defaults_stay_on_loopback() {
+        let c = Config::default();
+        assert_eq!(c.zenoh_listen, vec!["tcp/127.0.0.1:7447".to_string()]);
+        assert!(c.zenoh_connect.is_empty() && c.dds_loopback_only);
+    }
+}
