@@ -42,6 +42,34 @@ impl TlroaTable {
         scenario: &Scenario,
         on_done: &(dyn Fn(f64) + Sync),
     ) -> Result<TlroaTable, Error> {
+        let (shell, systems) = Self::prepare(params, scenario)?;
+        let opts = TlroaOptions::new(
+            shell.level,
+            scenario.settle_s,
+            scenario.boundary_tol,
+            scenario.omega_scale_rad_s,
+        );
+        let lyapunov = shell.lyapunov;
+        let entries = systems
+            .into_par_iter()
+            .map(|system| {
+                let tlroa = Tlroa::compute(&system, &lyapunov, &opts)?;
+                on_done(system.ramp_a_per_s);
+                Ok(RampEntry {
+                    ramp_a_per_s: system.ramp_a_per_s,
+                    system,
+                    tlroa,
+                })
+            })
+            .collect::<Result<Vec<_>, Error>>()?;
+        Ok(TlroaTable { entries, ..shell })
+    }
+
+    /// Everything but the TLRoAs: the systems, the Lyapunov function, the level.
+    fn prepare(
+        params: &SystemParams,
+        scenario: &Scenario,
+    ) -> Result<(TlroaTable, Vec<PostFault>), Error> {
         let systems: Vec<PostFault> = scenario
             .ramp_rates_a_per_s
             .iter()
@@ -64,32 +92,95 @@ impl TlroaTable {
                 (a.level, Some(a))
             }
         };
-        let opts = TlroaOptions::new(
-            level,
-            scenario.settle_s,
-            scenario.boundary_tol,
-            scenario.omega_scale_rad_s,
-        );
+        Ok((
+            TlroaTable {
+                params: *params,
+                scenario: scenario.clone(),
+                lyapunov,
+                level,
+                auto_level: auto,
+                entries: Vec::new(),
+            },
+            systems,
+        ))
+    }
+}
+
+/// On-disk cache of tables, keyed by a hash of every setting that affects them.
+pub mod cache {
+    use super::*;
+    use crate::model::Settings;
+    use crate::tlroa::StoredTlroa;
+    use sha2::{Digest, Sha256};
+    use std::path::{Path, PathBuf};
+
+    /// Bump when the engine changes what it computes.
+    const ENGINE_VERSION: u32 = 1;
+
+    #[derive(serde::Serialize, serde::Deserialize)]
+    struct Stored {
+        key: String,
+        entries: Vec<(f64, StoredTlroa)>,
+    }
+
+    /// The hash of everything that goes into a table: all settings except the
+    /// assessment horizon, and the engine version.
+    pub fn key(settings: &Settings) -> String {
+        let mut s = settings.clone();
+        s.horizon_s = 0.0;
+        let text = serde_json::to_string(&(ENGINE_VERSION, &s)).expect("settings serialise");
+        let digest = Sha256::digest(text.as_bytes());
+        digest.iter().take(16).map(|b| format!("{b:02x}")).collect()
+    }
+
+    fn path(dir: &Path, key: &str) -> PathBuf {
+        dir.join(format!("tlroa-table-{key}.json"))
+    }
+
+    /// A cached table for these settings, if one is stored and readable.
+    pub fn load(dir: &Path, settings: &Settings) -> Option<TlroaTable> {
+        let key = key(settings);
+        let text = std::fs::read_to_string(path(dir, &key)).ok()?;
+        let stored: Stored = serde_json::from_str(&text).ok()?;
+        if stored.key != key || stored.entries.len() != settings.ramp_ka_per_s.len() {
+            return None;
+        }
+        let (shell, systems) =
+            TlroaTable::prepare(&settings.system(), &settings.scenario()).ok()?;
         let entries = systems
-            .into_par_iter()
-            .map(|system| {
-                let tlroa = Tlroa::compute(&system, &lyapunov, &opts)?;
-                on_done(system.ramp_a_per_s);
-                Ok(RampEntry {
-                    ramp_a_per_s: system.ramp_a_per_s,
+            .into_iter()
+            .zip(stored.entries)
+            .map(|(system, (ramp, t))| {
+                (ramp == system.ramp_a_per_s).then(|| RampEntry {
+                    ramp_a_per_s: ramp,
                     system,
-                    tlroa,
+                    tlroa: Tlroa::from_stored(t),
                 })
             })
-            .collect::<Result<Vec<_>, Error>>()?;
-        Ok(TlroaTable {
-            params: *params,
-            scenario: scenario.clone(),
-            lyapunov,
-            level,
-            auto_level: auto,
-            entries,
-        })
+            .collect::<Option<Vec<_>>>()?;
+        Some(TlroaTable { entries, ..shell })
+    }
+
+    /// Store a table (atomically: write, then rename).
+    pub fn store(dir: &Path, settings: &Settings, table: &TlroaTable) -> std::io::Result<PathBuf> {
+        std::fs::create_dir_all(dir)?;
+        let key = key(settings);
+        let stored = Stored {
+            key: key.clone(),
+            entries: table
+                .entries
+                .iter()
+                .map(|e| (e.ramp_a_per_s, e.tlroa.to_stored()))
+                .collect(),
+        };
+        let final_path = path(dir, &key);
+        let tmp = final_path.with_extension("json.tmp");
+        std::fs::write(
+            &tmp,
+            serde_json::to_vec(&stored).map_err(std::io::Error::other)?,
+        )?;
+        std::fs::rename(&tmp, &final_path)?;
+        Ok(final_path)
     }
 }
 
@@ -97,6 +188,29 @@ impl TlroaTable {
 mod tests {
     use super::*;
     use crate::model::Settings;
+
+    #[test]
+    fn cache_round_trips_and_is_keyed_by_the_settings() {
+        let s = Settings::preset("paper-eq19").unwrap();
+        let t = TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}).unwrap();
+        let dir = std::env::temp_dir().join(format!("tlroa-cache-test-{}", std::process::id()));
+        cache::store(&dir, &s, &t).unwrap();
+        let back = cache::load(&dir, &s).unwrap();
+        for (a, b) in t.entries.iter().zip(&back.entries) {
+            assert_eq!(a.tlroa.vertices(), b.tlroa.vertices());
+            for p in [
+                crate::model::Vec2::new(0.5, 3.0),
+                crate::model::Vec2::new(-2.0, 10.0),
+            ] {
+                assert_eq!(a.tlroa.signed_distance(&p), b.tlroa.signed_distance(&p));
+            }
+        }
+        let mut other = s.clone();
+        other.scr = 1.3;
+        assert!(cache::load(&dir, &other).is_none());
+        assert_ne!(cache::key(&s), cache::key(&other));
+        let _ = std::fs::remove_dir_all(dir);
+    }
 
     #[test]
     fn faster_ramp_has_the_smaller_tlroa() {

@@ -33,7 +33,7 @@ fn tier_tolerances(base: &Tolerances, tier: u8) -> (f64, f64) {
 
 /// The plane metric `sqrt(Δx₁² + (Δx₂ / x2_scale)²)`: for the PLL x₁ = δ
 /// [rad] and x₂ = ω [rad/s], so distances are in rad-equivalents.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Metric {
     /// The x₂ value that counts as one unit of x₁ (20 rad/s for the PLL by
     /// default, about its natural frequency, so a linear swing is a circle).
@@ -49,6 +49,22 @@ impl Metric {
     pub fn distance(&self, a: &Vec2, b: &Vec2) -> f64 {
         self.scale(&(a - b)).norm()
     }
+}
+
+/// A TLRoA as stored on disk (plane units: δ [rad], ω [rad/s]).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StoredTlroa {
+    pub delta_rad: Vec<f64>,
+    pub omega_rad_s: Vec<f64>,
+    pub thetas: Vec<f64>,
+    pub duration_s: f64,
+    pub level: f64,
+    pub settle_s: f64,
+    pub boundary_tol: f64,
+    pub metric: Metric,
+    pub period: Option<f64>,
+    pub compute_ms: f64,
+    pub integrations_per_tier: [usize; 3],
 }
 
 /// How a TLRoA is computed.
@@ -245,6 +261,50 @@ impl Tlroa {
         );
         tl.integrations_per_tier = counts.get();
         Ok(tl)
+    }
+
+    /// Rebuild a TLRoA from a stored polygon (the on-disk cache): the index
+    /// is rebuilt, nothing is integrated.
+    pub fn from_stored(stored: StoredTlroa) -> Tlroa {
+        let opts = TlroaOptions::new(
+            stored.level,
+            stored.settle_s,
+            stored.boundary_tol,
+            stored.metric.x2_scale,
+        );
+        let vertices = stored
+            .delta_rad
+            .iter()
+            .zip(&stored.omega_rad_s)
+            .map(|(&d, &w)| Vec2::new(d, w))
+            .collect();
+        let mut t = Self::from_polygon(
+            vertices,
+            stored.thetas,
+            stored.duration_s,
+            &opts,
+            stored.period,
+            stored.compute_ms,
+        );
+        t.integrations_per_tier = stored.integrations_per_tier;
+        t
+    }
+
+    /// The polygon and its provenance, for storing.
+    pub fn to_stored(&self) -> StoredTlroa {
+        StoredTlroa {
+            delta_rad: self.vertices.iter().map(|p| p[0]).collect(),
+            omega_rad_s: self.vertices.iter().map(|p| p[1]).collect(),
+            thetas: self.thetas.clone(),
+            duration_s: self.duration_s,
+            level: self.level,
+            settle_s: self.settle_s,
+            boundary_tol: self.boundary_tol,
+            metric: self.metric,
+            period: self.period,
+            compute_ms: self.compute_ms,
+            integrations_per_tier: self.integrations_per_tier,
+        }
     }
 
     fn from_polygon(
