@@ -122,12 +122,15 @@ fn tlroa_bin() -> Command {
 /// `tlroa bench validate --json` on paper-eq19.
 fn validate_json(extra: &[&str]) -> serde_json::Value {
     let out = tlroa_bin()
+        // paper-eq19's windows and gaps are ≥ 70 ms wide: a 5 ms scan finds every edge.
         .args([
             "bench",
             "validate",
             "--preset",
             "paper-eq19",
             "--bisect",
+            "--scan-step-s",
+            "0.005",
             "--json",
         ])
         .args(extra)
@@ -160,7 +163,7 @@ fn differences(doc: &serde_json::Value) -> Vec<(f64, f64, f64)> {
 }
 
 /// Averaged plant, default 300 Hz current loop: observed critical clearing
-/// times (bisection to 0.1 ms) are LATER than the TLRoA's by, as measured,
+/// times (scan, then bisection to 0.1 ms; paired in order) are LATER than the TLRoA's by, as measured,
 ///
 /// | kA/s | predicted s | observed − predicted |
 /// |------|-------------|----------------------|
@@ -207,7 +210,14 @@ fn averaged_plant_critical_clearing_times_agree_within_the_measured_tolerance() 
             "edge {edge}: {slow} at 300 Hz, {fast} at 3 kHz"
         );
     }
-    let rom = differences(&validate_json(&["--plant", "reduced-order"]));
+    let rom_doc = validate_json(&["--plant", "reduced-order"]);
+    assert_eq!(rom_doc["all_agree"], true);
+    assert!(doc["observed"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|o| o["paired_in_order"] == true));
+    let rom = differences(&rom_doc);
     for &(_, edge, d) in &rom {
         assert!(d.abs() <= 0.1e-3, "ROM edge {edge}: Δ = {d}");
     }

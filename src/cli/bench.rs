@@ -15,6 +15,20 @@
 //! around it) against the table's level. The bench's band verdicts are
 //! reported beside it: settled in the bands by the deadline, and
 //! *eventually* settled (the run extended by `--extra-s`).
+//!
+//! ## Observed critical clearing times
+//!
+//! `--bisect` scans the clearing time on a `--scan-step-s` grid, bisects
+//! every change of the verdict to `--bisect-tol-s`, and pairs the observed
+//! edges with the predicted ones in order (or, if the sequences differ, by
+//! the nearest edge of the same direction within `--search-s`).
+//!
+//! Measured on paper-eq19: the reduced-order plant reproduces every edge
+//! within the bisection tolerance; the averaged plant at the default 300 Hz
+//! current loop has every edge 9–12 ms *later* (1.1 ms at 3 kHz: ∝ 1/α),
+//! because i_d leaves 1 pu at inception through the loop's lag and the
+//! `ω_g L i_d` term of v_q winds up the PLL integrator by `k_i ω_g L Δi_d/α`
+//! (≈ 0.4 rad/s). Conservative for closing edges, not for re-opening ones.
 
 use super::params::ParamArgs;
 use super::progress;
@@ -92,7 +106,11 @@ pub struct ValidateArgs {
     /// Bisection tolerance on the clearing time [s].
     #[arg(long = "bisect-tol-s", default_value_t = 1e-4)]
     pub bisect_tol_s: f64,
-    /// If the two sides do not straddle an observed edge, search this far from the predicted one [s].
+    /// Clearing-time grid of the search for observed edges [s]; narrower windows can be missed.
+    #[arg(long = "scan-step-s", default_value_t = 1e-3)]
+    pub scan_step_s: f64,
+    /// Pair a predicted edge with an observed one at most this far away, when
+    /// the two sequences do not pair up in order [s].
     #[arg(long = "search-s", default_value_t = 20e-3)]
     pub search_s: f64,
     /// Plant to run.
@@ -384,58 +402,133 @@ pub fn observe(
     })
 }
 
+/// Shortest clearing time a plant run takes [s since inception] (a run needs clearing > inception).
+pub const MIN_CLEARING_S: f64 = 1e-4;
+
 /// One predicted window edge and what the plant does around it.
 #[derive(Debug, Clone, Serialize)]
 pub struct EdgeCheck {
     pub ramp_ka_per_s: f64,
     /// Predicted critical clearing time [s since inception].
     pub edge_s: f64,
-    /// Predicted stability just before and just after the edge.
+    /// A stable window closes here (else one opens).
+    pub closing: bool,
+    /// Predicted stability at `edge − offset` and `edge + offset`.
     pub expected_before: bool,
     pub expected_after: bool,
     pub before: Observation,
     pub after: Observation,
     /// Observed time-limited stability equals the prediction on both sides.
     pub agree: bool,
-    /// Observed critical clearing time by bisection [s since inception], if asked and found.
+    /// The observed critical clearing time paired with this edge [s since inception].
     pub observed_edge_s: Option<f64>,
     /// `observed_edge_s − edge_s` [s].
     pub difference_s: Option<f64>,
+}
+
+/// Observed critical clearing times of one ramp rate.
+#[derive(Debug, Clone, Serialize)]
+pub struct ObservedEdges {
+    pub ramp_ka_per_s: f64,
+    /// Located by bisection between scan points; `true` = a window closes.
+    pub edges: Vec<ObservedEdge>,
+    /// The predicted and observed edges pair up in order (same count, same directions).
+    pub paired_in_order: bool,
+}
+
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct ObservedEdge {
+    /// [s since inception]
+    pub edge_s: f64,
+    pub closing: bool,
 }
 
 /// Settings of one validation.
 #[derive(Debug, Clone, Copy)]
 pub struct CheckOptions {
     pub offset_s: f64,
-    /// `Some(tol)`: bisect to `tol` [s].
-    pub bisect_tol_s: Option<f64>,
+    /// `Some((scan step, tolerance))`: locate the observed edges [s].
+    pub bisect: Option<(f64, f64)>,
+    /// Largest distance of a nearest-edge pairing, when the order pairing fails [s].
     pub search_s: f64,
     pub extra_s: f64,
 }
 
-/// Check every predicted edge of every ramp rate (in parallel, one task per edge).
+/// Check every predicted edge of every ramp rate: the plant cleared
+/// `offset` before and after each (in parallel), and, if asked, the
+/// observed edges paired with the predicted ones.
 pub fn check_edges(
     template: &Scenario,
     table: &TlroaTable,
     windows: &[RampWindows],
     opts: &CheckOptions,
     on_done: &(dyn Fn() + Sync),
-) -> Result<Vec<EdgeCheck>, BenchError> {
+) -> Result<(Vec<EdgeCheck>, Vec<ObservedEdges>), BenchError> {
     let cases: Vec<(&RampWindows, f64)> = windows
         .iter()
         .flat_map(|w| w.critical_clearing_times_s.iter().map(move |&e| (w, e)))
         .collect();
-    cases
+    let mut checks: Vec<EdgeCheck> = cases
         .par_iter()
         .map(|&(w, edge)| {
-            let r = check_edge(template, table, w, edge, opts);
+            let r = check_sides(template, table, w, edge, opts);
             on_done();
             r
         })
-        .collect()
+        .collect::<Result<_, _>>()?;
+    let mut observed = Vec::new();
+    if let Some((step, tol)) = opts.bisect {
+        let horizon = table.scenario.horizon_s;
+        for w in windows {
+            let edges = observed_edges(template, table, w.ramp_a_per_s, horizon, step, tol)?;
+            let mine: Vec<bool> = checks
+                .iter()
+                .filter(|c| c.ramp_ka_per_s == w.ramp_a_per_s / 1e3)
+                .map(|c| c.closing)
+                .collect();
+            let in_order =
+                mine.len() == edges.len() && mine.iter().zip(&edges).all(|(&c, o)| c == o.closing);
+            observed.push(ObservedEdges {
+                ramp_ka_per_s: w.ramp_a_per_s / 1e3,
+                edges,
+                paired_in_order: in_order,
+            });
+        }
+        pair(&mut checks, &observed, opts.search_s);
+    }
+    Ok((checks, observed))
 }
 
-fn check_edge(
+/// Pair each predicted edge with an observed one: in order where the two
+/// sequences match, else the nearest observed edge of the same direction
+/// within `search_s`.
+fn pair(checks: &mut [EdgeCheck], observed: &[ObservedEdges], search_s: f64) {
+    for o in observed {
+        for (k, c) in checks
+            .iter_mut()
+            .filter(|c| c.ramp_ka_per_s == o.ramp_ka_per_s)
+            .enumerate()
+        {
+            let hit = if o.paired_in_order {
+                o.edges.get(k).copied()
+            } else {
+                o.edges
+                    .iter()
+                    .filter(|e| e.closing == c.closing && (e.edge_s - c.edge_s).abs() <= search_s)
+                    .min_by(|a, b| {
+                        (a.edge_s - c.edge_s)
+                            .abs()
+                            .total_cmp(&(b.edge_s - c.edge_s).abs())
+                    })
+                    .copied()
+            };
+            c.observed_edge_s = hit.map(|e| e.edge_s);
+            c.difference_s = hit.map(|e| e.edge_s - c.edge_s);
+        }
+    }
+}
+
+fn check_sides(
     template: &Scenario,
     table: &TlroaTable,
     w: &RampWindows,
@@ -443,99 +536,79 @@ fn check_edge(
     opts: &CheckOptions,
 ) -> Result<EdgeCheck, BenchError> {
     let ramp = w.ramp_a_per_s;
-    let (t_b, t_a) = (edge - opts.offset_s, edge + opts.offset_s);
-    let expected_before = w.stable_at(t_b);
-    let expected_after = w.stable_at(t_a);
+    let (t_b, t_a) = (
+        (edge - opts.offset_s).max(MIN_CLEARING_S),
+        edge + opts.offset_s,
+    );
     let (before, after) = rayon::join(
-        || observe(template, table, ramp, t_b.max(0.0), Some(opts.extra_s)),
+        || observe(template, table, ramp, t_b, Some(opts.extra_s)),
         || observe(template, table, ramp, t_a, Some(opts.extra_s)),
     );
     let (before, after) = (before?, after?);
-    let agree = before.time_limited_stable == expected_before
-        && after.time_limited_stable == expected_after;
-    let observed_edge_s = match opts.bisect_tol_s {
-        None => None,
-        Some(tol) => {
-            let stable = |t: f64| -> Result<bool, BenchError> {
-                Ok(observe(template, table, ramp, t, None)?.time_limited_stable)
-            };
-            let bracket = find_bracket(
-                edge,
-                opts.offset_s,
-                opts.search_s,
-                expected_before,
-                (before.time_limited_stable, after.time_limited_stable),
-                &stable,
-            )?;
-            match bracket {
-                None => None,
-                Some((mut a, mut b)) => {
-                    while b - a > tol {
-                        let m = 0.5 * (a + b);
-                        if stable(m)? == expected_before {
-                            a = m;
-                        } else {
-                            b = m;
-                        }
-                    }
-                    Some(0.5 * (a + b))
-                }
-            }
-        }
-    };
+    let (expected_before, expected_after) = (w.stable_at(t_b), w.stable_at(t_a));
     Ok(EdgeCheck {
         ramp_ka_per_s: ramp / 1e3,
         edge_s: edge,
+        closing: w.stable_intervals_s.iter().any(|iv| iv[1] == edge),
         expected_before,
         expected_after,
+        agree: before.time_limited_stable == expected_before
+            && after.time_limited_stable == expected_after,
         before,
         after,
-        agree,
-        difference_s: observed_edge_s.map(|o| o - edge),
-        observed_edge_s,
+        observed_edge_s: None,
+        difference_s: None,
     })
 }
 
-/// A clearing-time bracket `[a, b]` with `stable(a) == left` and
-/// `stable(b) != left` nearest to `edge`: first `edge ± offset` (already
-/// known), then outwards in steps of `offset` up to `search` from the edge.
-fn find_bracket(
-    edge: f64,
-    offset: f64,
-    search: f64,
-    left: bool,
-    known: (bool, bool),
-    stable: &(dyn Fn(f64) -> Result<bool, BenchError> + Sync),
-) -> Result<Option<(f64, f64)>, BenchError> {
-    let mut pts: Vec<(f64, bool)> = vec![(edge - offset, known.0), (edge + offset, known.1)];
-    let brackets = |pts: &[(f64, bool)]| -> Option<(f64, f64)> {
-        pts.windows(2)
-            .filter(|p| p[0].1 == left && p[1].1 != left)
-            .map(|p| (p[0].0, p[1].0))
-            .min_by(|x, y| {
-                let d = |b: &(f64, f64)| (0.5 * (b.0 + b.1) - edge).abs();
-                d(x).total_cmp(&d(y))
-            })
+/// Every observed edge in `(0, horizon]`: the TLRoA verdict on a clearing-time
+/// grid of `step` (in parallel), each change bisected to `tol`. Windows or
+/// gaps narrower than `step` can be missed.
+pub fn observed_edges(
+    template: &Scenario,
+    table: &TlroaTable,
+    ramp_a_per_s: f64,
+    horizon_s: f64,
+    step_s: f64,
+    tol_s: f64,
+) -> Result<Vec<ObservedEdge>, BenchError> {
+    let stable = |t: f64| -> Result<bool, BenchError> {
+        Ok(observe(template, table, ramp_a_per_s, t, None)?.time_limited_stable)
     };
-    let kmax = (search / offset).ceil().max(1.0) as usize;
-    for k in 1..=kmax {
-        if let Some(b) = brackets(&pts) {
-            return Ok(Some(b));
-        }
-        if k == kmax {
-            break;
-        }
-        let (lo, hi) = (
-            edge - (k + 1) as f64 * offset,
-            edge + (k + 1) as f64 * offset,
-        );
-        let (l, h) = rayon::join(|| (lo >= 0.0).then(|| stable(lo)), || stable(hi));
-        if let Some(l) = l {
-            pts.insert(0, (lo, l?));
-        }
-        pts.push((hi, h?));
-    }
-    Ok(brackets(&pts))
+    let n = (horizon_s / step_s).floor() as usize;
+    let mut grid: Vec<f64> = vec![MIN_CLEARING_S];
+    grid.extend(
+        (1..=n)
+            .map(|k| k as f64 * step_s)
+            .filter(|&t| t > MIN_CLEARING_S),
+    );
+    let flags: Vec<bool> = grid
+        .par_iter()
+        .map(|&t| stable(t))
+        .collect::<Result<_, _>>()?;
+    let changes: Vec<(f64, f64, bool)> = grid
+        .windows(2)
+        .zip(flags.windows(2))
+        .filter(|(_, f)| f[0] != f[1])
+        .map(|(g, f)| (g[0], g[1], f[0]))
+        .collect();
+    changes
+        .par_iter()
+        .map(|&(mut a, mut b, left)| {
+            while b - a > tol_s {
+                let m = 0.5 * (a + b);
+                if stable(m)? == left {
+                    a = m;
+                } else {
+                    b = m;
+                }
+            }
+            Ok(ObservedEdge {
+                edge_s: 0.5 * (a + b),
+                closing: left,
+            })
+        })
+        .collect()
 }
 
 fn validate_cmd(args: &ValidateArgs) -> Result<()> {
@@ -543,6 +616,7 @@ fn validate_cmd(args: &ValidateArgs) -> Result<()> {
         ("--offset-s", args.offset_s),
         ("--bisect-tol-s", args.bisect_tol_s),
         ("--search-s", args.search_s),
+        ("--scan-step-s", args.scan_step_s),
         ("--extra-s", args.extra_s),
         ("--output-rate-hz", args.output_rate_hz),
         ("--current-bandwidth-hz", args.current_bandwidth_hz),
@@ -571,7 +645,7 @@ fn validate_cmd(args: &ValidateArgs) -> Result<()> {
     .map_err(bench_err)?;
     let opts = CheckOptions {
         offset_s: args.offset_s,
-        bisect_tol_s: args.bisect.then_some(args.bisect_tol_s),
+        bisect: args.bisect.then_some((args.scan_step_s, args.bisect_tol_s)),
         search_s: args.search_s,
         extra_s: args.extra_s,
     };
@@ -579,9 +653,9 @@ fn validate_cmd(args: &ValidateArgs) -> Result<()> {
         .iter()
         .map(|w| w.critical_clearing_times_s.len())
         .sum();
-    let bar = progress::bar(n as u64, "plant runs per edge");
+    let bar = progress::bar(n as u64, "plant runs at the edges");
     let started = std::time::Instant::now();
-    let checks =
+    let (checks, observed) =
         check_edges(&template, &table, &windows, &opts, &|| bar.inc(1)).map_err(bench_err)?;
     bar.finish_and_clear();
     let wall_s = started.elapsed().as_secs_f64();
@@ -608,11 +682,13 @@ fn validate_cmd(args: &ValidateArgs) -> Result<()> {
             "level": table.level,
             "lyapunov_abc": table.lyapunov.coefficients(),
             "offset_s": args.offset_s,
-            "bisect_tol_s": opts.bisect_tol_s,
+            "bisect_tol_s": args.bisect.then_some(args.bisect_tol_s),
+            "scan_step_s": args.bisect.then_some(args.scan_step_s),
             "extra_s": args.extra_s,
             "output_rate_hz": args.output_rate_hz,
             "windows": windows,
             "edges": checks,
+            "observed": observed,
             "all_agree": all_agree,
             "max_abs_difference_s": max_diff,
             "wall_s": wall_s,
@@ -674,6 +750,26 @@ fn validate_cmd(args: &ValidateArgs) -> Result<()> {
             ),
             c.difference_s
                 .map_or("-".into(), |d| format!("{:+.2}", d * 1e3)),
+        )?;
+    }
+    for o in &observed {
+        let list: Vec<String> = o.edges.iter().map(|e| format!("{:.4}", e.edge_s)).collect();
+        writeln!(
+            out,
+            "{:>7.1}  observed edges (scan {} ms, bisection {} ms): {}{}",
+            o.ramp_ka_per_s,
+            args.scan_step_s * 1e3,
+            args.bisect_tol_s * 1e3,
+            if list.is_empty() {
+                "none".into()
+            } else {
+                list.join(", ")
+            },
+            if o.paired_in_order {
+                "; paired with the predicted ones in order"
+            } else {
+                "; NOT the predicted sequence: paired by nearest edge of the same direction"
+            }
         )?;
     }
     writeln!(
