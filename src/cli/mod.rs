@@ -4,6 +4,10 @@ pub mod bench;
 pub mod engine;
 pub mod params;
 pub mod progress;
+#[cfg(feature = "rerun")]
+pub mod record;
+#[cfg(feature = "rerun")]
+pub mod replay;
 
 use clap::{Parser, Subcommand};
 
@@ -28,6 +32,12 @@ pub enum Command {
     Validate(engine::ValidateArgs),
     /// Lab test-bench plant: run a scenario, or `bench validate` the windows against it.
     Bench(bench::BenchArgs),
+    /// Record a bench scenario through the monitor into a Rerun recording.
+    #[cfg(feature = "rerun")]
+    Record(record::RecordArgs),
+    /// Re-run the monitor on a recording's measurements and compare with what it recorded.
+    #[cfg(feature = "rerun")]
+    Replay(replay::ReplayArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -36,5 +46,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Boundary(a) => engine::boundary(a),
         Command::Validate(a) => engine::validate_cmd(a),
         Command::Bench(a) => bench::run(a),
+        #[cfg(feature = "rerun")]
+        Command::Record(a) => record::record(a),
+        #[cfg(feature = "rerun")]
+        Command::Replay(a) => replay::replay(a),
     }
 }

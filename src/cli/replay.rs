@@ -1,0 +1,121 @@
+//! `tlroa replay FILE.rrd`: read the measurements back from a recording, run
+//! the monitor on them again (same settings, same push order, as fast as it
+//! goes) and compare with what was recorded.
+//!
+//! Exit 0 when every margin, window and event agrees (floats within
+//! `record::FLOAT_TOL`, relative), 1 with a readable diff when they do not,
+//! 2 when the file cannot be read or replayed.
+
+use super::engine::compute_table;
+use anyhow::{Context, Result};
+use clap::Args;
+use serde_json::json;
+use std::path::PathBuf;
+use std::sync::Arc;
+use tlroa::logging::monitor_config_text;
+use tlroa::logging::readback::{read_rrd, Recording};
+use tlroa::logging::record::{Capture, FLOAT_TOL};
+use tlroa::model::Settings;
+use tlroa::monitor::{Monitor, MonitorConfig};
+
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// A recording made by `tlroa record` or any run with the Rerun logger.
+    pub file: PathBuf,
+    /// Show at most this many differences.
+    #[arg(long = "max-diffs", default_value_t = 20)]
+    pub max_diffs: usize,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Send the measurements to the transports at their original pace
+    /// (not available yet: the transports publish monitor outputs only).
+    #[arg(long)]
+    pub republish: bool,
+}
+
+/// The settings and monitor configuration a recording was made with.
+pub fn recorded_settings(rec: &Recording) -> Result<(Settings, MonitorConfig)> {
+    let json = rec.settings_json.as_deref().context(
+        "the recording has no config/settings; it cannot be replayed with the same parameters",
+    )?;
+    let settings: Settings =
+        serde_json::from_str(json).context("config/settings is not a valid Settings JSON")?;
+    settings.validate()?;
+    let cfg = MonitorConfig::default();
+    if let Some(text) = &rec.monitor_config {
+        if *text != monitor_config_text(&cfg) {
+            anyhow::bail!(
+                "the recording was made with another MonitorConfig than this build's default:\n{text}"
+            );
+        }
+    }
+    Ok((settings, cfg))
+}
+
+/// Run the monitor on the recorded measurements, in the recorded order.
+pub fn recompute(rec: &Recording, settings: &Settings, cfg: &MonitorConfig) -> Result<Capture> {
+    let table = Arc::new(compute_table(settings)?);
+    let mut monitor = Monitor::new(table, cfg.clone());
+    let mut cap = Capture::default();
+    for (seq, m) in &rec.capture.measurements {
+        let out = monitor.push(m);
+        cap.push(*seq, m, &out);
+    }
+    Ok(cap)
+}
+
+pub fn replay(args: &ReplayArgs) -> Result<()> {
+    if args.republish {
+        anyhow::bail!("--republish is not available yet: the transports publish monitor outputs, not measurements");
+    }
+    let rec = read_rrd(&args.file)?;
+    let (settings, cfg) = recorded_settings(&rec)?;
+    let started = std::time::Instant::now();
+    let cap = recompute(&rec, &settings, &cfg)?;
+    let ms = started.elapsed().as_secs_f64() * 1e3;
+    let diffs = rec.capture.diff(&cap, args.max_diffs);
+    let r = &rec.capture;
+    if args.json {
+        println!(
+            "{}",
+            json!({
+                "file": args.file.display().to_string(),
+                "measurements": r.measurements.len(),
+                "margins": r.margins.len(),
+                "windows": r.windows.len(),
+                "events": r.events.iter().map(|e| &e.1.text).collect::<Vec<_>>(),
+                "replay_ms": ms,
+                "float_tol": FLOAT_TOL,
+                "agree": diffs.is_empty(),
+                "differences": diffs,
+            })
+        );
+    } else {
+        println!(
+            "{}: {} measurements, {} margins, {} clearing-window messages, {} events; replayed in {ms:.0} ms (table included)",
+            args.file.display(),
+            r.measurements.len(),
+            r.margins.len(),
+            r.windows.len(),
+            r.events.len()
+        );
+        for (_, e) in &r.events {
+            println!("  {}: {}", e.converter_id, e.text);
+        }
+        if diffs.is_empty() {
+            println!("replay agrees with the recording (floats within {FLOAT_TOL:e} relative).");
+        } else {
+            println!("replay DIFFERS from the recording:");
+            for d in &diffs {
+                println!("  {d}");
+            }
+        }
+    }
+    if !diffs.is_empty() {
+        use std::io::Write;
+        let _ = std::io::stdout().flush();
+        std::process::exit(1);
+    }
+    Ok(())
+}
