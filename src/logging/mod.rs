@@ -226,6 +226,8 @@ impl RerunLogger {
         }
         self.model = Some(PllModel::new(&table.params));
         self.table = Some(table.clone());
+        // Configuration and polygons first in the file, before any sample.
+        self.ok(self.rec.flush_blocking());
     }
 
     /// (δ, ω) → the 2D view's coordinates (see [`paths`]).

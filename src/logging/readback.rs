@@ -15,7 +15,7 @@ use std::path::Path;
 /// Why a recording could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum ReadError {
-    #[error("cannot open {path}: {source}")]
+    #[error("cannot open {path}")]
     Io {
         path: String,
         source: std::io::Error,
@@ -28,6 +28,8 @@ pub enum ReadError {
         entity: String,
         message: String,
     },
+    #[error("{path} ends after {read} of its {size} bytes: the recording was cut off (not flushed, or copied while written)")]
+    Truncated { path: String, read: u64, size: u64 },
     #[error("{path} holds no tlroa measurements (replay/…/measurement); was it made by `tlroa record` or the logger?")]
     Empty { path: String },
 }
@@ -55,8 +57,10 @@ pub fn read_rrd(path: &Path) -> Result<Recording, ReadError> {
         path: shown.clone(),
         message,
     };
+    let size = file.metadata().map(|m| m.len()).unwrap_or(0);
     let mut rec = Recording::default();
-    for msg in DecoderApp::decode_lazy(BufReader::new(file)) {
+    let mut messages = DecoderApp::decode_lazy(BufReader::new(file));
+    for msg in messages.by_ref() {
         let msg = msg.map_err(|e| decode(e.to_string()))?;
         let LogMsg::ArrowMsg(store, arrow) = &msg else {
             continue;
@@ -71,6 +75,19 @@ pub fn read_rrd(path: &Path) -> Result<Recording, ReadError> {
             entity: chunk.entity_path().to_string(),
             message,
         })?;
+    }
+    // The decoder stops quietly at a partial message; a cut file must not
+    // replay as if it were whole.
+    let read = messages.num_bytes_processed();
+    if read == 0 {
+        return Err(decode("no Rerun file header".into()));
+    }
+    if read < size {
+        return Err(ReadError::Truncated {
+            path: shown,
+            read,
+            size,
+        });
     }
     if rec.capture.measurements.is_empty() {
         return Err(ReadError::Empty { path: shown });
