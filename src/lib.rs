@@ -23,6 +23,7 @@
 //!   pure, push-driven, no I/O.
 //! - [`wire`]: the `tlroa_msgs` types and their CDR encoding.
 //! - [`transport`]: Zenoh and ROS 2 (DDS) adapters (features `zenoh`, `ros2`).
+//! - [`node`]: the running monitor: transports → monitor → publish + observe.
 //! - [`logging`]: the Rerun observer (feature `rerun`).
 //! - [`bench`]: the lab test-bench plant simulator.
 //!
@@ -37,6 +38,8 @@ pub mod logging;
 pub mod lyapunov;
 pub mod model;
 pub mod monitor;
+#[cfg(any(feature = "zenoh", feature = "ros2"))]
+pub mod node;
 pub mod table;
 pub mod tlroa;
 #[cfg(any(feature = "zenoh", feature = "ros2"))]

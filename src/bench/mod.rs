@@ -92,3 +92,19 @@ pub fn run_with<F: FnMut(&Record)>(
     }
     Ok(sim.outcome())
 }
+
+impl Sample {
+    /// The message a converter would send for this sample.
+    pub fn to_measurement(&self) -> crate::wire::ConverterMeasurement {
+        crate::wire::ConverterMeasurement {
+            stamp: crate::wire::Time::from_secs_f64(self.time),
+            converter_id: self.converter_id.clone(),
+            v_d: self.v_d,
+            v_q: self.v_q,
+            i_d: self.i_d,
+            i_q: self.i_q,
+            pll_angle: self.pll_angle,
+            pll_frequency: self.pll_frequency,
+        }
+    }
+}

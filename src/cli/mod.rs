@@ -2,7 +2,11 @@
 
 pub mod bench;
 pub mod engine;
+#[cfg(any(feature = "zenoh", feature = "ros2"))]
+pub mod monitor;
 pub mod params;
+#[cfg(feature = "plot")]
+pub mod plot;
 pub mod progress;
 #[cfg(feature = "rerun")]
 pub mod record;
@@ -30,6 +34,13 @@ pub enum Command {
     Boundary(engine::EngineArgs),
     /// Compare the TLRoA answer with brute-force forward simulation.
     Validate(engine::ValidateArgs),
+    /// The monitor node: subscribe to measurements, publish margins and windows.
+    #[cfg(any(feature = "zenoh", feature = "ros2"))]
+    Monitor(monitor::MonitorCmd),
+    /// The main job on an embedded default: the monitor fed by a simulated
+    /// lab bench over Zenoh on loopback.
+    #[cfg(feature = "zenoh")]
+    Demo(monitor::DemoCmd),
     /// Lab test-bench plant: run a scenario, or `bench validate` the windows against it.
     Bench(bench::BenchArgs),
     /// Record a bench scenario through the monitor into a Rerun recording.
@@ -38,6 +49,9 @@ pub enum Command {
     /// Re-run the monitor on a recording's measurements and compare with what it recorded.
     #[cfg(feature = "rerun")]
     Replay(replay::ReplayArgs),
+    /// The paper's figures as PNG and SVG: TLRoAs with the post-clearing trajectory, δ and ω vs clearing time.
+    #[cfg(feature = "plot")]
+    Plot(plot::PlotArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -46,9 +60,15 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Boundary(a) => engine::boundary(a),
         Command::Validate(a) => engine::validate_cmd(a),
         Command::Bench(a) => bench::run(a),
+        #[cfg(any(feature = "zenoh", feature = "ros2"))]
+        Command::Monitor(a) => monitor::monitor(a),
+        #[cfg(feature = "zenoh")]
+        Command::Demo(a) => monitor::demo(a),
         #[cfg(feature = "rerun")]
         Command::Record(a) => record::record(a),
         #[cfg(feature = "rerun")]
         Command::Replay(a) => replay::replay(a),
+        #[cfg(feature = "plot")]
+        Command::Plot(a) => plot::plot(a),
     }
 }

@@ -62,7 +62,7 @@ impl Default for MonitorConfig {
             fault_enter_pu: 0.8,
             fault_exit_pu: 0.85,
             observable_min_pu: 0.2,
-            debounce_samples: 3,
+            debounce_samples: 10,
             normal_margin_rate_hz: 10.0,
             windows_period_s: 0.005,
             horizon_ahead_s: 1.0,
@@ -170,6 +170,17 @@ pub struct Output {
     pub estimate: Option<Estimate>,
 }
 
+/// Watches the monitor's work, e.g. to log it (the Rerun logger is one).
+/// Called on the node's loop; implementations must not block for long.
+pub trait Observer: Send {
+    /// A (new) TLRoA table is in use.
+    fn table(&mut self, _table: &TlroaTable) {}
+    /// One measurement and what the monitor made of it.
+    fn measurement(&mut self, _m: &ConverterMeasurement, _out: &Output) {}
+    /// Make everything observed so far durable (called at shutdown).
+    fn flush(&mut self) {}
+}
+
 /// What is known about the current fault.
 #[derive(Debug, Clone)]
 struct FaultContext {
@@ -197,6 +208,10 @@ struct Converter {
     /// Filtered pre-fault (i_d, i_q) [A].
     pre_fault: Option<(f64, f64)>,
     table_requested: bool,
+    /// Start of the current NORMAL stretch [s].
+    normal_since_s: Option<f64>,
+    /// Time of the previous accepted sample [s].
+    prev_t_s: Option<f64>,
 }
 
 /// The monitor of many converters.
@@ -330,6 +345,8 @@ impl Monitor {
                 fault: None,
                 pre_fault: None,
                 table_requested: false,
+                normal_since_s: None,
+                prev_t_s: None,
             };
             self.converters.insert(m.converter_id.clone(), c);
         }
@@ -368,6 +385,7 @@ impl Monitor {
                 }
             }
         }
+        c.prev_t_s = c.last_t_s;
         c.last_t_s = Some(t);
         c.good_streak = c.good_streak.saturating_add(1);
         self.stats.accepted += 1;
@@ -429,6 +447,9 @@ impl Monitor {
             None => {}
         }
         let phase = c.phase.phase();
+        if phase != Phase::Normal {
+            c.normal_since_s = None;
+        }
         let table = &self.table;
         let model = &self.model;
         match phase {
@@ -486,7 +507,12 @@ impl Monitor {
                     f.horizon_s,
                     trusted,
                 );
-                f.at_clearing = Some(ramps.clone());
+                // The verdict at clearing is the one of the last sample that
+                // still saw the dip: the debounce samples after the voltage
+                // returned already carry the real clearing jump.
+                if est.v_g_v < self.phase_cfg.fault_exit_v {
+                    f.at_clearing = Some(ramps.clone());
+                }
                 out.margin = Some(margin_msg(m, Phase::Fault, elapsed, &est, ramps));
                 c.last_margin_s = t;
             }
@@ -506,24 +532,29 @@ impl Monitor {
                 c.last_margin_s = t;
             }
             Phase::Normal => {
-                // Track the operating point; ask for a new table when it drifts.
-                let pf = c.pre_fault.get_or_insert((est.i_d_a, est.i_q_a));
-                pf.0 += 0.01 * (est.i_d_a - pf.0);
-                pf.1 += 0.01 * (est.i_q_a - pf.1);
-                let ib = table.params.base.current_peak_a;
-                let want = table.scenario.post_fault;
-                let drift =
-                    ((pf.0 - want.i_d_a) / ib).hypot((pf.1 - table.scenario.pre_fault.i_q_a) / ib);
-                if drift > self.cfg.retable_drift_pu && !c.table_requested && c.good_streak > 1000 {
-                    c.table_requested = true;
-                    out.events.push(Event::TableRequested {
-                        converter_id: id.clone(),
-                        pre_fault: OperatingPoint {
-                            v_g_v: table.scenario.pre_fault.v_g_v,
-                            i_d_a: pf.0,
-                            i_q_a: pf.1,
-                        },
-                    });
+                // Track the operating point (a 0.5 s average, from 2 s after
+                // the last settling on) and ask for a new table when it drifts.
+                let since = *c.normal_since_s.get_or_insert(t);
+                if t - since > 2.0 {
+                    let dt = c.prev_t_s.map_or(0.0, |p| (t - p).clamp(0.0, 0.1));
+                    let a = dt / 0.5;
+                    let pf = c.pre_fault.get_or_insert((est.i_d_a, est.i_q_a));
+                    pf.0 += a * (est.i_d_a - pf.0);
+                    pf.1 += a * (est.i_q_a - pf.1);
+                    let ib = table.params.base.current_peak_a;
+                    let drift = ((pf.0 - table.scenario.post_fault.i_d_a) / ib)
+                        .hypot((pf.1 - table.scenario.pre_fault.i_q_a) / ib);
+                    if drift > self.cfg.retable_drift_pu && !c.table_requested && t - since > 4.0 {
+                        c.table_requested = true;
+                        out.events.push(Event::TableRequested {
+                            converter_id: id.clone(),
+                            pre_fault: OperatingPoint {
+                                v_g_v: table.scenario.pre_fault.v_g_v,
+                                i_d_a: pf.0,
+                                i_q_a: pf.1,
+                            },
+                        });
+                    }
                 }
                 if t - c.last_margin_s >= 1.0 / self.cfg.normal_margin_rate_hz {
                     c.last_margin_s = t;

@@ -25,6 +25,7 @@ use tokio::sync::mpsc;
 
 use crate::wire::{ClearingWindows, ConverterMeasurement, StabilityMargin, TlroaBoundary};
 
+pub mod feed;
 #[cfg(feature = "ros2")]
 pub mod ros2;
 #[cfg(feature = "zenoh")]

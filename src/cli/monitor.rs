@@ -1,0 +1,420 @@
+//! `tlroa monitor` (the node) and `tlroa demo` (the node fed by an embedded
+//! bench over Zenoh on loopback: the main job, no external server).
+
+use super::engine::compute_table;
+use super::params::ParamArgs;
+use anyhow::{Context, Result};
+use clap::Args;
+use std::path::PathBuf;
+use std::time::Duration;
+use tlroa::monitor::MonitorConfig;
+use tlroa::node::{self, NodeOptions, NodeReport};
+use tlroa::table::cache;
+use tlroa::transport::{self, feed::Feed};
+
+/// Transport flags. Defaults are loopback-only; a LAN is an explicit choice.
+#[derive(Debug, Clone, Args)]
+pub struct TransportArgs {
+    /// Zenoh endpoint to listen on (repeatable).
+    #[arg(
+        long = "zenoh-listen",
+        value_name = "ENDPOINT",
+        default_value = "tcp/127.0.0.1:7447"
+    )]
+    pub zenoh_listen: Vec<String>,
+    /// Zenoh endpoint to connect to (repeatable): other peers or a router.
+    #[arg(long = "zenoh-connect", value_name = "ENDPOINT")]
+    pub zenoh_connect: Vec<String>,
+    /// Do not run the Zenoh transport.
+    #[arg(long = "no-zenoh")]
+    pub no_zenoh: bool,
+    /// Do not run the ROS 2 (DDS) transport.
+    #[arg(long = "no-dds")]
+    pub no_dds: bool,
+    /// ROS namespace of the node; topics are <ns>/tlroa/...
+    #[arg(long = "ros-namespace", default_value = "/")]
+    pub ros_namespace: String,
+    /// ROS 2 domain id.
+    #[arg(long = "ros-domain-id", default_value_t = 0)]
+    pub ros_domain_id: u16,
+    /// Let DDS use every network interface (default: 127.0.0.1 only).
+    #[arg(long = "dds-all-interfaces")]
+    pub dds_all_interfaces: bool,
+}
+
+impl TransportArgs {
+    pub fn config(&self) -> transport::Config {
+        transport::Config {
+            zenoh: !self.no_zenoh,
+            zenoh_listen: self.zenoh_listen.clone(),
+            zenoh_connect: self.zenoh_connect.clone(),
+            dds: !self.no_dds,
+            ros_namespace: self.ros_namespace.clone(),
+            ros_domain_id: self.ros_domain_id,
+            dds_loopback_only: !self.dds_all_interfaces,
+            ..transport::Config::default()
+        }
+    }
+}
+
+/// Thresholds of the monitor (per-unit of the converter's base at this edge).
+#[derive(Debug, Clone, Args)]
+pub struct MonitorArgs {
+    /// Estimated grid voltage below which a fault starts [pu].
+    #[arg(long = "fault-enter-pu", default_value_t = MonitorConfig::default().fault_enter_pu)]
+    pub fault_enter_pu: f64,
+    /// … above which it ends [pu].
+    #[arg(long = "fault-exit-pu", default_value_t = MonitorConfig::default().fault_exit_pu)]
+    pub fault_exit_pu: f64,
+    /// Margin rate outside faults [Hz] (every measurement during faults).
+    #[arg(long = "normal-margin-hz", default_value_t = MonitorConfig::default().normal_margin_rate_hz)]
+    pub normal_margin_hz: f64,
+    /// Clearing-window refresh period during a fault [s]; 0 = every measurement.
+    #[arg(long = "windows-period-s", default_value_t = MonitorConfig::default().windows_period_s)]
+    pub windows_period_s: f64,
+    /// Converters tracked at most.
+    #[arg(long = "max-converters", default_value_t = MonitorConfig::default().max_converters)]
+    pub max_converters: usize,
+    /// Directory of the TLRoA table cache.
+    #[arg(long = "cache-dir", value_name = "DIR")]
+    pub cache_dir: Option<PathBuf>,
+    /// Compute the table even if a cached one exists (and do not store it).
+    #[arg(long = "no-cache")]
+    pub no_cache: bool,
+}
+
+impl MonitorArgs {
+    pub fn config(&self) -> Result<MonitorConfig> {
+        let c = MonitorConfig {
+            fault_enter_pu: self.fault_enter_pu,
+            fault_exit_pu: self.fault_exit_pu,
+            normal_margin_rate_hz: self.normal_margin_hz,
+            windows_period_s: self.windows_period_s,
+            max_converters: self.max_converters,
+            ..MonitorConfig::default()
+        };
+        let ok = c.fault_enter_pu > 0.0
+            && c.fault_exit_pu >= c.fault_enter_pu
+            && c.normal_margin_rate_hz > 0.0
+            && c.windows_period_s >= 0.0
+            && c.max_converters > 0;
+        if !ok {
+            anyhow::bail!("monitor thresholds: need 0 < fault-enter-pu ≤ fault-exit-pu, normal-margin-hz > 0, windows-period-s ≥ 0, max-converters > 0");
+        }
+        Ok(c)
+    }
+
+    pub fn cache_dir(&self) -> Option<PathBuf> {
+        if self.no_cache {
+            return None;
+        }
+        self.cache_dir.clone().or_else(|| {
+            std::env::var_os("XDG_CACHE_HOME")
+                .map(PathBuf::from)
+                .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
+                .map(|d| d.join("tlroa").join("tables"))
+        })
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct MonitorCmd {
+    #[command(flatten)]
+    pub params: ParamArgs,
+    #[command(flatten)]
+    pub monitor: MonitorArgs,
+    #[command(flatten)]
+    pub transport: TransportArgs,
+    #[cfg(feature = "rerun")]
+    #[command(flatten)]
+    pub rerun: super::record::RerunArgs,
+    /// Stop after this long [s] (default: until SIGINT/SIGTERM).
+    #[arg(long = "duration-s")]
+    pub duration_s: Option<f64>,
+    /// Print the final report as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The Rerun observer of the node, when the binary has the `rerun` feature.
+#[cfg(feature = "rerun")]
+mod rerun_observer {
+    use anyhow::Result;
+    use tlroa::logging::RerunLogger;
+    use tlroa::monitor::{MonitorConfig, Observer, Output};
+    use tlroa::wire::ConverterMeasurement;
+
+    /// Adapts the Rerun logger to the node's observer.
+    struct RerunObserver(RerunLogger);
+
+    impl Observer for RerunObserver {
+        fn table(&mut self, table: &tlroa::table::TlroaTable) {
+            self.0.log_table(table);
+        }
+        fn measurement(&mut self, m: &ConverterMeasurement, out: &Output) {
+            self.0.log(m, out);
+        }
+        fn flush(&mut self) {
+            if let Err(e) = self.0.flush() {
+                eprintln!("tlroa: rerun: {e}");
+            }
+        }
+    }
+
+    pub fn observer(
+        args: &crate::cli::record::RerunArgs,
+        settings: &tlroa::model::Settings,
+        cfg: &MonitorConfig,
+    ) -> Result<Option<Box<dyn Observer>>> {
+        let sinks = args.sinks();
+        if !sinks.any() {
+            return Ok(None);
+        }
+        let logger = RerunLogger::new("tlroa-monitor", &sinks)?;
+        logger.log_settings(settings, cfg);
+        Ok(Some(Box::new(RerunObserver(logger))))
+    }
+}
+
+fn runtime() -> Result<tokio::runtime::Runtime> {
+    // The rmw_zenoh-style and DDS backends want a multi-thread runtime.
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("tokio runtime")
+}
+
+async fn stop_signal(duration_s: Option<f64>) {
+    let term = async {
+        #[cfg(unix)]
+        {
+            if let Ok(mut s) =
+                tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+            {
+                s.recv().await;
+                return;
+            }
+        }
+        std::future::pending::<()>().await
+    };
+    let timeout = async {
+        match duration_s {
+            Some(d) => tokio::time::sleep(Duration::from_secs_f64(d.max(0.0))).await,
+            None => std::future::pending().await,
+        }
+    };
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {},
+        _ = term => {},
+        _ = timeout => {},
+    }
+}
+
+fn print_report(r: &NodeReport, json: bool) -> Result<()> {
+    if json {
+        let m = &r.monitor;
+        println!(
+            "{}",
+            serde_json::json!({
+                "measurements": r.measurements,
+                "margins_published": r.margins_published,
+                "windows_published": r.windows_published,
+                "before_table": r.before_table,
+                "tables_swapped": r.tables_swapped,
+                "events": r.events,
+                "accepted": m.accepted,
+                "rejected": {"not_finite": m.not_finite, "time_backwards": m.time_backwards, "duplicates": m.duplicates,
+                             "gaps": m.gaps, "absurd": m.absurd, "too_many_converters": m.too_many_converters, "undecodable": m.undecodable},
+                "transport": {"inbound_dropped": r.transport.inbound_dropped, "inbound_undecodable": r.transport.inbound_undecodable,
+                              "outbound_dropped": r.transport.outbound_dropped, "outbound_failed": r.transport.outbound_failed},
+            })
+        );
+    } else {
+        let m = &r.monitor;
+        println!(
+            "monitor stopped: {} measurements ({} accepted, {} rejected), {} margins and {} clearing-window messages published, {} dropped inbound, {} dropped outbound",
+            r.measurements,
+            m.accepted,
+            m.rejected(),
+            r.margins_published,
+            r.windows_published,
+            r.transport.inbound_dropped,
+            r.transport.outbound_dropped
+        );
+    }
+    Ok(())
+}
+
+pub fn monitor(cmd: &MonitorCmd) -> Result<()> {
+    let settings = cmd.params.resolve()?;
+    let cfg = cmd.monitor.config()?;
+    let opts = NodeOptions {
+        settings: settings.clone(),
+        monitor: cfg.clone(),
+        transport: cmd.transport.config(),
+        cache_dir: cmd.monitor.cache_dir(),
+        inbound_queue: 1 << 16,
+    };
+    #[cfg(feature = "rerun")]
+    let obs = rerun_observer::observer(&cmd.rerun, &settings, &cfg)?;
+    #[cfg(not(feature = "rerun"))]
+    let obs: Option<Box<dyn tlroa::monitor::Observer>> = None;
+    let rt = runtime()?;
+    let report = rt.block_on(node::run(
+        opts,
+        obs,
+        |l: &str| eprintln!("{l}"),
+        stop_signal(cmd.duration_s),
+    ))?;
+    print_report(&report, cmd.json)
+}
+
+#[derive(Debug, Args)]
+pub struct DemoCmd {
+    #[command(flatten)]
+    pub params: ParamArgs,
+    /// Fault duration of the embedded bench [ms].
+    #[arg(long = "clearing-ms", default_value_t = 300.0)]
+    pub clearing_ms: f64,
+    /// Post-fault ramp rate the bench's converter uses [kA/s].
+    #[arg(long = "bench-ramp-ka-per-s", default_value_t = 28.4)]
+    pub bench_ramp_ka_per_s: f64,
+    /// Loopback port of the monitor's Zenoh endpoint.
+    #[arg(long, default_value_t = 7447)]
+    pub port: u16,
+    /// Stream as fast as possible instead of in real time.
+    #[arg(long = "as-fast-as-possible")]
+    pub fast: bool,
+    #[cfg(feature = "rerun")]
+    #[command(flatten)]
+    pub rerun: super::record::RerunArgs,
+}
+
+pub fn demo(cmd: &DemoCmd) -> Result<()> {
+    let settings = cmd.params.resolve()?;
+    let cfg = MonitorConfig::default();
+    let cache_dir = MonitorArgs {
+        fault_enter_pu: 0.0,
+        fault_exit_pu: 0.0,
+        normal_margin_hz: 0.0,
+        windows_period_s: 0.0,
+        max_converters: 0,
+        cache_dir: None,
+        no_cache: false,
+    }
+    .cache_dir();
+    // The table first (cached), so the node is ready before the bench starts.
+    let table = match cache_dir.as_deref().and_then(|d| cache::load(d, &settings)) {
+        Some(t) => t,
+        None => {
+            let t = compute_table(&settings)?;
+            if let Some(d) = &cache_dir {
+                let _ = cache::store(d, &settings, &t);
+            }
+            t
+        }
+    };
+    let pred = tlroa::assessment::FaultOnPrediction::from_pre_fault(
+        &table.params,
+        &table.scenario,
+        settings.horizon_s,
+    )?;
+    println!("offline prediction (tlroa windows):");
+    for w in tlroa::assessment::all_windows(&pred, &table) {
+        let iv: Vec<String> = w
+            .stable_intervals_s
+            .iter()
+            .map(|i| format!("[{:.3}, {:.3}]", i[0], i[1]))
+            .collect();
+        println!(
+            "  {:.1} kA/s stable if cleared within {} s after inception",
+            w.ramp_a_per_s / 1e3,
+            iv.join(" ")
+        );
+    }
+    let endpoint = format!("tcp/127.0.0.1:{}", cmd.port);
+    let opts = NodeOptions {
+        settings: settings.clone(),
+        monitor: cfg.clone(),
+        transport: transport::Config {
+            zenoh: true,
+            zenoh_listen: vec![endpoint.clone()],
+            zenoh_connect: vec![],
+            dds: false,
+            ..transport::Config::default()
+        },
+        cache_dir: cache_dir.clone(),
+        inbound_queue: 1 << 16,
+    };
+    let scenario_toml = format!(
+        "converter_id = \"wt-demo\"\nduration_s = {}\noutput_rate_hz = 10000\n[system]\n{}\n[[fault]]\ninception_s = 0.5\nclearing_s = {}\nramp_ka_per_s = {}\n[plant]\nkind = \"averaged\"\n",
+        0.5 + cmd.clearing_ms / 1e3 + 3.5,
+        system_toml(&settings)?,
+        0.5 + cmd.clearing_ms / 1e3,
+        cmd.bench_ramp_ka_per_s
+    );
+    let scenario = tlroa::bench::Scenario::from_toml_str(&scenario_toml)?;
+    println!(
+        "bench: averaged converter model, fault at t = 0.5 s, cleared after {} ms, ramp {} kA/s, streaming 10 kHz over Zenoh to {endpoint}{}",
+        cmd.clearing_ms,
+        cmd.bench_ramp_ka_per_s,
+        if cmd.fast { " as fast as possible" } else { " in real time" }
+    );
+    #[cfg(feature = "rerun")]
+    let obs = rerun_observer::observer(&cmd.rerun, &settings, &cfg)?;
+    #[cfg(not(feature = "rerun"))]
+    let obs: Option<Box<dyn tlroa::monitor::Observer>> = None;
+    let fast = cmd.fast;
+    let rt = runtime()?;
+    let report = rt.block_on(async move {
+        let (done_tx, done_rx) = tokio::sync::oneshot::channel::<()>();
+        let node = tokio::spawn(node::run(
+            opts,
+            obs,
+            |l: &str| println!("monitor: {l}"),
+            async move {
+                let _ = done_rx.await;
+            },
+        ));
+        let feed_cfg = transport::Config {
+            zenoh: true,
+            zenoh_listen: vec![],
+            zenoh_connect: vec![endpoint],
+            dds: false,
+            ..transport::Config::default()
+        };
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let mut feed = Feed::open(&feed_cfg).await?;
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let start = tokio::time::Instant::now();
+        let sim = tlroa::bench::Simulation::new(&scenario)?;
+        for (k, r) in sim.enumerate() {
+            let s = r?.sample;
+            if !fast && k % 10 == 0 {
+                tokio::time::sleep_until(start + Duration::from_secs_f64(s.time)).await;
+            }
+            feed.send(&s.to_measurement()).await?;
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        feed.close().await;
+        let _ = done_tx.send(());
+        node.await.context("monitor task")?
+    })?;
+    print_report(&report, false)?;
+    if report.measurements == 0 {
+        anyhow::bail!("the monitor received nothing from the bench");
+    }
+    Ok(())
+}
+
+/// The `[system]` table of a bench scenario for these settings.
+fn system_toml(s: &tlroa::model::Settings) -> Result<String> {
+    let v = toml::Value::try_from(s).context("settings to TOML")?;
+    let t = v.as_table().context("settings are a table")?;
+    let mut out = String::new();
+    for (k, v) in t {
+        out.push_str(&format!("{k} = {v}\n"));
+    }
+    Ok(out)
+}

@@ -1,0 +1,150 @@
+//! The other direction: publishing `ConverterMeasurement`s, as a lab bench
+//! does (`tlroa bench`, `tlroa demo`, `tlroa replay --republish`).
+//!
+//! Same keys, topics, payloads and loopback defaults as the monitor's side:
+//! Zenoh `tlroa/<id>/measurement` (peer, scouting off, explicit endpoints),
+//! ROS 2 `<ns>/tlroa/measurement` from a node `<ns>/tlroa_bench`.
+
+use std::collections::HashMap;
+
+use super::{Config, TransportError};
+use crate::wire::{self, ConverterMeasurement};
+
+/// Publishes measurements on every transport `Config` enables.
+pub struct Feed {
+    #[cfg(feature = "zenoh")]
+    zenoh: Option<(
+        zenoh::Session,
+        HashMap<String, zenoh::pubsub::Publisher<'static>>,
+    )>,
+    #[cfg(feature = "ros2")]
+    dds: Option<(
+        ros2_client::Node,
+        ros2_client::Publisher<ConverterMeasurement>,
+    )>,
+    #[cfg(not(feature = "zenoh"))]
+    _no_zenoh: HashMap<String, ()>,
+}
+
+impl Feed {
+    /// Open the transports. Must be called inside a tokio runtime.
+    pub async fn open(config: &Config) -> Result<Feed, TransportError> {
+        #[cfg(not(feature = "zenoh"))]
+        if config.zenoh {
+            return Err(TransportError::NotCompiled("zenoh"));
+        }
+        #[cfg(not(feature = "ros2"))]
+        if config.dds {
+            return Err(TransportError::NotCompiled("ros2"));
+        }
+        Ok(Feed {
+            #[cfg(feature = "zenoh")]
+            zenoh: if config.zenoh {
+                let session = zenoh::open(super::zenoh::session_config(config)?)
+                    .await
+                    .map_err(|e| TransportError::Zenoh(format!("open: {e}")))?;
+                Some((session, HashMap::new()))
+            } else {
+                None
+            },
+            #[cfg(feature = "ros2")]
+            dds: if config.dds {
+                Some(open_dds(config)?)
+            } else {
+                None
+            },
+            #[cfg(not(feature = "zenoh"))]
+            _no_zenoh: HashMap::new(),
+        })
+    }
+
+    /// Send one measurement on every open transport.
+    pub async fn send(&mut self, m: &ConverterMeasurement) -> Result<(), TransportError> {
+        let bytes = wire::encode(m).map_err(|e| TransportError::Config(format!("encode: {e}")))?;
+        #[cfg(feature = "zenoh")]
+        if let Some((session, pubs)) = &mut self.zenoh {
+            if !super::zenoh::is_key_chunk(&m.converter_id) {
+                return Err(TransportError::Config(format!(
+                    "converter id {:?} cannot be a Zenoh key chunk",
+                    m.converter_id
+                )));
+            }
+            if !pubs.contains_key(&m.converter_id) {
+                let p = session
+                    .declare_publisher(super::zenoh::measurement_key(&m.converter_id))
+                    .encoding(zenoh::bytes::Encoding::APPLICATION_CDR)
+                    .await
+                    .map_err(|e| TransportError::Zenoh(format!("declare publisher: {e}")))?;
+                pubs.insert(m.converter_id.clone(), p);
+            }
+            pubs[&m.converter_id]
+                .put(bytes.clone())
+                .await
+                .map_err(|e| TransportError::Zenoh(format!("put: {e}")))?;
+        }
+        #[cfg(feature = "ros2")]
+        if let Some((_node, p)) = &self.dds {
+            p.async_publish(m.clone())
+                .await
+                .map_err(|e| TransportError::Ros2(format!("publish: {e:?}")))?;
+        }
+        let _ = bytes;
+        Ok(())
+    }
+
+    /// Close the sessions (pending puts are flushed).
+    pub async fn close(self) {
+        #[cfg(feature = "zenoh")]
+        if let Some((session, pubs)) = self.zenoh {
+            drop(pubs);
+            let _ = session.close().await;
+        }
+    }
+}
+
+#[cfg(feature = "ros2")]
+fn open_dds(
+    config: &Config,
+) -> Result<
+    (
+        ros2_client::Node,
+        ros2_client::Publisher<ConverterMeasurement>,
+    ),
+    TransportError,
+> {
+    use crate::wire::{Message, PACKAGE};
+    use ros2_client::{
+        dds::rustdds::DomainParticipantBuilder, Context, MessageTypeName, Name, NodeName,
+        NodeOptions, QosProfile,
+    };
+    use std::net::{IpAddr, Ipv4Addr};
+    let rerr = |c: &str, e: &dyn std::fmt::Display| TransportError::Ros2(format!("{c}: {e}"));
+    let mut builder = DomainParticipantBuilder::new(config.ros_domain_id);
+    if config.dds_loopback_only {
+        builder = builder.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]);
+    }
+    let participant = builder
+        .build()
+        .map_err(|e| rerr("domain participant", &e))?;
+    let context = Context::from_domain_participant(participant).map_err(|e| rerr("context", &e))?;
+    let name = NodeName::new(&config.ros_namespace, "tlroa_bench")
+        .map_err(|e| TransportError::Config(format!("ROS namespace: {e}")))?;
+    let mut node = context
+        .new_node(name, NodeOptions::new().enable_rosout(false))
+        .map_err(|e| rerr("node", &e))?;
+    let ns = super::ros2::topic_namespace(&config.ros_namespace);
+    let topic_name =
+        Name::new(&ns, "measurement").map_err(|e| TransportError::Config(format!("topic: {e}")))?;
+    let qos = QosProfile::publisher_default();
+    let topic = node
+        .create_topic(
+            &topic_name,
+            MessageTypeName::new(PACKAGE, ConverterMeasurement::NAME),
+            &qos,
+        )
+        .map_err(|e| rerr("topic", &e))?;
+    let publisher = node
+        .create_publisher(&topic, None)
+        .map_err(|e| rerr("publisher", &e))?;
+    Ok((node, publisher))
+}
