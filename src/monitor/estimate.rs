@@ -6,8 +6,9 @@
 //! finite difference turns current noise into volts of voltage noise, and
 //! during a 2 pu/s ramp it is 0.5 % of V_g). In the PLL frame the grid vector
 //! is `V_g (cos δ, −sin δ)`, so δ = atan2(−v_gq, v_gd) while |v_g| is large
-//! enough to trust; in a deep dip the grid angle is propagated at nominal
-//! frequency from the last trusted instant. ω is the measured PLL frequency
+//! enough to trust (readings far from the tracked grid phase are gated out
+//! unless they persist); in a deep dip the grid angle is propagated at
+//! nominal frequency from the last trusted instant. ω is the measured PLL frequency
 //! less ω_g, and the PI integrator state is exact from what the PLL sees:
 //! ξ = ω − k_p v_q.
 
@@ -50,14 +51,56 @@ impl Estimate {
     }
 }
 
-/// Keeps the grid angle between samples.
+/// A reading of the grid phase further than this from the tracked one is an
+/// outlier [rad]: the `L di/dt` the estimate leaves out is kilovolts for a
+/// millisecond after a current step, and would otherwise be read as a grid
+/// angle and then propagated through the whole dip.
+const PHASE_GATE_RAD: f64 = 0.15;
+/// An outlying phase that persists this long is a real phase jump [s].
+const PHASE_JUMP_CONFIRM_S: f64 = 0.005;
+/// Smoothing of the tracked phase per accepted reading.
+const PHASE_GAIN: f64 = 0.2;
+
+/// Tracks the grid phase offset φ = θ_g − ω_g t (constant on a grid at
+/// nominal frequency), gating outliers.
+#[derive(Debug, Clone, Default)]
+struct GridPhase {
+    offset_rad: Option<f64>,
+    /// An outlying reading and since when it persists.
+    pending: Option<(f64, f64)>,
+}
+
+impl GridPhase {
+    fn observe(&mut self, t_s: f64, phi: f64) {
+        let Some(cur) = self.offset_rad else {
+            self.offset_rad = Some(phi);
+            return;
+        };
+        let d = wrap_angle(phi - cur);
+        if d.abs() < PHASE_GATE_RAD {
+            self.offset_rad = Some(cur + PHASE_GAIN * d);
+            self.pending = None;
+            return;
+        }
+        match self.pending {
+            Some((since, p)) if wrap_angle(phi - p).abs() < PHASE_GATE_RAD => {
+                if t_s - since >= PHASE_JUMP_CONFIRM_S {
+                    self.offset_rad = Some(phi);
+                    self.pending = None;
+                }
+            }
+            _ => self.pending = Some((t_s, phi)),
+        }
+    }
+}
+
+/// Keeps the grid phase between samples.
 #[derive(Debug, Clone)]
 pub struct StateEstimator {
     model: PllModel,
     /// Below this |v_g| [V] δ is not read from the voltage.
     observable_min_v: f64,
-    /// Grid angle θ_g at `grid_t_s` [rad], unwrapped as the PLL angle is.
-    grid_angle: Option<(f64, f64)>,
+    phase: GridPhase,
 }
 
 impl StateEstimator {
@@ -65,18 +108,18 @@ impl StateEstimator {
         StateEstimator {
             model,
             observable_min_v,
-            grid_angle: None,
+            phase: GridPhase::default(),
         }
     }
 
     /// Forget the grid angle (after a gap in the data it cannot be propagated).
     pub fn reset(&mut self) {
-        self.grid_angle = None;
+        self.phase = GridPhase::default();
     }
 
     /// Whether a grid angle is known (observed now or propagated from before).
     pub fn has_grid_angle(&self) -> bool {
-        self.grid_angle.is_some()
+        self.phase.offset_rad.is_some()
     }
 
     pub fn update(&mut self, m: &ConverterMeasurement, t_s: f64) -> Estimate {
@@ -87,19 +130,15 @@ impl StateEstimator {
         let v_gq = m.v_q - md.r_ohm * m.i_q - omega_pll * md.l_h * m.i_d;
         let v_g = v_gd.hypot(v_gq);
         let observed = v_g >= self.observable_min_v;
-        let delta = if observed {
-            let d = (-v_gq).atan2(v_gd);
-            self.grid_angle = Some((t_s, m.pll_angle - d));
-            d
-        } else {
-            match self.grid_angle {
-                Some((t0, theta0)) => {
-                    let theta = theta0 + md.omega_g_rad_s * (t_s - t0);
-                    wrap_angle(m.pll_angle - theta)
-                }
-                // Never seen the grid: the PLL is at best locked to where it was.
-                None => 0.0,
-            }
+        if observed {
+            // θ_g = θ_pll − δ with δ = atan2(−v_gq, v_gd).
+            let phi = m.pll_angle - (-v_gq).atan2(v_gd) - md.omega_g_rad_s * t_s;
+            self.phase.observe(t_s, wrap_angle(phi));
+        }
+        let delta = match self.phase.offset_rad {
+            Some(phi) => wrap_angle(m.pll_angle - md.omega_g_rad_s * t_s - phi),
+            // Never seen the grid: nothing to say (not trusted, see `delta_observed`).
+            None => 0.0,
         };
         let omega = omega_pll - md.omega_g_rad_s;
         Estimate {
@@ -108,7 +147,7 @@ impl StateEstimator {
             omega_rad_s: omega,
             xi_rad_s: omega - md.kp * m.v_q,
             v_g_v: v_g,
-            delta_observed: observed || self.grid_angle.is_some(),
+            delta_observed: self.phase.offset_rad.is_some(),
             i_d_a: m.i_d,
             i_q_a: m.i_q,
         }

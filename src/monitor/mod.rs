@@ -170,6 +170,10 @@ pub struct Output {
     pub estimate: Option<Estimate>,
 }
 
+/// How long after inception the measured currents are still in their step
+/// transient [s] (a current loop of a few hundred Hz settles in ~2 ms).
+const FAULT_TRANSIENT_S: f64 = 0.002;
+
 /// Watches the monitor's work, e.g. to log it (the Rerun logger is one).
 /// Called on the node's loop; implementations must not block for long.
 pub trait Observer: Send {
@@ -401,7 +405,7 @@ impl Monitor {
             Some(Transition::FaultDetected { inception_s }) => {
                 c.fault = Some(FaultContext {
                     inception_s,
-                    inputs: est.inputs(),
+                    inputs: Inputs::from(self.table.scenario.fault),
                     samples: 0,
                     windows: Vec::new(),
                     horizon_s: 0.0,
@@ -455,14 +459,17 @@ impl Monitor {
         match phase {
             Phase::Fault => {
                 let f = c.fault.as_mut().expect("a fault context exists in FAULT");
-                // The first samples after inception carry the step's transient.
+                // The fault inputs: the configured ones while the current
+                // step's transient lasts, then the measured ones, smoothed.
                 f.samples += 1;
-                let a = if f.samples <= 2 { 1.0 } else { 0.1 };
-                let u = est.inputs();
-                f.inputs.v_g += a * (u.v_g - f.inputs.v_g);
-                f.inputs.i_d += a * (u.i_d - f.inputs.i_d);
-                f.inputs.i_q += a * (u.i_q - f.inputs.i_q);
                 let elapsed = t - f.inception_s;
+                if elapsed > FAULT_TRANSIENT_S {
+                    let u = est.inputs();
+                    let a = 0.05;
+                    f.inputs.v_g += a * (u.v_g - f.inputs.v_g);
+                    f.inputs.i_d += a * (u.i_d - f.inputs.i_d);
+                    f.inputs.i_q += a * (u.i_q - f.inputs.i_q);
+                }
                 if t - f.last_windows_s >= self.cfg.windows_period_s || f.windows.is_empty() {
                     f.last_windows_s = t;
                     if let Ok(pred) = FaultOnPrediction::from_state(
