@@ -276,3 +276,45 @@ fn unknown_converters_beyond_the_limit_are_rejected() {
     }
     assert_eq!(monitor.stats().too_many_converters, 2);
 }
+
+/// On the averaged converter model (current loops of finite bandwidth, so
+/// the currents take ~1 ms to step and `L di/dt` is kilovolts meanwhile) the
+/// estimate still follows the true δ through the whole dip, and the verdicts
+/// at clearing are the offline ones.
+#[test]
+fn averaged_plant_estimate_follows_the_truth() {
+    let t = table();
+    for (clear_after, want) in [(0.30, vec![28.4e3]), (0.42, vec![])] {
+        let sc = BenchScenario::from_toml_str(
+            &format!(
+                "converter_id = \"wt-01\"\nduration_s = 2.0\n[system]\npreset = \"paper-eq19\"\n[[fault]]\ninception_s = 0.1\nclearing_s = {}\nramp_ka_per_s = 28.4\n[plant]\nkind = \"averaged\"\n",
+                0.1 + clear_after
+            ),
+        )
+        .unwrap();
+        let mut monitor = Monitor::new(t.clone(), MonitorConfig::default());
+        let mut worst: f64 = 0.0;
+        let mut predicted = None;
+        for r in Simulation::new(&sc).unwrap() {
+            let r = r.unwrap();
+            let out = monitor.push(&measurement(&r.sample));
+            if let Some(e) = out.estimate {
+                if r.sample.time > 0.01 && r.sample.time < 0.1 + clear_after {
+                    let err = tlroa::model::pll::wrap_angle(e.delta_rad - r.truth.delta_rad).abs();
+                    worst = worst.max(err);
+                }
+            }
+            for e in out.events {
+                if let Event::FaultCleared {
+                    predicted_stable_ramps_a_per_s,
+                    ..
+                } = e
+                {
+                    predicted = Some(predicted_stable_ramps_a_per_s);
+                }
+            }
+        }
+        assert!(worst < 1e-6, "δ estimate off by {worst} rad");
+        assert_eq!(predicted, Some(want), "cleared after {clear_after} s");
+    }
+}
