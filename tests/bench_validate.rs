@@ -363,3 +363,83 @@ fn bench_run_writes_the_file_and_prints_the_true_outcome() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `tlroa bench` without `--out` publishes every sample, in real time, to the
+/// monitor's own Zenoh receive path (`transport::start`), equal to the file output.
+#[cfg(feature = "zenoh")]
+#[test]
+fn bench_publishes_every_sample_to_the_monitors_zenoh_receiver() {
+    use std::time::{Duration, Instant};
+    use tlroa::transport::{self, Inbound};
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let scenario = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("launch-scripts/scenarios/paper-fault-averaged.toml");
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    let (tx, mut rx) = tokio::sync::mpsc::channel(100_000);
+    let config = transport::Config {
+        zenoh: true,
+        zenoh_listen: vec![endpoint.clone()],
+        zenoh_connect: vec![],
+        dds: false,
+        ..transport::Config::default()
+    };
+    let publisher = rt.block_on(transport::start(&config, tx)).unwrap();
+    let started = Instant::now();
+    let out = tlroa_bin()
+        .arg("bench")
+        .arg("--scenario")
+        .arg(&scenario)
+        .args(["--no-dds", "--zenoh-connect", &endpoint, "--rate-hz", "500"])
+        .args(["--start-delay-s", "0.5", "--json"])
+        .output()
+        .unwrap();
+    let wall = started.elapsed().as_secs_f64();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let mut got = vec![];
+    rt.block_on(async {
+        while let Ok(Some(m)) = tokio::time::timeout(Duration::from_secs(1), rx.recv()).await {
+            if let Inbound::Measurement(m) = m {
+                got.push(m);
+            }
+        }
+    });
+    rt.block_on(publisher.close());
+    // Paced in real time: 3.5 s of plant, after the 0.5 s start delay.
+    assert!(wall > 3.9, "{wall} s");
+    let mut sc = Scenario::from_toml_file(&scenario).unwrap();
+    sc.output_rate_hz = 500.0;
+    let want: Vec<_> = Simulation::new(&sc)
+        .unwrap()
+        .map(|r| r.unwrap().sample)
+        .collect();
+    assert_eq!(doc["samples"].as_u64().unwrap(), want.len() as u64);
+    assert_eq!(got.len(), want.len(), "every sample arrives");
+    let t0 = f64::from(got[0].stamp);
+    for (m, s) in got.iter().zip(&want) {
+        assert_eq!(m.converter_id, s.converter_id);
+        assert_eq!((m.v_d, m.v_q, m.i_d, m.i_q), (s.v_d, s.v_q, s.i_d, s.i_q));
+        assert_eq!(
+            (m.pll_angle, m.pll_frequency),
+            (s.pll_angle, s.pll_frequency)
+        );
+        // Stamps: the start's wall clock plus the sample time.
+        assert!(
+            (f64::from(m.stamp) - t0 - s.time).abs() < 1e-5,
+            "{m:?} vs {s:?}"
+        );
+    }
+}

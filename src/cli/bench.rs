@@ -78,6 +78,33 @@ pub struct RunArgs {
     /// Print the outcome as one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
+    /// Sample rate of the stream [Hz] (default: the scenario's `output_rate_hz`).
+    #[arg(long = "rate-hz")]
+    pub rate_hz: Option<f64>,
+    /// Publish as fast as the plant runs instead of in real time.
+    #[arg(long = "as-fast-as-possible", conflicts_with = "out")]
+    pub as_fast_as_possible: bool,
+    /// Zenoh endpoint to connect to (repeatable; default tcp/127.0.0.1:7447,
+    /// the monitor's default listener, unless --zenoh-listen is given).
+    #[arg(
+        long = "zenoh-connect",
+        value_name = "ENDPOINT",
+        conflicts_with = "out"
+    )]
+    pub zenoh_connect: Vec<String>,
+    /// Zenoh endpoint to listen on (repeatable; default none).
+    #[arg(long = "zenoh-listen", value_name = "ENDPOINT", conflicts_with = "out")]
+    pub zenoh_listen: Vec<String>,
+    /// Wait this long after opening the transports before the first sample,
+    /// so that subscribers can discover the publisher [s].
+    #[arg(long = "start-delay-s", default_value_t = 0.0, conflicts_with = "out")]
+    pub start_delay_s: f64,
+    /// Do not publish over Zenoh.
+    #[arg(long = "no-zenoh", conflicts_with = "out")]
+    pub no_zenoh: bool,
+    /// Do not publish over ROS 2 / DDS.
+    #[arg(long = "no-dds", conflicts_with = "out")]
+    pub no_dds: bool,
 }
 
 /// Which plant `bench validate` runs.
@@ -173,24 +200,36 @@ fn run_scenario(args: &RunArgs) -> Result<()> {
     let Some(path) = args.scenario.as_deref() else {
         bail!("give --scenario FILE.toml (or use `tlroa bench validate`)");
     };
-    let sc = Scenario::from_toml_file(path).map_err(bench_err)?;
-    let Some(out_path) = args.out.as_deref() else {
-        bail!(
-            "publishing measurements over Zenoh / ROS 2 is not available yet \
-             (the transports have no ConverterMeasurement publisher); use --out FILE.csv|FILE.jsonl"
-        );
-    };
-    let started = std::time::Instant::now();
-    let outcome = bench::write_samples_to_file(&sc, out_path, args.truth).map_err(bench_err)?;
-    let wall_s = started.elapsed().as_secs_f64();
+    let mut sc = Scenario::from_toml_file(path).map_err(bench_err)?;
+    if let Some(r) = args.rate_hz {
+        sc.output_rate_hz = r;
+        sc.validate()
+            .map_err(|e| anyhow::anyhow!("--rate-hz: {}", one_line(&e)))?;
+    }
     let samples = (sc.duration_s * sc.output_rate_hz + 1e-9).floor() as u64 + 1;
+    let started = std::time::Instant::now();
+    let (outcome, sent, interrupted) = match args.out.as_deref() {
+        Some(out_path) => {
+            let o = bench::write_samples_to_file(&sc, out_path, args.truth).map_err(bench_err)?;
+            (o, samples, false)
+        }
+        None => publish(&sc, args)?,
+    };
+    let wall_s = started.elapsed().as_secs_f64();
     let mut out = std::io::stdout().lock();
+    let target = match args.out.as_deref() {
+        Some(p) => p.display().to_string(),
+        None => transport_names(args).join(" + "),
+    };
     if args.json {
         let doc = json!({
             "scenario": path,
-            "out": out_path,
-            "samples": samples,
+            "out": args.out,
+            "transports": args.out.is_none().then(|| transport_names(args)),
+            "samples": sent,
+            "interrupted": interrupted,
             "duration_s": sc.duration_s,
+            "rate_hz": sc.output_rate_hz,
             "wall_s": wall_s,
             "all_settled": outcome.all_settled(),
             "outcome": outcome,
@@ -200,16 +239,116 @@ fn run_scenario(args: &RunArgs) -> Result<()> {
     }
     writeln!(
         out,
-        "{}: {samples} samples of {} s at {} Hz written to {} in {wall_s:.2} s",
+        "{}: {sent} samples of {} s at {} Hz {} {target} in {wall_s:.2} s{}",
         sc.converter_id,
         sc.duration_s,
         sc.output_rate_hz,
-        out_path.display()
+        if args.out.is_some() {
+            "written to"
+        } else {
+            "published on"
+        },
+        if interrupted {
+            " (interrupted: the outcome so far)"
+        } else {
+            ""
+        }
     )?;
     for line in outcome_words(&outcome) {
         writeln!(out, "{line}")?;
     }
     Ok(())
+}
+
+fn transport_names(args: &RunArgs) -> Vec<&'static str> {
+    let mut v = Vec::new();
+    if !args.no_zenoh {
+        v.push("zenoh");
+    }
+    if !args.no_dds {
+        v.push("ros2");
+    }
+    v
+}
+
+/// Publish every sample as a `ConverterMeasurement`, paced in real time
+/// unless `--as-fast-as-possible`; stamps are the start's wall-clock time
+/// plus the sample time. Ctrl-C stops early. Returns (outcome so far,
+/// samples sent, interrupted).
+#[cfg(any(feature = "zenoh", feature = "ros2"))]
+fn publish(sc: &Scenario, args: &RunArgs) -> Result<(Outcome, u64, bool)> {
+    use std::time::{Duration, SystemTime, UNIX_EPOCH};
+    use tlroa::transport::{feed::Feed, Config};
+    use tlroa::wire::{ConverterMeasurement, Time};
+    if args.no_zenoh && args.no_dds {
+        bail!(
+            "--no-zenoh and --no-dds leave nothing to publish on; use --out FILE to write a file"
+        );
+    }
+    let zenoh_connect = if args.zenoh_connect.is_empty() && args.zenoh_listen.is_empty() {
+        vec!["tcp/127.0.0.1:7447".to_string()]
+    } else {
+        args.zenoh_connect.clone()
+    };
+    let config = Config {
+        zenoh: !args.no_zenoh,
+        zenoh_listen: args.zenoh_listen.clone(),
+        zenoh_connect,
+        dds: !args.no_dds,
+        ..Config::default()
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    if !(args.start_delay_s.is_finite() && args.start_delay_s >= 0.0) {
+        bail!("--start-delay-s must be ≥ 0, got {}", args.start_delay_s);
+    }
+    rt.block_on(async {
+        let mut feed = Feed::open(&config).await?;
+        tokio::time::sleep(Duration::from_secs_f64(args.start_delay_s)).await;
+        let mut sim = Simulation::new(sc).map_err(bench_err)?;
+        let epoch = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .unwrap_or_default();
+        let t0 = tokio::time::Instant::now();
+        let ctrl_c = tokio::signal::ctrl_c();
+        tokio::pin!(ctrl_c);
+        let (mut sent, mut interrupted) = (0u64, false);
+        for r in sim.by_ref() {
+            let s = r.map_err(bench_err)?.sample;
+            let at = Duration::from_secs_f64(s.time.max(0.0));
+            if !args.as_fast_as_possible {
+                tokio::select! {
+                    _ = tokio::time::sleep_until(t0 + at) => {}
+                    _ = &mut ctrl_c => { interrupted = true; break; }
+                }
+            }
+            let stamp = epoch + at;
+            let m = ConverterMeasurement {
+                stamp: Time {
+                    sec: i32::try_from(stamp.as_secs()).unwrap_or(i32::MAX),
+                    nanosec: stamp.subsec_nanos(),
+                },
+                converter_id: s.converter_id,
+                v_d: s.v_d,
+                v_q: s.v_q,
+                i_d: s.i_d,
+                i_q: s.i_q,
+                pll_angle: s.pll_angle,
+                pll_frequency: s.pll_frequency,
+            };
+            feed.send(&m).await?;
+            sent += 1;
+        }
+        feed.close().await;
+        Ok((sim.outcome(), sent, interrupted))
+    })
+}
+
+#[cfg(not(any(feature = "zenoh", feature = "ros2")))]
+fn publish(_: &Scenario, _: &RunArgs) -> Result<(Outcome, u64, bool)> {
+    bail!("this tlroa is built without the zenoh and ros2 features: nothing to publish on; use --out FILE.csv|FILE.jsonl")
 }
 
 /// The true outcome of a run, one sentence per fault.
