@@ -74,6 +74,7 @@ pub fn windows(args: &EngineArgs) -> Result<()> {
                     "boundary_samples": e.tlroa.samples(),
                     "tlroa_area_rad2_per_s": e.tlroa.area(),
                     "integrations_per_tier": e.tlroa.integrations_per_tier,
+                    "unresolved_segments": e.tlroa.unresolved.len(),
                     "compute_ms": e.tlroa.compute_ms,
                 })
             })
@@ -143,6 +144,7 @@ pub fn boundary(args: &EngineArgs) -> Result<()> {
                     "delta_rad": v.iter().map(|p| p[0]).collect::<Vec<_>>(),
                     "omega_rad_s": v.iter().map(|p| p[1]).collect::<Vec<_>>(),
                     "samples": e.tlroa.samples(),
+                    "unresolved_segments": e.tlroa.unresolved,
                     "level": e.tlroa.level,
                     "settle_s": e.tlroa.settle_s,
                     "compute_ms": e.tlroa.compute_ms,

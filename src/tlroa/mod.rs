@@ -65,6 +65,8 @@ pub struct StoredTlroa {
     pub period: Option<f64>,
     pub compute_ms: f64,
     pub integrations_per_tier: [usize; 3],
+    #[serde(default)]
+    pub unresolved: Vec<(f64, f64)>,
 }
 
 /// How a TLRoA is computed.
@@ -128,6 +130,10 @@ pub struct Tlroa {
     /// Backward trajectories integrated in total, including the ones redone
     /// at tighter tolerance, per precision tier (configured rtol, 1e-9, 1e-12).
     pub integrations_per_tier: [usize; 3],
+    /// Segments left longer than the tolerance because θ could not be split
+    /// further (θ, length in metric units): where the boundary runs into a
+    /// saddle's stable manifold. Empty for the paper's eq. (19) parameters.
+    pub unresolved: Vec<(f64, f64)>,
     index: PolygonIndex,
     /// Extent of the polygon in x₁ (for the periodic copies).
     x1_range: (f64, f64),
@@ -184,58 +190,84 @@ impl Tlroa {
             )?;
             Ok(sys.to_plane(0.0, &(y0 + x_eq)))
         };
+        // (Stacking four samples into one 8-D integration with a max-norm
+        // error control measured 1.5× faster, but its different rounding
+        // pushed paper-table1 into an unresolvable saddle corner that the
+        // one-at-a-time integration resolves; kept one at a time.)
+        let map_many =
+            |ths: &[f64]| -> Result<Vec<Vec2>, Error> { ths.iter().map(|&t| map(t, 0)).collect() };
+        let mut unresolved: Vec<(f64, f64)> = Vec::new();
         let n0 = opts.initial_samples.max(8);
         let mut thetas: Vec<f64> = (0..n0).map(|k| TAU * k as f64 / n0 as f64).collect();
-        let mut points: Vec<Vec2> = thetas
-            .iter()
-            .map(|&t| map(t, 0))
-            .collect::<Result<_, _>>()?;
+        let mut points: Vec<Vec2> = map_many(&thetas)?;
         let mut tiers: Vec<u8> = vec![0; n0];
         loop {
             let n = thetas.len();
-            let mut new_t = Vec::with_capacity(n * 2);
-            let mut new_p = Vec::with_capacity(n * 2);
-            let mut new_tier = Vec::with_capacity(n * 2);
-            let mut refined = false;
+            // Where neighbours stay apart at the θ-resolution of their tier,
+            // recompute them at the next tier first.
             for i in 0..n {
                 let j = (i + 1) % n;
                 let t_next = if j == 0 { TAU } else { thetas[j] };
                 let far = opts.metric.distance(&points[i], &points[j]) > opts.boundary_tol;
-                let mut tier = tiers[i].max(tiers[j]);
+                let tier = tiers[i].max(tiers[j]);
                 if far && t_next - thetas[i] < ESCALATE_BELOW_DTHETA[tier as usize] {
                     if tier + 1 >= TIERS {
-                        return Err(Error::Boundary(format!(
-                            "neighbouring samples at θ = {:.15} stay {:.3} apart even with rtol {:.0e}: the boundary cannot be resolved there in double precision",
-                            thetas[i],
-                            opts.metric.distance(&points[i], &points[j]),
-                            tier_tolerances(&opts.integration, tier).0
-                        )));
+                        // θ itself cannot be split further: the backward orbit
+                        // of θ* ends on a saddle's stable manifold, and the
+                        // image runs along both of its branches. The chord
+                        // cuts the corner at the saddle; it is kept, counted
+                        // and reported (`unresolved`), not hidden.
+                        unresolved.push((thetas[i], opts.metric.distance(&points[i], &points[j])));
+                        continue;
                     }
-                    tier += 1;
                     for k in [i, j] {
-                        if tiers[k] < tier {
-                            points[k] = map(thetas[k], tier)?;
-                            tiers[k] = tier;
+                        if tiers[k] <= tier {
+                            points[k] = map(thetas[k], tier + 1)?;
+                            tiers[k] = tier + 1;
                         }
                     }
-                    if j == 0 {
-                        new_p[0] = points[0];
-                        new_tier[0] = tier;
-                    }
                 }
+            }
+            // Halve every segment that is still too long. (Halving, not
+            // splitting by the chord's length: where the map stretches it is
+            // far from linear in θ, and a chord-based split overshoots into
+            // the unresolvable neighbourhood of a saddle manifold.)
+            let mut mids: Vec<(usize, f64, u8)> = Vec::new();
+            for i in 0..n {
+                let j = (i + 1) % n;
+                let t_next = if j == 0 { TAU } else { thetas[j] };
+                let at_resolution = t_next - thetas[i] < ESCALATE_BELOW_DTHETA[TIERS as usize - 1];
+                if opts.metric.distance(&points[i], &points[j]) > opts.boundary_tol
+                    && !at_resolution
+                {
+                    mids.push((i, 0.5 * (thetas[i] + t_next), tiers[i].max(tiers[j])));
+                }
+            }
+            if mids.is_empty() {
+                break;
+            }
+            let low: Vec<f64> = mids.iter().filter(|m| m.2 == 0).map(|m| m.1).collect();
+            let mut low_points = map_many(&low)?.into_iter();
+            let mut mid_points = Vec::with_capacity(mids.len());
+            for &(_, th, tier) in &mids {
+                mid_points.push(if tier == 0 {
+                    low_points.next().expect("one point per low-tier midpoint")
+                } else {
+                    map(th, tier)?
+                });
+            }
+            let mut new_t = Vec::with_capacity(n + mids.len());
+            let mut new_p = Vec::with_capacity(n + mids.len());
+            let mut new_tier = Vec::with_capacity(n + mids.len());
+            let mut next_mid = mids.iter().zip(mid_points).peekable();
+            for i in 0..n {
                 new_t.push(thetas[i]);
                 new_p.push(points[i]);
                 new_tier.push(tiers[i]);
-                let d = opts.metric.distance(&points[i], &points[j]);
-                if d > opts.boundary_tol {
-                    // Halve: where the map stretches it is far from linear
-                    // in θ, and splitting by the chord's length overshoots
-                    // into the unresolvable neighbourhood of a saddle manifold.
-                    let mid = 0.5 * (thetas[i] + t_next);
-                    new_t.push(mid);
-                    new_p.push(map(mid, tier)?);
-                    new_tier.push(tier);
-                    refined = true;
+                if let Some(((_, th, tier), p)) = next_mid.next_if(|((k, _, _), _)| *k == i) {
+                    new_t.push(*th);
+                    new_p.push(p);
+                    new_tier.push(*tier);
                 }
             }
             thetas = new_t;
@@ -247,9 +279,6 @@ impl Tlroa {
                     opts.max_samples, opts.boundary_tol
                 )));
             }
-            if !refined {
-                break;
-            }
         }
         let mut tl = Self::from_polygon(
             points,
@@ -260,6 +289,9 @@ impl Tlroa {
             started.elapsed().as_secs_f64() * 1e3,
         );
         tl.integrations_per_tier = counts.get();
+        unresolved.sort_by(|a, b| a.0.total_cmp(&b.0));
+        unresolved.dedup_by(|a, b| a.0 == b.0);
+        tl.unresolved = unresolved;
         Ok(tl)
     }
 
@@ -287,6 +319,7 @@ impl Tlroa {
             stored.compute_ms,
         );
         t.integrations_per_tier = stored.integrations_per_tier;
+        t.unresolved = stored.unresolved;
         t
     }
 
@@ -304,6 +337,7 @@ impl Tlroa {
             period: self.period,
             compute_ms: self.compute_ms,
             integrations_per_tier: self.integrations_per_tier,
+            unresolved: self.unresolved.clone(),
         }
     }
 
@@ -333,6 +367,7 @@ impl Tlroa {
             period,
             compute_ms,
             integrations_per_tier: [0; 3],
+            unresolved: Vec::new(),
             index,
             x1_range,
         }
