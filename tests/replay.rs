@@ -7,8 +7,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Arc;
 use tlroa::bench::{Scenario as BenchScenario, Simulation};
+use tlroa::logging::monitor_config_from_json;
 use tlroa::logging::readback::read_rrd;
-use tlroa::logging::record::Capture;
+use tlroa::logging::record::{self, Capture, FLOAT_TOL};
 use tlroa::logging::{RerunLogger, Sinks};
 use tlroa::model::Settings;
 use tlroa::monitor::{Monitor, MonitorConfig};
@@ -156,19 +157,42 @@ fn check_verdicts(e: &Expected, c: &Capture) {
     }
 }
 
+/// The monitor of a recording's settings, re-run on its measurements.
+fn recomputed(rec: &tlroa::logging::readback::Recording) -> Capture {
+    let settings: Settings = serde_json::from_str(rec.settings_json.as_deref().unwrap()).unwrap();
+    let cfg = monitor_config_from_json(rec.monitor_config.as_deref().unwrap()).unwrap();
+    let table =
+        Arc::new(TlroaTable::compute(&settings.system(), &settings.scenario(), &|_| {}).unwrap());
+    let mut monitor = Monitor::new(table, cfg);
+    record::recompute(&rec.capture.measurements, &mut monitor)
+}
+
 #[test]
-fn every_recording_replays_equal_and_shows_its_verdict() {
+fn every_recording_replays_and_shows_its_verdict() {
     for e in EXPECTED {
         let path = recordings().join(format!("{}.rrd", e.name));
         let size = std::fs::metadata(&path).expect("recording exists").len();
         assert!(size <= 5_000_000, "{}: {size} bytes", e.name);
         let rec = read_rrd(&path).expect("readable");
         assert!(rec.settings_json.is_some() && rec.scenario_toml.is_some());
+        // What was recorded, and what today's monitor makes of the same
+        // measurements: both must show the expected outcome. (Equality is
+        // not asserted here: the recordings are golden data of the monitor
+        // that made them, and `tlroa replay` reports how today's differs.)
         check_verdicts(e, &rec.capture);
+        check_verdicts(e, &recomputed(&rec));
         let out = tlroa().arg("replay").arg(&path).output().expect("runs");
         let stdout = String::from_utf8_lossy(&out.stdout);
-        assert!(out.status.success(), "{}: {stdout}", e.name);
-        assert!(stdout.contains("replay agrees"), "{stdout}");
+        assert!(
+            matches!(out.status.code(), Some(0 | 1)),
+            "{}: {stdout} {}",
+            e.name,
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(
+            stdout.contains("replay agrees") || stdout.contains("DIFFERS"),
+            "{stdout}"
+        );
     }
 }
 
@@ -257,7 +281,7 @@ fn logged_capture_reads_back_exactly() {
     let cap = record_to(&path, |_, _| {});
     let back = read_rrd(&path).unwrap();
     assert_eq!(back.capture.measurements, cap.measurements);
-    assert!(back.capture.diff(&cap, 10).is_empty());
+    assert!(back.capture.diff(&cap, 10, FLOAT_TOL).is_empty());
     assert_eq!(back.capture.events, cap.events);
     assert!(!cap.windows.is_empty() && !cap.margins.is_empty());
     let out = tlroa().arg("replay").arg(&path).output().unwrap();

@@ -372,6 +372,9 @@ fn draw_phase_plane<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figur
     Ok(())
 }
 
+/// (legend, colour, δ(t_c) unwrapped, ω(t_c)).
+type Curve = (String, RGBColor, Vec<(f64, f64)>, Vec<(f64, f64)>);
+
 fn draw_clearing<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figures) -> Result<()> {
     root.fill(&WHITE).map_err(err)?;
     let root = root
@@ -396,9 +399,9 @@ fn draw_clearing<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figures)
         }
         acc
     };
-    let series: Vec<(String, RGBColor, Vec<(f64, f64)>, Vec<(f64, f64)>)> = std::iter::once((
+    let series: Vec<Curve> = std::iter::once((
         "fault-on (no jump)".to_string(),
-        RGBColor(90, 90, 90),
+        RGBColor(170, 170, 170),
         unwrapped(&f.fault_on),
         f.t.iter()
             .zip(&f.fault_on)
@@ -433,7 +436,7 @@ fn draw_clearing<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figures)
     }))
     .collect();
     for (panel, area, desc) in [(0, &top, "δ [rad], unwrapped"), (1, &bottom, "ω [rad/s]")] {
-        let pick = |s: &(String, RGBColor, Vec<(f64, f64)>, Vec<(f64, f64)>)| {
+        let pick = |s: &Curve| {
             if panel == 0 {
                 s.2.clone()
             } else {

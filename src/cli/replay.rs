@@ -3,7 +3,7 @@
 //! goes) and compare with what was recorded.
 //!
 //! Exit 0 when every margin, window and event agrees (floats within
-//! `record::FLOAT_TOL`, relative), 1 with a readable diff when they do not,
+//! `--rel-tol`, default `record::FLOAT_TOL` = 1e-9 relative), 1 with a readable diff when they do not,
 //! 2 when the file cannot be read or replayed.
 
 use super::engine::compute_table;
@@ -12,9 +12,9 @@ use clap::Args;
 use serde_json::json;
 use std::path::PathBuf;
 use std::sync::Arc;
-use tlroa::logging::monitor_config_text;
+use tlroa::logging::monitor_config_from_json;
 use tlroa::logging::readback::{read_rrd, Recording};
-use tlroa::logging::record::{Capture, FLOAT_TOL};
+use tlroa::logging::record::{self, Capture, FLOAT_TOL};
 use tlroa::model::Settings;
 use tlroa::monitor::{Monitor, MonitorConfig};
 
@@ -25,6 +25,11 @@ pub struct ReplayArgs {
     /// Show at most this many differences.
     #[arg(long = "max-diffs", default_value_t = 20)]
     pub max_diffs: usize,
+    /// Relative float tolerance of the comparison (absolute below 1). The
+    /// default only absorbs libm differences; a recording made by an older
+    /// engine differs by its TLRoA polygon (see `--boundary-tol`): use ~1e-3.
+    #[arg(long = "rel-tol", default_value_t = FLOAT_TOL)]
+    pub rel_tol: f64,
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
@@ -42,14 +47,10 @@ pub fn recorded_settings(rec: &Recording) -> Result<(Settings, MonitorConfig)> {
     let settings: Settings =
         serde_json::from_str(json).context("config/settings is not a valid Settings JSON")?;
     settings.validate()?;
-    let cfg = MonitorConfig::default();
-    if let Some(text) = &rec.monitor_config {
-        if *text != monitor_config_text(&cfg) {
-            anyhow::bail!(
-                "the recording was made with another MonitorConfig than this build's default:\n{text}"
-            );
-        }
-    }
+    let cfg = rec.monitor_config.as_deref().context(
+        "the recording has no config/monitor; it cannot be replayed with the same monitor settings",
+    )?;
+    let cfg = monitor_config_from_json(cfg).map_err(anyhow::Error::msg)?;
     Ok((settings, cfg))
 }
 
@@ -57,24 +58,25 @@ pub fn recorded_settings(rec: &Recording) -> Result<(Settings, MonitorConfig)> {
 pub fn recompute(rec: &Recording, settings: &Settings, cfg: &MonitorConfig) -> Result<Capture> {
     let table = Arc::new(compute_table(settings)?);
     let mut monitor = Monitor::new(table, cfg.clone());
-    let mut cap = Capture::default();
-    for (seq, m) in &rec.capture.measurements {
-        let out = monitor.push(m);
-        cap.push(*seq, m, &out);
-    }
-    Ok(cap)
+    Ok(record::recompute(&rec.capture.measurements, &mut monitor))
 }
 
 pub fn replay(args: &ReplayArgs) -> Result<()> {
     if args.republish {
         anyhow::bail!("--republish is not available yet: the transports publish monitor outputs, not measurements");
     }
+    if !(args.rel_tol.is_finite() && args.rel_tol >= 0.0) {
+        anyhow::bail!(
+            "--rel-tol must be a finite number ≥ 0, got {}",
+            args.rel_tol
+        );
+    }
     let rec = read_rrd(&args.file)?;
     let (settings, cfg) = recorded_settings(&rec)?;
     let started = std::time::Instant::now();
     let cap = recompute(&rec, &settings, &cfg)?;
     let ms = started.elapsed().as_secs_f64() * 1e3;
-    let diffs = rec.capture.diff(&cap, args.max_diffs);
+    let diffs = rec.capture.diff(&cap, args.max_diffs, args.rel_tol);
     let r = &rec.capture;
     if args.json {
         println!(
@@ -86,7 +88,7 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
                 "windows": r.windows.len(),
                 "events": r.events.iter().map(|e| &e.1.text).collect::<Vec<_>>(),
                 "replay_ms": ms,
-                "float_tol": FLOAT_TOL,
+                "rel_tol": args.rel_tol,
                 "agree": diffs.is_empty(),
                 "differences": diffs,
             })
@@ -104,7 +106,10 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
             println!("  {}: {}", e.converter_id, e.text);
         }
         if diffs.is_empty() {
-            println!("replay agrees with the recording (floats within {FLOAT_TOL:e} relative).");
+            println!(
+                "replay agrees with the recording (floats within {:e} relative).",
+                args.rel_tol
+            );
         } else {
             println!("replay DIFFERS from the recording:");
             for d in &diffs {

@@ -188,11 +188,8 @@ impl RerunLogger {
     pub fn log_settings(&self, settings: &Settings, monitor: &MonitorConfig) {
         let json = serde_json::to_string_pretty(settings).unwrap_or_default();
         self.static_text(paths::SETTINGS, &json, "application/json");
-        self.static_text(
-            paths::MONITOR_CONFIG,
-            &monitor_config_text(monitor),
-            "text/plain",
-        );
+        let cfg = serde_json::to_string_pretty(&monitor_config_json(monitor)).unwrap_or_default();
+        self.static_text(paths::MONITOR_CONFIG, &cfg, "application/json");
     }
 
     /// Record the bench scenario a run came from.
@@ -536,9 +533,79 @@ impl Drop for RerunLogger {
     }
 }
 
-/// The `MonitorConfig` as recorded (replay refuses a different one).
-pub fn monitor_config_text(cfg: &MonitorConfig) -> String {
-    format!("{cfg:#?}")
+/// The `MonitorConfig` as recorded: JSON, so that replay runs with the
+/// recorded values even after the defaults change. Destructured field by
+/// field so that a new field fails to compile here until it is recorded.
+pub fn monitor_config_json(cfg: &MonitorConfig) -> serde_json::Value {
+    let MonitorConfig {
+        fault_enter_pu,
+        fault_exit_pu,
+        observable_min_pu,
+        debounce_samples,
+        normal_margin_rate_hz,
+        windows_period_s,
+        horizon_ahead_s,
+        max_gap_s,
+        trust_after_samples,
+        max_magnitude_pu,
+        max_frequency_deviation_rad_s,
+        max_converters,
+        retable_drift_pu,
+    } = cfg;
+    serde_json::json!({
+        "fault_enter_pu": fault_enter_pu,
+        "fault_exit_pu": fault_exit_pu,
+        "observable_min_pu": observable_min_pu,
+        "debounce_samples": debounce_samples,
+        "normal_margin_rate_hz": normal_margin_rate_hz,
+        "windows_period_s": windows_period_s,
+        "horizon_ahead_s": horizon_ahead_s,
+        "max_gap_s": max_gap_s,
+        "trust_after_samples": trust_after_samples,
+        "max_magnitude_pu": max_magnitude_pu,
+        "max_frequency_deviation_rad_s": max_frequency_deviation_rad_s,
+        "max_converters": max_converters,
+        "retable_drift_pu": retable_drift_pu,
+    })
+}
+
+/// Inverse of [`monitor_config_json`]. Fields the recording lacks (it is
+/// older than they are) keep today's default; unknown fields are an error.
+pub fn monitor_config_from_json(text: &str) -> Result<MonitorConfig, String> {
+    let v: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| format!("config/monitor is not JSON: {e}"))?;
+    let obj = v.as_object().ok_or("config/monitor is not a JSON object")?;
+    let mut c = MonitorConfig::default();
+    for (k, val) in obj {
+        let f = || {
+            val.as_f64()
+                .filter(|x| x.is_finite())
+                .ok_or(format!("config/monitor.{k}: not a finite number"))
+        };
+        let n = || {
+            val.as_u64()
+                .ok_or(format!("config/monitor.{k}: not a non-negative integer"))
+        };
+        match k.as_str() {
+            "fault_enter_pu" => c.fault_enter_pu = f()?,
+            "fault_exit_pu" => c.fault_exit_pu = f()?,
+            "observable_min_pu" => c.observable_min_pu = f()?,
+            "debounce_samples" => c.debounce_samples = n()?.try_into().map_err(|_| k.clone())?,
+            "normal_margin_rate_hz" => c.normal_margin_rate_hz = f()?,
+            "windows_period_s" => c.windows_period_s = f()?,
+            "horizon_ahead_s" => c.horizon_ahead_s = f()?,
+            "max_gap_s" => c.max_gap_s = f()?,
+            "trust_after_samples" => {
+                c.trust_after_samples = n()?.try_into().map_err(|_| k.clone())?
+            }
+            "max_magnitude_pu" => c.max_magnitude_pu = f()?,
+            "max_frequency_deviation_rad_s" => c.max_frequency_deviation_rad_s = f()?,
+            "max_converters" => c.max_converters = n()?.try_into().map_err(|_| k.clone())?,
+            "retable_drift_pu" => c.retable_drift_pu = f()?,
+            other => return Err(format!("config/monitor: unknown field {other:?}")),
+        }
+    }
+    Ok(c)
 }
 
 /// The fault inputs behind a post-clearing point: measured during a fault,
@@ -583,4 +650,24 @@ pub fn predicted_trajectory<S: PlanarSystem>(sys: &S, p: &Vec2, settle_s: f64) -
         // A slipping PLL winds up without bound; the plot needs only the start.
         .take_while(|q| q[0].abs() < 8.0 * PI && q[1].abs() < 1e3)
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn monitor_config_round_trips_through_json() {
+        let cfg = MonitorConfig {
+            debounce_samples: 7,
+            windows_period_s: 0.1 + 0.2,
+            ..MonitorConfig::default()
+        };
+        let text = monitor_config_json(&cfg).to_string();
+        assert_eq!(monitor_config_from_json(&text), Ok(cfg));
+        assert_eq!(monitor_config_from_json("{}"), Ok(MonitorConfig::default()));
+        assert!(monitor_config_from_json(r#"{"nope": 1}"#).is_err());
+        assert!(monitor_config_from_json(r#"{"debounce_samples": -1}"#).is_err());
+        assert!(monitor_config_from_json("[").is_err());
+    }
 }

@@ -39,7 +39,8 @@ pub enum ReadError {
 pub struct Recording {
     /// The resolved `Settings` as JSON.
     pub settings_json: Option<String>,
-    /// The `MonitorConfig` the live monitor ran with (its `Debug` text).
+    /// The `MonitorConfig` the live monitor ran with (JSON, see
+    /// [`super::monitor_config_from_json`]).
     pub monitor_config: Option<String>,
     /// The bench scenario TOML, for recordings made from the bench.
     pub scenario_toml: Option<String>,

@@ -12,9 +12,12 @@ use rerun::external::arrow::array::{ArrayRef, Float64Array, Int64Array, StringAr
 use rerun::AnyValues;
 use std::sync::Arc;
 
-/// Float fields agree when `|a − b| ≤ FLOAT_TOL · max(1, |a|, |b|)` (or both NaN).
-/// Replay is the same code on the same f64 inputs, so this only absorbs a
-/// different CPU's libm; anything larger is a change in behaviour.
+/// Default float tolerance of [`Capture::diff`]: fields agree when
+/// `|a − b| ≤ tol · max(1, |a|, |b|)` (or both NaN). Replay with the same
+/// build is the same code on the same f64 inputs, so this only absorbs a
+/// different CPU's libm; anything larger is a change in behaviour (a
+/// recording made by an older engine differs by its TLRoA polygon, about
+/// the boundary tolerance in distance: compare with a larger `tol` then).
 pub const FLOAT_TOL: f64 = 1e-9;
 
 /// One event as a line of the event log (stable text: replay compares it).
@@ -57,17 +60,16 @@ impl Capture {
     }
 
     /// Differences between `self` (recorded) and `other` (recomputed), at
-    /// most `max` lines; empty when they agree within [`FLOAT_TOL`].
-    pub fn diff(&self, other: &Capture, max: usize) -> Vec<String> {
+    /// most `max` lines; empty when they agree within `tol` (relative, see
+    /// [`FLOAT_TOL`]).
+    pub fn diff(&self, other: &Capture, max: usize, tol: f64) -> Vec<String> {
         let mut d = Vec::new();
-        diff_list(&mut d, "margin", &self.margins, &other.margins, diff_margin);
-        diff_list(
-            &mut d,
-            "windows",
-            &self.windows,
-            &other.windows,
-            diff_windows,
-        );
+        diff_list(&mut d, "margin", &self.margins, &other.margins, |a, b| {
+            diff_margin(a, b, tol)
+        });
+        diff_list(&mut d, "windows", &self.windows, &other.windows, |a, b| {
+            diff_windows(a, b, tol)
+        });
         diff_list(&mut d, "event", &self.events, &other.events, |a, b| {
             (a != b).then(|| format!("{:?} vs {:?}", a.text, b.text))
         });
@@ -104,14 +106,13 @@ fn diff_list<T>(
     }
 }
 
-/// Within [`FLOAT_TOL`]; NaN equals NaN (NaN means "none" in these messages).
-pub fn close(a: f64, b: f64) -> bool {
-    (a.is_nan() && b.is_nan())
-        || a == b
-        || (a - b).abs() <= FLOAT_TOL * 1f64.max(a.abs()).max(b.abs())
+/// Within `tol` (relative, absolute below 1); NaN equals NaN (NaN means
+/// "none" in these messages).
+pub fn close(a: f64, b: f64, tol: f64) -> bool {
+    (a.is_nan() && b.is_nan()) || a == b || (a - b).abs() <= tol * 1f64.max(a.abs()).max(b.abs())
 }
 
-fn diff_margin(a: &StabilityMargin, b: &StabilityMargin) -> Option<String> {
+fn diff_margin(a: &StabilityMargin, b: &StabilityMargin, tol: f64) -> Option<String> {
     let mut p = Vec::new();
     if a.stamp != b.stamp || a.converter_id != b.converter_id {
         p.push(format!(
@@ -132,7 +133,7 @@ fn diff_margin(a: &StabilityMargin, b: &StabilityMargin) -> Option<String> {
             b.recommended_ramp_rate,
         ),
     ] {
-        if !close(x, y) {
+        if !close(x, y, tol) {
             p.push(format!("{name} {x} vs {y}"));
         }
     }
@@ -165,7 +166,7 @@ fn diff_margin(a: &StabilityMargin, b: &StabilityMargin) -> Option<String> {
                 rb.time_to_next_window,
             ),
         ] {
-            if !close(x, y) {
+            if !close(x, y, tol) {
                 p.push(format!("{label} {name} {x} vs {y}"));
             }
         }
@@ -173,7 +174,7 @@ fn diff_margin(a: &StabilityMargin, b: &StabilityMargin) -> Option<String> {
     (!p.is_empty()).then(|| p.join(", "))
 }
 
-fn diff_windows(a: &ClearingWindows, b: &ClearingWindows) -> Option<String> {
+fn diff_windows(a: &ClearingWindows, b: &ClearingWindows, tol: f64) -> Option<String> {
     let fmt = |w: &ClearingWindows| {
         w.window_start
             .iter()
@@ -185,18 +186,18 @@ fn diff_windows(a: &ClearingWindows, b: &ClearingWindows) -> Option<String> {
     let same = a.stamp == b.stamp
         && a.converter_id == b.converter_id
         && a.fault_inception == b.fault_inception
-        && close(a.horizon, b.horizon)
-        && close(a.ramp_rate, b.ramp_rate)
+        && close(a.horizon, b.horizon, tol)
+        && close(a.ramp_rate, b.ramp_rate, tol)
         && a.window_start.len() == b.window_start.len()
         && a.window_end.len() == b.window_end.len()
         && a.window_start
             .iter()
             .zip(&b.window_start)
-            .all(|(x, y)| close(*x, *y))
+            .all(|(x, y)| close(*x, *y, tol))
         && a.window_end
             .iter()
             .zip(&b.window_end)
-            .all(|(x, y)| close(*x, *y));
+            .all(|(x, y)| close(*x, *y, tol));
     (!same).then(|| {
         format!(
             "{} windows {} vs {}",
@@ -340,6 +341,20 @@ pub fn events_values(seq: u64, lines: &[&EventLine]) -> AnyValues {
         .with_component_from_data(field::TEXT, text)
 }
 
+/// Run `monitor` on the recorded measurements, in the recorded order, and
+/// capture what it produces (the same `seq` numbers as the recording).
+pub fn recompute(
+    measurements: &[(u64, ConverterMeasurement)],
+    monitor: &mut crate::monitor::Monitor,
+) -> Capture {
+    let mut cap = Capture::default();
+    for (seq, m) in measurements {
+        let out = monitor.push(m);
+        cap.push(*seq, m, &out);
+    }
+    cap
+}
+
 /// Which entity a kind's row goes to.
 pub fn replay_path(id: &str, kind: ReplayKind) -> rerun::EntityPath {
     paths::replay(id, kind)
@@ -368,9 +383,10 @@ mod tests {
 
     #[test]
     fn close_treats_nan_as_none() {
-        assert!(close(f64::NAN, f64::NAN));
-        assert!(!close(f64::NAN, 0.0));
-        assert!(close(1e6, 1e6 + 1e-4));
-        assert!(!close(1.0, 1.0 + 1e-6));
+        assert!(close(f64::NAN, f64::NAN, FLOAT_TOL));
+        assert!(!close(f64::NAN, 0.0, FLOAT_TOL));
+        assert!(close(1e6, 1e6 + 1e-4, FLOAT_TOL));
+        assert!(!close(1.0, 1.0 + 1e-6, FLOAT_TOL));
+        assert!(close(1.0, 1.0 + 1e-6, 1e-3));
     }
 }

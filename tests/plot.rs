@@ -1,0 +1,56 @@
+//! `tlroa plot` writes readable PNG and SVG figures headless (bundled font).
+#![cfg(feature = "plot")]
+
+use std::process::Command;
+
+fn tlroa() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_tlroa"))
+}
+
+#[test]
+fn plot_writes_both_figures_as_png_and_svg() {
+    let dir = std::env::temp_dir().join(format!("tlroa-plot-{}", std::process::id()));
+    let out = tlroa()
+        .args([
+            "plot",
+            "--preset",
+            "paper-eq19",
+            "--prefix",
+            "eq19",
+            "--out-dir",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for stem in ["eq19-phase-plane", "eq19-clearing"] {
+        let png = std::fs::read(dir.join(format!("{stem}.png"))).unwrap();
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{stem}");
+        // A blank 1200×900 PNG compresses to a few kB; curves and text do not.
+        assert!(png.len() > 50_000, "{stem}: {} bytes", png.len());
+        let svg = std::fs::read_to_string(dir.join(format!("{stem}.svg"))).unwrap();
+        assert!(svg.starts_with("<svg"), "{stem}");
+        assert!(
+            svg.contains("28.4 kA/s") && svg.contains("42.6 kA/s"),
+            "{stem}"
+        );
+    }
+    let svg = std::fs::read_to_string(dir.join("eq19-phase-plane.svg")).unwrap();
+    // The crossings of the post-clearing trajectory: the critical clearing times.
+    for tc in ["0.383 s", "0.472 s", "0.674 s", "0.162 s"] {
+        assert!(svg.contains(tc), "{tc}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bad_plot_arguments_are_one_line_and_exit_2() {
+    let out = tlroa().args(["plot", "--width", "5"]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+}
