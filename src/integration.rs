@@ -127,7 +127,26 @@ pub fn integrate<const N: usize, F>(
 where
     F: Fn(f64, &SVector<f64, N>) -> SVector<f64, N>,
 {
-    drive::<N, F, _, false>(f, t0, x0, t1, breakpoints, tol, |_| {})
+    drive::<N, F, _, false>(f, t0, x0, t1, breakpoints, tol, None, |_| {}).map(|r| r.0)
+}
+
+/// As [`integrate`], starting with step size `h0` (e.g. the last step of a
+/// previous call on the same solution) and returning the last step size too:
+/// for a solution advanced interval by interval without losing its step.
+#[allow(clippy::too_many_arguments)]
+pub fn integrate_resuming<const N: usize, F>(
+    f: F,
+    t0: f64,
+    x0: SVector<f64, N>,
+    t1: f64,
+    breakpoints: &[f64],
+    tol: &Tolerances,
+    h0: Option<f64>,
+) -> Result<(SVector<f64, N>, f64), IntegrationError>
+where
+    F: Fn(f64, &SVector<f64, N>) -> SVector<f64, N>,
+{
+    drive::<N, F, _, false>(f, t0, x0, t1, breakpoints, tol, h0, |_| {})
 }
 
 /// As [`integrate`], and call `observe` with every accepted step and its
@@ -146,7 +165,7 @@ where
     F: Fn(f64, &SVector<f64, N>) -> SVector<f64, N>,
     O: FnMut(&DenseStep<N>),
 {
-    drive::<N, F, O, true>(f, t0, x0, t1, breakpoints, tol, observe)
+    drive::<N, F, O, true>(f, t0, x0, t1, breakpoints, tol, None, observe).map(|r| r.0)
 }
 
 fn drive<const N: usize, F, O, const DENSE: bool>(
@@ -156,8 +175,9 @@ fn drive<const N: usize, F, O, const DENSE: bool>(
     t1: f64,
     breakpoints: &[f64],
     tol: &Tolerances,
+    h0: Option<f64>,
     mut observe: O,
-) -> Result<SVector<f64, N>, IntegrationError>
+) -> Result<(SVector<f64, N>, f64), IntegrationError>
 where
     F: Fn(f64, &SVector<f64, N>) -> SVector<f64, N>,
     O: FnMut(&DenseStep<N>),
@@ -170,7 +190,7 @@ where
     let backward = breakpoints.iter().rev().filter(|b| dir < 0.0 && inside(b));
     let mut t = t0;
     let mut x = x0;
-    let mut h_prev: Option<f64> = None;
+    let mut h_prev: Option<f64> = h0;
     let mut steps = 0usize;
     for &seg_end in forward.chain(backward).chain(std::iter::once(&t1)) {
         let (xe, h) = segment::<N, F, O, DENSE>(
@@ -188,7 +208,7 @@ where
         t = seg_end;
         h_prev = Some(h);
     }
-    Ok(x)
+    Ok((x, h_prev.unwrap_or(0.0)))
 }
 
 /// Integrate one smooth segment; returns the end state and the last step size.
@@ -252,6 +272,8 @@ where
         }
         let remaining = (t1 - t).abs();
         let last = h >= remaining * (1.0 - 1e-12);
+        // The step the controller wanted, before cutting it to the end.
+        let h_wanted = h;
         if last {
             h = remaining;
         }
@@ -307,7 +329,8 @@ where
             err_prev = err.max(1e-4);
             reject_last = false;
             if last {
-                return Ok((x, h));
+                // Hand on the step the controller would take next.
+                return Ok((x, (h_wanted.max(h) * fac).min(tol.h_max)));
             }
             h = (h * fac).min(tol.h_max);
         } else {
