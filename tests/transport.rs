@@ -14,14 +14,13 @@
 
 #![cfg(any(feature = "zenoh", feature = "ros2"))]
 
-use std::{
-    io::{BufRead, BufReader},
-    path::{Path, PathBuf},
-    process::{Child, Command, Stdio},
-    sync::OnceLock,
-    time::{Duration, Instant},
-};
+mod common;
 
+use std::time::Duration;
+
+#[cfg(feature = "ros2")]
+use common::in_private_netns;
+use common::{runtime, Peer};
 use serde_json::Value;
 use tlroa::{
     transport::{self, Config, Inbound, Outbound},
@@ -33,85 +32,6 @@ use tlroa::{
 use tokio::sync::mpsc;
 
 const CONVERTER: &str = "wt1";
-
-fn repo() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// The peers' interpreter: `$TLROA_PYTHON`, else the venv that
-/// `setup-python.sh` makes (idempotent, quiet when already installed).
-fn python() -> &'static PathBuf {
-    static PY: OnceLock<PathBuf> = OnceLock::new();
-    PY.get_or_init(|| {
-        if let Some(p) = std::env::var_os("TLROA_PYTHON") {
-            return PathBuf::from(p);
-        }
-        let out = Command::new("bash")
-            .arg(repo().join("launch-scripts/setup-python.sh"))
-            .stderr(Stdio::inherit())
-            .output()
-            .expect("run launch-scripts/setup-python.sh");
-        assert!(out.status.success(), "setup-python.sh failed");
-        let stdout = String::from_utf8_lossy(&out.stdout);
-        let venv = stdout
-            .lines()
-            .last()
-            .expect("setup-python.sh prints the venv path");
-        PathBuf::from(venv.trim()).join("bin/python")
-    })
-}
-
-/// A running `peer.py`; its stdout JSON events arrive on `events`.
-struct Peer {
-    child: Child,
-    events: mpsc::UnboundedReceiver<Value>,
-}
-
-impl Peer {
-    fn spawn(args: &[&str]) -> Peer {
-        let mut child = Command::new(python())
-            .arg(repo().join("tests/peers/peer.py"))
-            .args(args)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("spawn peer.py");
-        let stdout = child.stdout.take().expect("peer stdout");
-        let (tx, events) = mpsc::unbounded_channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines() {
-                let Ok(line) = line else { break };
-                match serde_json::from_str::<Value>(&line) {
-                    Ok(v) => {
-                        let _ = tx.send(v);
-                    }
-                    Err(_) => eprintln!("peer: {line}"),
-                }
-            }
-        });
-        Peer { child, events }
-    }
-
-    fn wait(&mut self, timeout: Duration) -> Option<i32> {
-        let end = Instant::now() + timeout;
-        while Instant::now() < end {
-            if let Ok(Some(status)) = self.child.try_wait() {
-                return status.code();
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        None
-    }
-}
-
-impl Drop for Peer {
-    fn drop(&mut self) {
-        if let Ok(None) = self.child.try_wait() {
-            let _ = self.child.kill();
-        }
-        let _ = self.child.wait();
-    }
-}
 
 fn margin() -> StabilityMargin {
     StabilityMargin {
@@ -295,14 +215,6 @@ fn check_common(ex: &Exchange) {
     }
 }
 
-fn runtime() -> tokio::runtime::Runtime {
-    tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .expect("tokio runtime")
-}
-
 #[cfg(feature = "zenoh")]
 fn zenoh_only(port: u16) -> Config {
     Config {
@@ -364,30 +276,6 @@ fn zenoh_python_peer_round_trip() {
         queries[1]["values"].as_array().cloned().unwrap_or_default(),
         vec![json(&boundary(20.0))]
     );
-}
-
-/// Runs the calling test's body in a private network namespace: outside one,
-/// re-executes this test binary (only `name`) under `netns-run.sh` and
-/// returns false; inside (`TLROA_NETNS=1`) returns true.
-#[cfg(feature = "ros2")]
-fn in_private_netns(name: &str) -> bool {
-    if std::env::var("TLROA_NETNS").as_deref() == Ok("1") {
-        return true;
-    }
-    let _ = python(); // set up the venv outside, where the registry is reachable
-    let exe = std::env::current_exe().expect("test binary");
-    let mut cmd = Command::new(repo().join("launch-scripts/netns-run.sh"));
-    cmd.arg(exe)
-        .args([name, "--exact", "--nocapture", "--test-threads=1"])
-        .env("TLROA_PYTHON", python());
-    let status = cmd
-        .status()
-        .expect("run netns-run.sh (needs root for unshare -n)");
-    assert!(
-        status.success(),
-        "{name} failed inside the network namespace"
-    );
-    false
 }
 
 #[cfg(feature = "ros2")]

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Real-peer side of tests/transport.rs: PyPI eclipse-zenoh, cyclonedds, rclpy.
+"""Real-peer side of tests/transport.rs and tests/node.rs: PyPI eclipse-zenoh,
+cyclonedds, rclpy.
 
 Every subcommand prints one JSON object per line on stdout ("events") and
 exits 0 when it saw everything it was told to expect, 1 on time-out:
@@ -10,6 +11,10 @@ exits 0 when it saw everything it was told to expect, 1 on time-out:
   {"event": "late", "type": "TlroaBoundary", "value": {...}}   (DDS transient local)
   {"event": "graph", "nodes": [...], "topics": {...}}
   {"event": "done", "ok": true}
+
+zenoh-stream / dds-stream (tests/node.rs) publish a given JSONL file of
+measurements to the real monitor node and print everything it published
+back as "received" events once the stream is done.
 
 Values are the decoded messages as JSON (NaN -> null, as serde_json writes
 it), so the Rust test compares them field by field with what it sent.
@@ -25,6 +30,7 @@ import argparse
 import json
 import math
 import os
+import struct
 import sys
 import threading
 import time
@@ -278,6 +284,207 @@ def rclpy_graph(args) -> int:
     return 0 if ok else 1
 
 
+def cdr_stamp(data: bytes) -> float:
+    """The leading builtin_interfaces/Time of a CDR payload [s], without a full
+    decode (cheap enough for a middleware callback)."""
+    order = "<" if data[1:2] == b"\x01" else ">"
+    sec, nanosec = struct.unpack_from(order + "iI", data, 4)
+    return sec + nanosec * 1e-9
+
+
+class Stream:
+    """Publishes a measurement sequence (JSON lines, as serde_json writes
+    ConverterMeasurement) to the real monitor node and collects what it
+    publishes back.
+
+    Paced twice: at most `rate` measurements per second, and never more than
+    `window_s` of stream time ahead of the newest StabilityMargin received
+    (the node publishes one at least every 1/normal_margin_rate_hz of stream
+    time), so a busy machine slows the stream down instead of overflowing a
+    queue somewhere. Done when a margin stamped at or after `until_stamp`
+    has arrived, then lingers briefly for what is still on its way."""
+
+    def __init__(self, idl, args):
+        self.idl = idl
+        self.args = args
+        with open(args.file) as f:
+            self.measurements = [
+                idl.from_jsonable("ConverterMeasurement", json.loads(line)) for line in f if line.strip()
+            ]
+        if not self.measurements:
+            sys.exit(f"{args.file}: no measurement")
+        self.lock = threading.Lock()
+        self.received = []  # (type, key, value or CDR bytes)
+        self.latest_margin = self.stamp(0) - 1e-9
+
+    def stamp(self, k: int) -> float:
+        t = self.measurements[k].stamp
+        return t.sec + t.nanosec * 1e-9
+
+    def add(self, name: str, key: str, value, stamp=None) -> None:
+        with self.lock:
+            self.received.append((name, key, value))
+            if name == "StabilityMargin" and stamp is not None:
+                self.latest_margin = max(self.latest_margin, stamp)
+
+    def run(self, publish, poll) -> bool:
+        """publish(k) sends measurement k; poll() fetches what arrived (for
+        middlewares without callbacks). False on time-out."""
+        a = self.args
+        deadline = time.monotonic() + a.timeout
+        period = 1.0 / a.rate
+        start = time.monotonic()
+        waited = 0.0
+        for k in range(len(self.measurements)):
+            t = self.stamp(k)
+            while True:
+                if k % 16 == 0:
+                    poll()
+                now = time.monotonic()
+                if now > deadline:
+                    emit(event="timeout", sent=k, latest_margin=self.latest_margin)
+                    return False
+                ahead = t - self.latest_margin > a.window_s
+                early = now < start + k * period
+                if not ahead and not early:
+                    break
+                if ahead:
+                    poll()
+                    waited += 0.0005
+                time.sleep(0.0005)
+            publish(k)
+        emit(event="sent_all", count=len(self.measurements), seconds=time.monotonic() - start, waited_s=waited)
+        while self.latest_margin < a.until_stamp:
+            poll()
+            if time.monotonic() > deadline:
+                emit(event="timeout", sent=len(self.measurements), latest_margin=self.latest_margin)
+                return False
+            time.sleep(0.005)
+        end = time.monotonic() + a.linger
+        while time.monotonic() < end:
+            poll()
+            time.sleep(0.01)
+        return True
+
+    def report(self, ok: bool) -> int:
+        got = {}
+        with self.lock:
+            received = list(self.received)
+        for name, key, value in received:
+            if isinstance(value, (bytes, bytearray)):
+                value = self.idl.TYPES[name].deserialize(bytes(value))
+            emit(event="received", type=name, key=key, value=self.idl.to_jsonable(value))
+            got[name] = got.get(name, 0) + 1
+        emit(event="done", ok=ok, got=got)
+        return 0 if ok else 1
+
+
+def zenoh_stream(args) -> int:
+    import zenoh
+
+    import tlroa_idl as idl
+
+    stream = Stream(idl, args)
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("connect/endpoints", json.dumps([args.endpoint]))
+    conf.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("scouting/gossip/enabled", "false")
+    session = zenoh.open(conf)
+    subs = []
+    for name, base in [
+        ("StabilityMargin", "stability_margin"),
+        ("ClearingWindows", "clearing_windows"),
+        ("TlroaBoundary", "boundary"),
+    ]:
+
+        def on_sample(sample, name=name):
+            data = bytes(sample.payload.to_bytes())
+            stamp = cdr_stamp(data) if name == "StabilityMargin" else None
+            stream.add(name, str(sample.key_expr), data, stamp)
+
+        subs.append(session.declare_subscriber(f"tlroa/{args.converter}/{base}", on_sample))
+    # Blocking congestion control: a full link waits instead of dropping.
+    pub = session.declare_publisher(
+        f"tlroa/{args.converter}/measurement",
+        encoding=zenoh.Encoding.APPLICATION_CDR,
+        congestion_control=zenoh.CongestionControl.BLOCK,
+    )
+    match_deadline = time.monotonic() + 20.0
+    while not pub.matching_status.matching and time.monotonic() < match_deadline:
+        time.sleep(0.02)
+    matched = pub.matching_status.matching
+    emit(event="matched", ok=matched)
+    time.sleep(0.3)  # let our subscriptions reach the node as well
+    payloads = [m.serialize() for m in stream.measurements]
+    ok = matched and stream.run(lambda k: pub.put(payloads[k]), lambda: None)
+    pub.undeclare()
+    for s in subs:
+        s.undeclare()
+    session.close()
+    return stream.report(ok)
+
+
+def dds_stream(args) -> int:
+    require_netns()
+    os.environ.setdefault("CYCLONEDDS_URI", CYCLONE_LO)
+    from cyclonedds.core import Policy, Qos
+    from cyclonedds.domain import DomainParticipant
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.sub import DataReader
+    from cyclonedds.topic import Topic
+    from cyclonedds.util import duration
+
+    import tlroa_idl as idl
+
+    stream = Stream(idl, args)
+    dp = DomainParticipant(args.domain)
+    ns = args.namespace.rstrip("/")
+    reliable = Policy.Reliability.Reliable(duration(seconds=1))
+    # Keep everything that arrives: the test checks every margin.
+    keep_all = [reliable, Policy.History.KeepAll]
+    topic = {
+        name: Topic(dp, f"rt{ns}/tlroa/{base}", idl.TYPES[name])
+        for name, base in [
+            ("ConverterMeasurement", "measurement"),
+            ("StabilityMargin", "stability_margin"),
+            ("ClearingWindows", "clearing_windows"),
+            ("TlroaBoundary", "boundary"),
+        ]
+    }
+    writer = DataWriter(dp, topic["ConverterMeasurement"], qos=Qos(reliable, Policy.History.KeepLast(256)))
+    readers = {
+        "StabilityMargin": DataReader(dp, topic["StabilityMargin"], qos=Qos(*keep_all)),
+        "ClearingWindows": DataReader(dp, topic["ClearingWindows"], qos=Qos(*keep_all)),
+        "TlroaBoundary": DataReader(
+            dp, topic["TlroaBoundary"], qos=Qos(*keep_all, Policy.Durability.TransientLocal)
+        ),
+    }
+
+    def poll() -> None:
+        for name, reader in readers.items():
+            for sample in reader.take(N=512):
+                if isinstance(sample, idl.TYPES[name]):
+                    stamp = sample.stamp.sec + sample.stamp.nanosec * 1e-9 if name == "StabilityMargin" else None
+                    stream.add(name, f"rt{ns}/tlroa", sample, stamp)
+
+    match_deadline = time.monotonic() + 20.0
+
+    def matched() -> bool:
+        return bool(writer.get_matched_subscriptions()) and all(
+            reader.get_matched_publications() for reader in readers.values()
+        )
+
+    while not matched() and time.monotonic() < match_deadline:
+        time.sleep(0.05)
+    ok = matched()
+    emit(event="matched", ok=ok)
+    time.sleep(0.5)  # the node's writers discover our readers on their own schedule
+    ok = ok and stream.run(lambda k: writer.write(stream.measurements[k]), poll)
+    return stream.report(ok)
+
+
 def msg_spec(args) -> int:
     """The .msg files as ROS 2's own parser (rosidl_adapter) reads them."""
     from rosidl_adapter.parser import parse_message_file
@@ -322,11 +529,31 @@ def main() -> int:
             d.add_argument("--expect-topic", action="append", default=[], help="NAME=TYPE")
         else:
             common(d)
+    for name in ("zenoh-stream", "dds-stream"):
+        st = sub.add_parser(name, help="publish a JSONL measurement file to the real node, collect its output")
+        st.add_argument("--file", required=True, help="ConverterMeasurement per line, as serde_json writes it")
+        st.add_argument("--converter", default="wt1")
+        st.add_argument("--rate", type=float, default=2000.0, help="measurements per wall-clock second at most")
+        st.add_argument("--window-s", type=float, default=0.15, help="stream time ahead of the newest margin at most")
+        st.add_argument("--until-stamp", type=float, required=True, help="done once a margin this late arrived [s]")
+        st.add_argument("--linger", type=float, default=0.5)
+        st.add_argument("--timeout", type=float, default=60.0)
+        if name == "zenoh-stream":
+            st.add_argument("--endpoint", required=True, help="tcp/127.0.0.1:PORT of the node")
+        else:
+            st.add_argument("--domain", type=int, default=0)
+            st.add_argument("--namespace", default="/")
     sub.add_parser("msg-spec")
     args = p.parse_args()
-    return {"msg-spec": msg_spec, "zenoh": zenoh_peer, "dds": dds_peer, "dds-garbage": dds_garbage, "rclpy-graph": rclpy_graph}[
-        args.cmd
-    ](args)
+    return {
+        "msg-spec": msg_spec,
+        "zenoh": zenoh_peer,
+        "dds": dds_peer,
+        "dds-garbage": dds_garbage,
+        "rclpy-graph": rclpy_graph,
+        "zenoh-stream": zenoh_stream,
+        "dds-stream": dds_stream,
+    }[args.cmd](args)
 
 
 if __name__ == "__main__":

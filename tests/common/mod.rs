@@ -1,0 +1,141 @@
+//! Helpers shared by the tests that run real Python peers
+//! (`tests/transport.rs`, `tests/node.rs`): the venv's interpreter, a peer
+//! subprocess whose JSON lines arrive on a channel, the tokio runtime, and
+//! the re-exec into a private network namespace for DDS.
+
+// Each test crate uses a different subset.
+#![allow(dead_code)]
+
+use std::{
+    io::{BufRead, BufReader},
+    path::{Path, PathBuf},
+    process::{Child, Command, Stdio},
+    sync::OnceLock,
+    time::{Duration, Instant},
+};
+
+use serde_json::Value;
+use tokio::sync::mpsc;
+
+pub fn repo() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The peers' interpreter: `$TLROA_PYTHON`, else the venv that
+/// `setup-python.sh` makes (idempotent, quiet when already installed).
+pub fn python() -> &'static PathBuf {
+    static PY: OnceLock<PathBuf> = OnceLock::new();
+    PY.get_or_init(|| {
+        if let Some(p) = std::env::var_os("TLROA_PYTHON") {
+            return PathBuf::from(p);
+        }
+        let out = Command::new("bash")
+            .arg(repo().join("launch-scripts/setup-python.sh"))
+            .stderr(Stdio::inherit())
+            .output()
+            .expect("run launch-scripts/setup-python.sh");
+        assert!(out.status.success(), "setup-python.sh failed");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        let venv = stdout
+            .lines()
+            .last()
+            .expect("setup-python.sh prints the venv path");
+        PathBuf::from(venv.trim()).join("bin/python")
+    })
+}
+
+/// A running `peer.py`; its stdout JSON events arrive on `events`.
+pub struct Peer {
+    pub child: Child,
+    pub events: mpsc::UnboundedReceiver<Value>,
+}
+
+impl Peer {
+    pub fn spawn(args: &[&str]) -> Peer {
+        let mut child = Command::new(python())
+            .arg(repo().join("tests/peers/peer.py"))
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("spawn peer.py");
+        let stdout = child.stdout.take().expect("peer stdout");
+        let (tx, events) = mpsc::unbounded_channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines() {
+                let Ok(line) = line else { break };
+                match serde_json::from_str::<Value>(&line) {
+                    Ok(v) => {
+                        let _ = tx.send(v);
+                    }
+                    Err(_) => eprintln!("peer: {line}"),
+                }
+            }
+        });
+        Peer { child, events }
+    }
+
+    /// The exit code, or `None` if the peer is still running after `timeout`.
+    pub fn wait(&mut self, timeout: Duration) -> Option<i32> {
+        let end = Instant::now() + timeout;
+        while Instant::now() < end {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                return status.code();
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        None
+    }
+}
+
+impl Drop for Peer {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+        }
+        let _ = self.child.wait();
+    }
+}
+
+/// Two workers, as the binary runs: the DDS and Zenoh backends want a
+/// multi-thread runtime.
+pub fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .expect("tokio runtime")
+}
+
+/// A loopback TCP port that was free a moment ago (for Zenoh endpoints that
+/// do not collide with other tests running at the same time).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("bind 127.0.0.1:0")
+        .port()
+}
+
+/// Runs the calling test's body in a private network namespace: outside one,
+/// re-executes this test binary (only `name`) under `netns-run.sh` and
+/// returns false; inside (`TLROA_NETNS=1`) returns true.
+#[cfg(feature = "ros2")]
+pub fn in_private_netns(name: &str) -> bool {
+    if std::env::var("TLROA_NETNS").as_deref() == Ok("1") {
+        return true;
+    }
+    let _ = python(); // set up the venv outside, where the registry is reachable
+    let exe = std::env::current_exe().expect("test binary");
+    let mut cmd = Command::new(repo().join("launch-scripts/netns-run.sh"));
+    cmd.arg(exe)
+        .args([name, "--exact", "--nocapture", "--test-threads=1"])
+        .env("TLROA_PYTHON", python());
+    let status = cmd
+        .status()
+        .expect("run netns-run.sh (needs root for unshare -n)");
+    assert!(
+        status.success(),
+        "{name} failed inside the network namespace"
+    );
+    false
+}
