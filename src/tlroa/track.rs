@@ -19,7 +19,7 @@ use crate::Error;
 use std::f64::consts::TAU;
 
 /// Length of one backward interval between insertion checks [s].
-const INTERVAL_S: f64 = 0.02;
+const INTERVAL_S: f64 = 0.04;
 
 /// One point of the front: ellipse parameter, state deviation, step hint.
 #[derive(Debug, Clone, Copy)]
