@@ -1,4 +1,4 @@
-use tlroa::integration::{integrate, Tolerances};
+use tlroa::integration::Tolerances;
 use tlroa::lyapunov::QuadraticLyapunov;
 use tlroa::model::pll::PostFault;
 use tlroa::model::{Mat2, PlanarSystem, Settings};

@@ -168,6 +168,7 @@ where
     drive::<N, F, O, true>(f, t0, x0, t1, breakpoints, tol, None, observe).map(|r| r.0)
 }
 
+#[allow(clippy::too_many_arguments)]
 fn drive<const N: usize, F, O, const DENSE: bool>(
     f: F,
     t0: f64,
@@ -473,7 +474,7 @@ mod tests {
         )
         .unwrap();
         assert!((x[0] - (0.3 - 1.4)).abs() < 1e-12, "{x}");
-        assert!(ends.iter().any(|&t| t == 0.3));
+        assert!(ends.contains(&0.3));
         // backwards through the same kink
         let x0 = integrate(f, 1.0, x, 0.0, &[0.3], &Tolerances::default()).unwrap();
         assert!(x0.norm() < 1e-12);

@@ -30,6 +30,9 @@
 //! Units: SI everywhere inside (V and A *peak*, rad, rad/s, s); names carry
 //! the unit where it is not obvious (`_s`, `_rad`, `_a_per_s`).
 
+// Range checks are written `!(x > 0.0)` on purpose: they reject NaN too.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod assessment;
 pub mod bench;
 pub mod integration;

@@ -44,6 +44,7 @@ pub trait PlanarSystem: Sync {
     }
 
     /// Plane coordinates to state at time `t` (inverse of [`Self::to_plane`]).
+    #[allow(clippy::wrong_self_convention)]
     fn from_plane(&self, _t: f64, p: &Vec2) -> Vec2 {
         *p
     }

@@ -624,6 +624,7 @@ fn merge_windows(old: &[RampWindows], fresh: Vec<RampWindows>, now: f64) -> Vec<
         .collect()
 }
 
+#[allow(clippy::too_many_arguments)]
 fn ramp_margins(
     model: &PllModel,
     fault: &Inputs,
