@@ -1,12 +1,13 @@
 //! Adaptive Dormand–Prince 5(4) integration with dense output.
 //!
-//! Hand-written rather than taken from `ode_solvers` (0.6): the TLRoA engine
-//! integrates thousands of short 2-D trajectories per boundary and needs them
-//! to stop *exactly* at input breakpoints and to run backwards. `ode_solvers`'
-//! `Dopri5` stores every step of every solution in `Vec`s and has no
-//! breakpoint stops; on the 2-D PLL backward map (2.3 s, rtol 1e-8) it was
-//! ~4× slower per trajectory than this stack-only stepper in a one-off
-//! measurement (`benches/engine.rs` keeps ours measured).
+//! Hand-written rather than taken from `ode_solvers` (0.6): the engine needs
+//! every solution to stop *exactly* at input breakpoints (the end of the
+//! ramp, where the vector field has a kink) with one-sided evaluations on
+//! each side, to run backwards, to resume with a step-size hint (front
+//! tracking advances a thousand solutions interval by interval), and to
+//! allocate nothing per step; `ode_solvers`' `Dopri5` stores every step in
+//! `Vec`s and has no breakpoint stops. No side-by-side timing was made;
+//! `benches/engine.rs` measures this one.
 //!
 //! Reference: Hairer, Nørsett, Wanner, *Solving ODEs I*, §II.5 (DOPRI5 and
 //! its continuous extension of order 4).

@@ -416,6 +416,76 @@ mod tests {
         assert!((m.jump(&j, (0.01 * ib, -ib), (0.01 * ib, 0.0))).norm() < 1e-12);
     }
 
+    /// A first-order current loop `di/dt = (i_ref − i)/τ` (equal τ on both
+    /// axes, so the path in (i_d, i_q) is straight) converges, as τ → 0, to
+    /// the jump map: for a step of i_q alone and for i_d and i_q together.
+    #[test]
+    fn first_order_current_loop_converges_to_the_jump_map() {
+        use crate::integration::{integrate, Tolerances};
+        let (p, _) = table1();
+        let m = PllModel::new(&p);
+        let ib = p.base.current_peak_a;
+        let vg = p.base.voltage_peak_v;
+        let x0 = Vec2::new(0.9, 0.0);
+        for (from, to) in [
+            ((0.01 * ib, 0.0), (0.01 * ib, -ib)),
+            ((ib, 0.0), (0.01 * ib, -ib)),
+        ] {
+            let jumped = m.jump(&x0, from, to);
+            let mut errors = Vec::new();
+            for tau in [1e-3, 1e-4, 1e-5, 1e-6] {
+                // State (δ, ξ, i_d, i_q); integrate over 40 τ, then compare
+                // with the jump followed by the same short stretch of ideal
+                // dynamics at the final currents.
+                let f = |_t: f64, y: &nalgebra::Vector4<f64>| {
+                    let did = (to.0 - y[2]) / tau;
+                    let diq = (to.1 - y[3]) / tau;
+                    let u = Inputs {
+                        v_g: vg,
+                        i_d: y[2],
+                        i_q: y[3],
+                        di_q_dt: diq,
+                    };
+                    let d = m.derivative(&Vec2::new(y[0], y[1]), &u);
+                    nalgebra::Vector4::new(d[0], d[1], did, diq)
+                };
+                let tol = Tolerances {
+                    rtol: 1e-11,
+                    atol: 1e-12,
+                    ..Tolerances::default()
+                };
+                let t_end = 40.0 * tau;
+                let y0 = nalgebra::Vector4::new(x0[0], x0[1], from.0, from.1);
+                let y = integrate(f, 0.0, y0, t_end, &[], &tol).unwrap();
+                let u_end = Inputs {
+                    v_g: vg,
+                    i_d: to.0,
+                    i_q: to.1,
+                    di_q_dt: 0.0,
+                };
+                let ideal = integrate(
+                    |_t, x: &Vec2| m.derivative(x, &u_end),
+                    0.0,
+                    jumped,
+                    t_end,
+                    &[],
+                    &tol,
+                )
+                .unwrap();
+                errors.push((Vec2::new(y[0], y[1]) - ideal).norm());
+            }
+            // Error shrinks with τ and, once τ is short against the PLL's
+            // own dynamics, at first order (the Dirac smeared over τ):
+            // measured ratios 0.56, 0.10, 0.10 for the i_q step.
+            assert!(errors.windows(2).all(|w| w[1] < 0.6 * w[0]), "{errors:?}");
+            assert!(
+                errors[3] / errors[2] < 0.15 && errors[2] / errors[1] < 0.15,
+                "{errors:?}"
+            );
+            assert!(errors[3] < 0.03 * (jumped - x0).norm(), "{errors:?}");
+        }
+    }
+
     #[test]
     fn impossible_operating_points_are_errors() {
         let (p, mut sc) = table1();
