@@ -70,9 +70,13 @@ impl Feed {
                 )));
             }
             if !pubs.contains_key(&m.converter_id) {
+                // Block, not Drop (the default for puts): a bench streaming
+                // faster than the link drains must wait, not lose samples
+                // silently; a lost run of them is a gap to the monitor.
                 let p = session
                     .declare_publisher(super::zenoh::measurement_key(&m.converter_id))
                     .encoding(zenoh::bytes::Encoding::APPLICATION_CDR)
+                    .congestion_control(zenoh::qos::CongestionControl::Block)
                     .await
                     .map_err(|e| TransportError::Zenoh(format!("declare publisher: {e}")))?;
                 pubs.insert(m.converter_id.clone(), p);
