@@ -549,25 +549,40 @@ fn dds_cyclonedds_peer_through_the_node() {
     if !in_private_netns("dds_cyclonedds_peer_through_the_node") {
         return;
     }
-    let (ns, domain) = ("/bench", 11u16);
+    let ns = "/bench";
     let run = with_truth(Plant::ReducedOrder);
     let seq: Vec<ConverterMeasurement> = run.iter().map(|(m, _)| m.clone()).collect();
     let file = write_jsonl(&seq, "dds");
     let until = until_stamp(&seq).to_string();
     let file_s = file.display().to_string();
-    let d = domain.to_string();
-    let (mut got, report) = runtime().block_on(async {
-        let node = RunningNode::start(dds_node(ns, domain)).await;
-        let mut args = vec!["dds-stream", "--domain", &d, "--namespace", ns];
-        args.extend(peer_stream_args(&file_s, "2500", &until));
-        let got = stream_through_peer(&args).await;
-        (got, node.stop().await)
-    });
-    let _ = std::fs::remove_file(&file);
-    check_report(&report, seq.len(), 0);
-    check_run(&seq, &mut got, true, true);
-    check_windows(Plant::ReducedOrder, &run, &got.windows);
-    assert_eq!(got.boundaries.len(), offline().0.entries.len());
+    // The node's DDS subscription is best effort with a short history: on a
+    // very busy machine a stalled reader task can lose a run of samples on
+    // the way in (the node reports it). Such a run proves nothing about the
+    // answer; it is tried once more, on a fresh domain.
+    for domain in [11u16, 12] {
+        let d = domain.to_string();
+        let (mut got, report) = runtime().block_on(async {
+            let node = RunningNode::start(dds_node(ns, domain)).await;
+            let mut args = vec!["dds-stream", "--domain", &d, "--namespace", ns];
+            args.extend(peer_stream_args(&file_s, "2000", &until));
+            let got = stream_through_peer(&args).await;
+            (got, node.stop().await)
+        });
+        if report.measurements < seq.len() as u64 && domain == 11 {
+            eprintln!(
+                "DDS lost {} of {} measurements on the way in; once more",
+                seq.len() as u64 - report.measurements,
+                seq.len()
+            );
+            continue;
+        }
+        let _ = std::fs::remove_file(&file);
+        check_report(&report, seq.len(), 0);
+        check_run(&seq, &mut got, true, true);
+        check_windows(Plant::ReducedOrder, &run, &got.windows);
+        assert_eq!(got.boundaries.len(), offline().0.entries.len());
+        return;
+    }
 }
 
 /// rclpy (Fast DDS) sees the real node and its four topics with their

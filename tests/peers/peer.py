@@ -334,6 +334,7 @@ class Stream:
         deadline = time.monotonic() + a.timeout
         period = 1.0 / a.rate
         start = time.monotonic()
+        due = start
         waited = 0.0
         for k in range(len(self.measurements)):
             t = self.stamp(k)
@@ -345,14 +346,16 @@ class Stream:
                     emit(event="timeout", sent=k, latest_margin=self.latest_margin)
                     return False
                 ahead = t - self.latest_margin > a.window_s
-                early = now < start + k * period
-                if not ahead and not early:
+                if not ahead and now >= due:
                     break
                 if ahead:
                     poll()
                     waited += 0.0005
                 time.sleep(0.0005)
             publish(k)
+            # Never catch up after a stall: a burst would overflow a shallow
+            # best-effort reader (the node's DDS history) behind a stalled task.
+            due = max(due + period, time.monotonic())
         emit(event="sent_all", count=len(self.measurements), seconds=time.monotonic() - start, waited_s=waited)
         while self.latest_margin < a.until_stamp:
             poll()
