@@ -234,6 +234,10 @@ fn stable_flags(ramps: &[RampMargin]) -> Vec<(f64, bool)> {
 }
 
 /// What every run through the node must show, whatever the transport.
+/// `every_fault_margin`: the plant is the engine's own model, so no sample
+/// is rejected and the last FAULT margin already carries the verdict; on the
+/// averaged plant the ~7 pu samples right after clearing are rejected and
+/// the few FAULT margins after them are untrusted (never "stable").
 fn check_run(
     sent: &[ConverterMeasurement],
     got: &mut Collected,
@@ -242,7 +246,7 @@ fn check_run(
 ) {
     let (table, offline) = offline();
     let margins = &mut got.margins;
-    margins.sort_by(|a, b| a.stamp.cmp(&b.stamp));
+    margins.sort_by_key(|m| m.stamp);
     let n = margins.len();
     margins.dedup_by(|a, b| a.stamp == b.stamp);
     assert_eq!(margins.len(), n, "a margin came twice");
@@ -307,8 +311,11 @@ fn check_run(
         stable_flags(&recovery.ramps),
         stable_flags(&last.ramps)
     );
+    if every_fault_margin {
+        assert_eq!(stable_flags(&last.ramps), want_verdict, "last FAULT margin");
+    }
 
-    got.windows.sort_by(|a, b| a.stamp.cmp(&b.stamp));
+    got.windows.sort_by_key(|w| w.stamp);
     // 28.4 kA/s has more than one window in this scenario (the paper's point).
     let w284 = got
         .windows
