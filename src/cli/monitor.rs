@@ -11,6 +11,7 @@ use tlroa::monitor::MonitorConfig;
 use tlroa::node::{self, NodeOptions, NodeReport};
 use tlroa::table::cache;
 use tlroa::transport::{self, feed::Feed};
+use tlroa::wire::ConverterMeasurement;
 
 /// Transport flags. Defaults are loopback-only; a LAN is an explicit choice.
 #[derive(Debug, Clone, Args)]
@@ -417,4 +418,66 @@ fn system_toml(s: &tlroa::model::Settings) -> Result<String> {
         out.push_str(&format!("{k} = {v}\n"));
     }
     Ok(out)
+}
+
+/// Where a stream of measurements goes (`tlroa replay --republish`).
+#[derive(Debug, Clone, Args)]
+pub struct FeedArgs {
+    /// Zenoh endpoint to connect to (repeatable): the monitor's listener.
+    #[arg(
+        long = "zenoh-connect",
+        value_name = "ENDPOINT",
+        default_value = "tcp/127.0.0.1:7447"
+    )]
+    pub zenoh_connect: Vec<String>,
+    /// Do not publish over Zenoh.
+    #[arg(long = "no-zenoh")]
+    pub no_zenoh: bool,
+    /// Do not publish over ROS 2 / DDS.
+    #[arg(long = "no-dds")]
+    pub no_dds: bool,
+    /// Publish as fast as possible instead of at the recorded pace.
+    #[arg(long = "as-fast-as-possible")]
+    pub fast: bool,
+}
+
+/// Publish measurements at the pace of their own stamps (relative to the
+/// first), until done or SIGINT; returns how many were sent.
+pub fn republish(measurements: &[ConverterMeasurement], args: &FeedArgs) -> Result<u64> {
+    if args.no_zenoh && args.no_dds {
+        anyhow::bail!("--no-zenoh and --no-dds leave nothing to publish on");
+    }
+    let config = transport::Config {
+        zenoh: !args.no_zenoh,
+        zenoh_listen: vec![],
+        zenoh_connect: args.zenoh_connect.clone(),
+        dds: !args.no_dds,
+        ..transport::Config::default()
+    };
+    let Some(first) = measurements.first() else {
+        return Ok(0);
+    };
+    let t_first = first.stamp.as_secs_f64();
+    runtime()?.block_on(async {
+        let mut feed = Feed::open(&config).await?;
+        // Let the subscribers discover the publisher before the first sample.
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let start = tokio::time::Instant::now();
+        let ctrl_c = tokio::signal::ctrl_c();
+        tokio::pin!(ctrl_c);
+        let mut sent = 0;
+        for m in measurements {
+            if !args.fast {
+                let at = Duration::from_secs_f64((m.stamp.as_secs_f64() - t_first).max(0.0));
+                tokio::select! {
+                    _ = tokio::time::sleep_until(start + at) => {}
+                    _ = &mut ctrl_c => break,
+                }
+            }
+            feed.send(m).await?;
+            sent += 1;
+        }
+        feed.close().await;
+        Ok(sent)
+    })
 }

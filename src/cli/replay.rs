@@ -34,9 +34,12 @@ pub struct ReplayArgs {
     #[arg(long)]
     pub json: bool,
     /// Send the measurements to the transports at their original pace
-    /// (not available yet: the transports publish monitor outputs only).
+    /// (to a running `tlroa monitor`), instead of comparing.
     #[arg(long)]
     pub republish: bool,
+    #[cfg(any(feature = "zenoh", feature = "ros2"))]
+    #[command(flatten)]
+    pub feed: super::monitor::FeedArgs,
 }
 
 /// The settings and monitor configuration a recording was made with.
@@ -63,7 +66,23 @@ pub fn recompute(rec: &Recording, settings: &Settings, cfg: &MonitorConfig) -> R
 
 pub fn replay(args: &ReplayArgs) -> Result<()> {
     if args.republish {
-        anyhow::bail!("--republish is not available yet: the transports publish monitor outputs, not measurements");
+        #[cfg(any(feature = "zenoh", feature = "ros2"))]
+        {
+            let rec = read_rrd(&args.file)?;
+            let ms: Vec<_> = rec
+                .capture
+                .measurements
+                .iter()
+                .map(|(_, m)| m.clone())
+                .collect();
+            let sent = super::monitor::republish(&ms, &args.feed)?;
+            println!("republished {sent} of {} measurements", ms.len());
+            return Ok(());
+        }
+        #[cfg(not(any(feature = "zenoh", feature = "ros2")))]
+        anyhow::bail!(
+            "this tlroa is built without the zenoh and ros2 features: nothing to republish on"
+        );
     }
     if !(args.rel_tol.is_finite() && args.rel_tol >= 0.0) {
         anyhow::bail!(
