@@ -1,10 +1,11 @@
 //! End-to-end latency, measurement → margin, over Zenoh on loopback at
 //! 10 kHz (target: p99 ≤ 500 µs). Not a criterion benchmark: a percentile of
 //! a paced stream is what is asked, so this harness paces a real bench
-//! stream (the paper's fault, reduced-order plant) from its own thread with
-//! a spin-wait, runs the real node in process, subscribes to the margins
-//! like an operator would, and prints p50 / p99 / max over the fault, where
-//! every measurement is answered.
+//! stream (the paper's fault, reduced-order plant) from its own thread, ten
+//! samples per millisecond, runs the real node in process, subscribes to the
+//! margins like an operator would, and prints p50 / p99 / max (each sample
+//! from its own send instant) over the fault, where every measurement is
+//! answered.
 //!
 //!     cargo bench --bench latency
 
@@ -110,9 +111,13 @@ fn main() {
     let mut sent = Vec::with_capacity(samples.len());
     let start = Instant::now();
     for (k, m) in samples.iter().enumerate() {
-        let due = start + period * k as u32;
-        while Instant::now() < due {
-            std::hint::spin_loop();
+        // Sleep to each millisecond and send its ten samples: a spin-wait
+        // would take one of the two cores away from the node.
+        if k % 10 == 0 {
+            let due = start + period * k as u32;
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
         }
         let bytes = wire::encode(m).unwrap();
         sent.push(Instant::now());

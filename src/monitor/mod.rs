@@ -68,7 +68,9 @@ impl Default for MonitorConfig {
             horizon_ahead_s: 1.0,
             max_gap_s: 0.005,
             trust_after_samples: 20,
-            max_magnitude_pu: 5.0,
+            // A current step of a few-hundred-Hz loop puts ~7 pu of L di/dt on
+            // the PCC voltage for a fraction of a millisecond: real, not absurd.
+            max_magnitude_pu: 10.0,
             // A PLL that lost synchronism can run tens of Hz off; beyond a
             // full ω_g either way the frame is nonsense.
             max_frequency_deviation_rad_s: 2.0 * std::f64::consts::PI * 50.0,

@@ -90,7 +90,9 @@ pub(crate) fn start(
         node.create_topic(&name, MessageTypeName::new(PACKAGE, type_name), qos)
             .map_err(|e| rerr(&format!("topic {ns}/{base}"), e))
     };
-    let sub_qos = QosProfile::subscription_default().history(History::KeepLast { depth: 64 });
+    // Best effort matches any writer; a deep history rides out a busy
+    // machine at 10 kHz (64 samples = 6.4 ms lost measurements under load).
+    let sub_qos = QosProfile::subscription_default().history(History::KeepLast { depth: 4096 });
     let margin_qos = qos_reliable(16);
     let windows_qos = qos_reliable(64);
     let boundary_qos = qos_reliable(256).durability(Durability::TransientLocal);

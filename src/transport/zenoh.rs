@@ -181,9 +181,12 @@ async fn run(session: &zenoh::Session, mut rx: OutboundRx, store: &BoundaryStore
                 );
             }
         }
+        // Express: margins are worth most the moment they are made, so they
+        // go out at once instead of waiting to be batched.
         if let Err(e) = session
             .put(&ke, bytes)
             .encoding(Encoding::APPLICATION_CDR)
+            .express(true)
             .await
         {
             fail(format!("put {ke}: {e}"));
