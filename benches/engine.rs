@@ -16,7 +16,7 @@ use tlroa::model::{Mat2, Settings};
 use tlroa::monitor::{Monitor, MonitorConfig};
 use tlroa::table::TlroaTable;
 use tlroa::tlroa::{Tlroa, TlroaOptions};
-use tlroa::wire::{ConverterMeasurement, Time};
+use tlroa::wire::ConverterMeasurement;
 
 fn paper() -> Settings {
     Settings::preset("paper-eq19").unwrap()
@@ -80,14 +80,8 @@ kind = "reduced-order"
     for s in &base {
         for k in 0..converters {
             out.push(ConverterMeasurement {
-                stamp: Time::from_secs_f64(s.time),
                 converter_id: format!("wt-{k:03}"),
-                v_d: s.v_d,
-                v_q: s.v_q,
-                i_d: s.i_d,
-                i_q: s.i_q,
-                pll_angle: s.pll_angle,
-                pll_frequency: s.pll_frequency,
+                ..s.to_measurement()
             });
         }
     }

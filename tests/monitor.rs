@@ -35,16 +35,7 @@ kind = "reduced-order"
 }
 
 fn measurement(s: &tlroa::bench::Sample) -> ConverterMeasurement {
-    ConverterMeasurement {
-        stamp: Time::from_secs_f64(s.time),
-        converter_id: s.converter_id.clone(),
-        v_d: s.v_d,
-        v_q: s.v_q,
-        i_d: s.i_d,
-        i_q: s.i_q,
-        pll_angle: s.pll_angle,
-        pll_frequency: s.pll_frequency,
-    }
+    s.to_measurement()
 }
 
 fn run(monitor: &mut Monitor, sc: &BenchScenario) -> Vec<Output> {

@@ -14,7 +14,7 @@ use tlroa::logging::{RerunLogger, Sinks};
 use tlroa::model::Settings;
 use tlroa::monitor::{Monitor, MonitorConfig};
 use tlroa::table::TlroaTable;
-use tlroa::wire::{ConverterMeasurement, Phase, Time};
+use tlroa::wire::{ConverterMeasurement, Phase};
 
 fn recordings() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings")
@@ -220,16 +220,7 @@ fn every_recording_is_listed() {
 }
 
 fn measurement(s: &tlroa::bench::Sample) -> ConverterMeasurement {
-    ConverterMeasurement {
-        stamp: Time::from_secs_f64(s.time),
-        converter_id: s.converter_id.clone(),
-        v_d: s.v_d,
-        v_q: s.v_q,
-        i_d: s.i_d,
-        i_q: s.i_q,
-        pll_angle: s.pll_angle,
-        pll_frequency: s.pll_frequency,
-    }
+    s.to_measurement()
 }
 
 /// Record a short run to `path`; `tamper` may change an output before it is

@@ -330,13 +330,7 @@ fn publish(sc: &Scenario, args: &RunArgs) -> Result<(Outcome, u64, bool)> {
                     sec: i32::try_from(stamp.as_secs()).unwrap_or(i32::MAX),
                     nanosec: stamp.subsec_nanos(),
                 },
-                converter_id: s.converter_id,
-                v_d: s.v_d,
-                v_q: s.v_q,
-                i_d: s.i_d,
-                i_q: s.i_q,
-                pll_angle: s.pll_angle,
-                pll_frequency: s.pll_frequency,
+                ..s.to_measurement()
             };
             feed.send(&m).await?;
             sent += 1;

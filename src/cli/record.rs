@@ -13,7 +13,7 @@ use tlroa::bench::{ScenarioFile, Simulation};
 use tlroa::logging::{RerunLogger, Sinks};
 use tlroa::model::{Overrides, Settings};
 use tlroa::monitor::{Monitor, MonitorConfig};
-use tlroa::wire::{ConverterMeasurement, Time};
+use tlroa::wire::ConverterMeasurement;
 
 /// Where to send a Rerun recording; any combination.
 #[derive(Debug, Clone, Default, Args)]
@@ -78,16 +78,7 @@ pub fn stop_flag() -> &'static AtomicBool {
 
 /// A bench sample as the message a converter would send.
 pub fn measurement(s: &tlroa::bench::Sample) -> ConverterMeasurement {
-    ConverterMeasurement {
-        stamp: Time::from_secs_f64(s.time),
-        converter_id: s.converter_id.clone(),
-        v_d: s.v_d,
-        v_q: s.v_q,
-        i_d: s.i_d,
-        i_q: s.i_q,
-        pll_angle: s.pll_angle,
-        pll_frequency: s.pll_frequency,
-    }
+    s.to_measurement()
 }
 
 pub fn record(args: &RecordArgs) -> Result<()> {

@@ -77,7 +77,6 @@ impl Feed {
                     .declare_publisher(super::zenoh::measurement_key(&m.converter_id))
                     .encoding(zenoh::bytes::Encoding::APPLICATION_CDR)
                     .congestion_control(zenoh::qos::CongestionControl::Block)
-                    .express(true)
                     .await
                     .map_err(|e| TransportError::Zenoh(format!("declare publisher: {e}")))?;
                 pubs.insert(m.converter_id.clone(), p);

@@ -98,7 +98,9 @@ impl Default for Config {
             ros_namespace: "/".into(),
             ros_domain_id: 0,
             dds_loopback_only: true,
-            queue_len: 1024,
+            // 1.6 s of margins at 10 kHz: rides out a slow consumer or a busy
+            // machine without dropping (1024 measured too short under load).
+            queue_len: 16384,
         }
     }
 }

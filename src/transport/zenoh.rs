@@ -181,12 +181,12 @@ async fn run(session: &zenoh::Session, mut rx: OutboundRx, store: &BoundaryStore
                 );
             }
         }
-        // Express: margins are worth most the moment they are made, so they
-        // go out at once instead of waiting to be batched.
+        // Not express: batching keeps up with a margin per measurement at
+        // 10 kHz when a bench streams as fast as it can (express puts
+        // measured no better latency and dropped under that load).
         if let Err(e) = session
             .put(&ke, bytes)
             .encoding(Encoding::APPLICATION_CDR)
-            .express(true)
             .await
         {
             fail(format!("put {ke}: {e}"));
