@@ -5,7 +5,8 @@
 //! samples per millisecond, runs the real node in process, subscribes to the
 //! margins like an operator would, and prints p50 / p99 / max (each sample
 //! from its own send instant) over the fault, where every measurement is
-//! answered.
+//! answered. Beside it, the same stream to a plain subscriber: one Zenoh hop
+//! alone, the floor under the node's two hops.
 //!
 //!     cargo bench --bench latency
 
@@ -78,10 +79,40 @@ fn main() {
         .recv_timeout(Duration::from_secs(60))
         .expect("the node's table");
 
+    // A plain subscriber listening on its own port, that the bench also
+    // connects to: one Zenoh hop alone, the floor under the node's latency.
+    let raw_ep = format!("tcp/127.0.0.1:{}", PORT + 1);
+    let raw_cfg = transport::Config {
+        zenoh: true,
+        zenoh_listen: vec![raw_ep.clone()],
+        zenoh_connect: vec![],
+        dds: false,
+        ..transport::Config::default()
+    };
+    let raw_session = zenoh::open(zt::session_config(&raw_cfg).unwrap())
+        .wait()
+        .unwrap();
+    let raw: Arc<Mutex<HashMap<u64, Instant>>> = Arc::default();
+    let raw_sink = Arc::clone(&raw);
+    let _raw_sub = raw_session
+        .declare_subscriber(zt::measurement_key("lat"))
+        .callback(move |s| {
+            let now = Instant::now();
+            if let Ok(m) =
+                wire::decode::<tlroa::wire::ConverterMeasurement>(&s.payload().to_bytes())
+            {
+                raw_sink
+                    .lock()
+                    .unwrap()
+                    .insert((m.stamp.as_secs_f64() * RATE_HZ).round() as u64, now);
+            }
+        })
+        .wait()
+        .unwrap();
     let client_cfg = transport::Config {
         zenoh: true,
         zenoh_listen: vec![],
-        zenoh_connect: vec![endpoint],
+        zenoh_connect: vec![endpoint, raw_ep],
         dds: false,
         ..transport::Config::default()
     };
@@ -152,5 +183,15 @@ fn main() {
         lat[lat.len() - 1],
         if pct(0.99) <= 500.0 { "met" } else { "NOT met" }
     );
+    let raw = raw.lock().unwrap();
+    let mut hop: Vec<f64> = raw
+        .iter()
+        .filter_map(|(&k, t)| sent.get(k as usize).map(|s| (*t - *s).as_secs_f64() * 1e6))
+        .collect();
+    hop.sort_by(f64::total_cmp);
+    if !hop.is_empty() {
+        let p = |q: f64| hop[((hop.len() as f64 - 1.0) * q).round() as usize];
+        println!("  one Zenoh hop alone (bench → a plain subscriber, {} samples): p50 {:.0} µs, p99 {:.0} µs", hop.len(), p(0.5), p(0.99));
+    }
     println!("  publisher finished {:.1} ms behind schedule; node: {} measurements, {} dropped inbound, {} dropped outbound", behind.as_secs_f64() * 1e3, report.measurements, report.transport.inbound_dropped, report.transport.outbound_dropped);
 }
