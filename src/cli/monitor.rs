@@ -1,6 +1,7 @@
 //! `tlroa monitor` (the node) and `tlroa demo` (the node fed by an embedded
 //! bench over Zenoh on loopback: the main job, no external server).
 
+#[cfg(feature = "zenoh")]
 use super::engine::compute_table;
 use super::params::ParamArgs;
 use anyhow::{Context, Result};
@@ -9,8 +10,12 @@ use std::path::PathBuf;
 use std::time::Duration;
 use tlroa::monitor::MonitorConfig;
 use tlroa::node::{self, NodeOptions, NodeReport};
+#[cfg(feature = "zenoh")]
 use tlroa::table::cache;
-use tlroa::transport::{self, feed::Feed};
+use tlroa::transport;
+#[cfg(any(feature = "zenoh", feature = "rerun"))]
+use tlroa::transport::feed::Feed;
+#[cfg(feature = "rerun")]
 use tlroa::wire::ConverterMeasurement;
 
 /// Transport flags. Defaults are loopback-only; a LAN is an explicit choice.
@@ -271,6 +276,7 @@ pub fn monitor(cmd: &MonitorCmd) -> Result<()> {
     print_report(&report, cmd.json)
 }
 
+#[cfg(feature = "zenoh")]
 #[derive(Debug, Args)]
 pub struct DemoCmd {
     #[command(flatten)]
@@ -292,6 +298,7 @@ pub struct DemoCmd {
     pub rerun: super::record::RerunArgs,
 }
 
+#[cfg(feature = "zenoh")]
 pub fn demo(cmd: &DemoCmd) -> Result<()> {
     let settings = cmd.params.resolve()?;
     let cfg = MonitorConfig::default();
@@ -410,6 +417,7 @@ pub fn demo(cmd: &DemoCmd) -> Result<()> {
 }
 
 /// The `[system]` table of a bench scenario for these settings.
+#[cfg(feature = "zenoh")]
 fn system_toml(s: &tlroa::model::Settings) -> Result<String> {
     let v = toml::Value::try_from(s).context("settings to TOML")?;
     let t = v.as_table().context("settings are a table")?;
@@ -421,6 +429,7 @@ fn system_toml(s: &tlroa::model::Settings) -> Result<String> {
 }
 
 /// Where a stream of measurements goes (`tlroa replay --republish`).
+#[cfg(feature = "rerun")]
 #[derive(Debug, Clone, Args)]
 pub struct FeedArgs {
     /// Zenoh endpoint to connect to (repeatable): the monitor's listener.
@@ -443,6 +452,7 @@ pub struct FeedArgs {
 
 /// Publish measurements at the pace of their own stamps (relative to the
 /// first), until done or SIGINT; returns how many were sent.
+#[cfg(feature = "rerun")]
 pub fn republish(measurements: &[ConverterMeasurement], args: &FeedArgs) -> Result<u64> {
     if args.no_zenoh && args.no_dds {
         anyhow::bail!("--no-zenoh and --no-dds leave nothing to publish on");
