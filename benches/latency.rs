@@ -6,7 +6,9 @@
 //! margins like an operator would, and prints p50 / p99 / max (each sample
 //! from its own send instant) over the fault, where every measurement is
 //! answered. Beside it, the same stream to a plain subscriber: one Zenoh hop
-//! alone, the floor under the node's two hops.
+//! alone, the floor under the node's two hops. `TLROA_LATENCY_WORST=1` lists
+//! the slowest samples (they come as whole 1-ms bursts delayed ~2 ms at
+//! irregular instants: scheduling stalls on two busy cores).
 //!
 //!     cargo bench --bench latency
 
@@ -165,6 +167,21 @@ fn main() {
         .filter(|(_, (_, phase))| *phase == StabilityMargin::PHASE_FAULT)
         .filter_map(|(&k, (t, _))| sent.get(k as usize).map(|s| (*t - *s).as_secs_f64() * 1e6))
         .collect();
+    if std::env::var_os("TLROA_LATENCY_WORST").is_some() {
+        let mut worst: Vec<(u64, f64)> = got
+            .iter()
+            .filter(|(_, (_, phase))| *phase == StabilityMargin::PHASE_FAULT)
+            .filter_map(|(&k, (t, _))| {
+                sent.get(k as usize)
+                    .map(|s| (k, (*t - *s).as_secs_f64() * 1e6))
+            })
+            .collect();
+        worst.sort_by(|a, b| b.1.total_cmp(&a.1));
+        println!(
+            "  worst samples (index, µs): {:?}",
+            &worst[..worst.len().min(40)]
+        );
+    }
     lat.sort_by(f64::total_cmp);
     let pct = |p: f64| lat[((lat.len() as f64 - 1.0) * p).round() as usize];
     if !measuring {
