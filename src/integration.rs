@@ -66,14 +66,6 @@ impl<const N: usize> DenseStep<N> {
         let r = &self.r;
         r[0] + (r[1] + (r[2] + (r[3] + r[4] * th1) * th) * th1) * th
     }
-    /// State at the start of the step.
-    pub fn start(&self) -> SVector<f64, N> {
-        self.r[0]
-    }
-    /// State at the end of the step.
-    pub fn end(&self) -> SVector<f64, N> {
-        self.r[0] + self.r[1]
-    }
 }
 
 // Dormand–Prince coefficients.

@@ -3,7 +3,7 @@
 
 use tlroa::bench::{self, BenchError, PhaseKind, Record, Scenario, Verdict};
 use tlroa::integration::{integrate, Tolerances};
-use tlroa::model::{FaultOn, PllModel, PostFault, Settings, Vec2};
+use tlroa::model::{Inputs, PllModel, PostFault, Settings, Vec2};
 
 /// The paper's fault on `preset`, cleared at `clear_s` (inception 0.1 s).
 fn paper(preset: &str, ramp_ka_s: f64, clear_s: f64, extra: &str) -> String {
@@ -53,17 +53,14 @@ fn rom_reproduces_the_engine_model_through_fault_and_ramp() {
         (es.pre_fault.i_d_a, es.pre_fault.i_q_a),
         (es.fault.i_d_a, es.fault.i_q_a),
     );
-    let fo = FaultOn {
-        model: m,
-        inputs: es.fault.into(),
-    };
+    let fault: Inputs = es.fault.into();
     let last_on = recs
         .iter()
         .rev()
         .find(|r| r.truth.phase == PhaseKind::FaultOn(0))
         .unwrap();
     let x_on = integrate(
-        |_, x| fo.derivative(x),
+        |_, x| m.derivative(x, &fault),
         t_f,
         x0,
         last_on.truth.time_s,
@@ -78,7 +75,7 @@ fn rom_reproduces_the_engine_model_through_fault_and_ramp() {
         x_on[0]
     );
     // Through the clearing jump and the ramp: the engine's PostFault system.
-    let x_c = integrate(|_, x| fo.derivative(x), t_f, x0, t_c, &[], &tight()).unwrap();
+    let x_c = integrate(|_, x| m.derivative(x, &fault), t_f, x0, t_c, &[], &tight()).unwrap();
     let post = PostFault::new(&p, &es, 28.4e3).unwrap();
     let x_c = m.jump(
         &x_c,

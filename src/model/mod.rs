@@ -15,7 +15,7 @@ pub use params::{
     GridParams, Level, OperatingPoint, Overrides, PerUnitBase, PllGains, Scenario, Settings,
     SystemParams,
 };
-pub use pll::{FaultOn, Inputs, PllModel, PostFault};
+pub use pll::{Inputs, PllModel, PostFault};
 pub use vanderpol::ReversedVanDerPol;
 
 /// A point of a planar system.

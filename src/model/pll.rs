@@ -328,22 +328,6 @@ impl PlanarSystem for PostFault {
     }
 }
 
-/// The fault-on system: constant fault inputs, time 0 at fault inception
-/// (just after the inception jump).
-#[derive(Debug, Clone, PartialEq)]
-pub struct FaultOn {
-    pub model: PllModel,
-    pub inputs: Inputs,
-}
-
-impl FaultOn {
-    /// Derivative of (δ, ξ) under the fault inputs.
-    #[inline]
-    pub fn derivative(&self, x: &Vec2) -> Vec2 {
-        self.model.derivative(x, &self.inputs)
-    }
-}
-
 /// Wrap an angle into (−π, π].
 #[inline]
 pub fn wrap_angle(a: f64) -> f64 {

@@ -117,11 +117,6 @@ impl StateEstimator {
         self.phase = GridPhase::default();
     }
 
-    /// Whether a grid angle is known (observed now or propagated from before).
-    pub fn has_grid_angle(&self) -> bool {
-        self.phase.offset_rad.is_some()
-    }
-
     pub fn update(&mut self, m: &ConverterMeasurement, t_s: f64) -> Estimate {
         let md = &self.model;
         let omega_pll = m.pll_frequency;

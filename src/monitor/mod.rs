@@ -193,7 +193,6 @@ struct FaultContext {
     inception_s: f64,
     /// Filtered fault inputs (measured V_g, i_d, i_q).
     inputs: Inputs,
-    samples: u32,
     /// Windows per ramp rate, [s since inception].
     windows: Vec<RampWindows>,
     /// End of the last prediction [s since inception].
@@ -408,7 +407,6 @@ impl Monitor {
                 c.fault = Some(FaultContext {
                     inception_s,
                     inputs: Inputs::from(self.table.scenario.fault),
-                    samples: 0,
                     windows: Vec::new(),
                     horizon_s: 0.0,
                     last_windows_s: f64::NEG_INFINITY,
@@ -463,7 +461,6 @@ impl Monitor {
                 let f = c.fault.as_mut().expect("a fault context exists in FAULT");
                 // The fault inputs: the configured ones while the current
                 // step's transient lasts, then the measured ones, smoothed.
-                f.samples += 1;
                 let elapsed = t - f.inception_s;
                 if elapsed > FAULT_TRANSIENT_S {
                     let u = est.inputs();
