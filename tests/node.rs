@@ -630,18 +630,7 @@ fn rclpy_sees_the_running_node() {
         }
         (code, events, node.stop().await)
     });
-    assert_eq!(
-        code,
-        Some(0),
-        "rclpy did not see the node/topics: {events:#?}"
-    );
-    let graph = events
-        .iter()
-        .find(|e| e["event"] == "graph")
-        .expect("graph event");
-    eprintln!("rclpy graph: {graph}");
-    let nodes = graph["nodes"].as_array().cloned().unwrap_or_default();
-    assert!(nodes.contains(&Value::from("/tlroa_monitor")), "{nodes:?}");
+    let graph = common::rclpy_graph(code, &events);
     for e in &expect {
         let (name, ty) = e.split_once('=').expect("NAME=TYPE");
         let types = graph["topics"][name]

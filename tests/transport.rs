@@ -382,18 +382,7 @@ fn rclpy_sees_node_and_topic_types() {
         publisher.close().await;
         (code, events)
     });
-    assert_eq!(
-        code,
-        Some(0),
-        "rclpy did not see the node/topics: {events:#?}"
-    );
-    let graph = events
-        .iter()
-        .find(|e| e["event"] == "graph")
-        .expect("graph event");
-    eprintln!("rclpy graph: {graph}");
-    let nodes = graph["nodes"].as_array().cloned().unwrap_or_default();
-    assert!(nodes.contains(&Value::from("/tlroa_monitor")), "{nodes:?}");
+    common::rclpy_graph(code, &events);
 }
 
 /// ROS 2's own `.msg` parser (rosidl_adapter, from the rclpy wheels) reads

@@ -139,3 +139,22 @@ pub fn in_private_netns(name: &str) -> bool {
     );
     false
 }
+
+/// The ROS graph an rclpy peer reported, after checking that the peer
+/// succeeded and saw the monitor's node.
+pub fn rclpy_graph(code: Option<i32>, events: &[Value]) -> Value {
+    assert_eq!(
+        code,
+        Some(0),
+        "rclpy did not see the node/topics: {events:#?}"
+    );
+    let graph = events
+        .iter()
+        .find(|e| e["event"] == "graph")
+        .expect("graph event")
+        .clone();
+    eprintln!("rclpy graph: {graph}");
+    let nodes = graph["nodes"].as_array().cloned().unwrap_or_default();
+    assert!(nodes.contains(&Value::from("/tlroa_monitor")), "{nodes:?}");
+    graph
+}
