@@ -7,7 +7,6 @@
 //! already up; a table for a drifted operating point is computed the same
 //! way and swapped in between two measurements.
 
-use std::collections::HashSet;
 use std::future::Future;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -93,7 +92,6 @@ pub async fn run(
         o.table(m.table());
     }
     let mut report = NodeReport::default();
-    let mut seen: HashSet<String> = HashSet::new();
     let mut recomputing = false;
     tokio::pin!(shutdown);
     let mut stopping = false;
@@ -123,7 +121,7 @@ pub async fn run(
                         }
                         let m = monitor.as_ref().expect("set above");
                         if let Some(o) = observer.as_mut() { o.table(m.table()); }
-                        for id in &seen {
+                        for id in m.converter_ids() {
                             for b in m.boundaries(id) { publisher.publish(Outbound::Boundary(b)); }
                         }
                     }
@@ -143,11 +141,10 @@ pub async fn run(
                     }
                     Inbound::Measurement(meas) => {
                         report.measurements += 1;
-                        if !seen.contains(&meas.converter_id) && seen.len() < opts.monitor.max_converters {
-                            seen.insert(meas.converter_id.clone());
+                        let out = m.push(&meas);
+                        if out.new_converter {
                             for b in m.boundaries(&meas.converter_id) { publisher.publish(Outbound::Boundary(b)); }
                         }
-                        let out = m.push(&meas);
                         if let Some(o) = observer.as_mut() { o.measurement(&meas, &out); }
                         for e in &out.events {
                             report.events += 1;

@@ -114,13 +114,16 @@ impl MonitorArgs {
         if self.no_cache {
             return None;
         }
-        self.cache_dir.clone().or_else(|| {
-            std::env::var_os("XDG_CACHE_HOME")
-                .map(PathBuf::from)
-                .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
-                .map(|d| d.join("tlroa").join("tables"))
-        })
+        self.cache_dir.clone().or_else(default_cache_dir)
     }
+}
+
+/// `$XDG_CACHE_HOME/tlroa/tables`, else `~/.cache/tlroa/tables`.
+fn default_cache_dir() -> Option<PathBuf> {
+    std::env::var_os("XDG_CACHE_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
+        .map(|d| d.join("tlroa").join("tables"))
 }
 
 #[derive(Debug, Args)]
@@ -302,16 +305,7 @@ pub struct DemoCmd {
 pub fn demo(cmd: &DemoCmd) -> Result<()> {
     let settings = cmd.params.resolve()?;
     let cfg = MonitorConfig::default();
-    let cache_dir = MonitorArgs {
-        fault_enter_pu: 0.0,
-        fault_exit_pu: 0.0,
-        normal_margin_hz: 0.0,
-        windows_period_s: 0.0,
-        max_converters: 0,
-        cache_dir: None,
-        no_cache: false,
-    }
-    .cache_dir();
+    let cache_dir = default_cache_dir();
     // The table first (cached), so the node is ready before the bench starts.
     let table = match cache_dir.as_deref().and_then(|d| cache::load(d, &settings)) {
         Some(t) => t,

@@ -170,6 +170,8 @@ pub struct Output {
     pub events: Vec<Event>,
     /// The estimate behind the margin (for logging), if the sample was used.
     pub estimate: Option<Estimate>,
+    /// The converter was seen for the first time (announce its boundaries).
+    pub new_converter: bool,
 }
 
 /// How long after inception the measured currents are still in their step
@@ -215,8 +217,6 @@ struct Converter {
     table_requested: bool,
     /// Start of the current NORMAL stretch [s].
     normal_since_s: Option<f64>,
-    /// Time of the previous accepted sample [s].
-    prev_t_s: Option<f64>,
 }
 
 /// The monitor of many converters.
@@ -292,6 +292,11 @@ impl Monitor {
         }
     }
 
+    /// The converters tracked so far.
+    pub fn converter_ids(&self) -> impl Iterator<Item = &str> {
+        self.converters.keys().map(String::as_str)
+    }
+
     /// The boundary messages of the current table, for `converter_id`.
     pub fn boundaries(&self, converter_id: &str) -> Vec<TlroaBoundary> {
         self.table
@@ -329,7 +334,7 @@ impl Monitor {
         let mut out = Output::default();
         let t = m.stamp.as_secs_f64();
         if let Err(b) = self.check(m) {
-            self.reject(&mut out, &m.converter_id, b);
+            reject(&mut self.stats, &mut out, &m.converter_id, b);
             // A converter sending garbage is not trusted for a while.
             if let Some(c) = self.converters.get_mut(&m.converter_id) {
                 c.good_streak = 0;
@@ -338,7 +343,12 @@ impl Monitor {
         }
         if !self.converters.contains_key(&m.converter_id) {
             if self.converters.len() >= self.cfg.max_converters {
-                self.reject(&mut out, &m.converter_id, BadInput::TooManyConverters);
+                reject(
+                    &mut self.stats,
+                    &mut out,
+                    &m.converter_id,
+                    BadInput::TooManyConverters,
+                );
                 return out;
             }
             let c = Converter {
@@ -351,9 +361,9 @@ impl Monitor {
                 pre_fault: None,
                 table_requested: false,
                 normal_since_s: None,
-                prev_t_s: None,
             };
             self.converters.insert(m.converter_id.clone(), c);
+            out.new_converter = true;
         }
         let c = self
             .converters
@@ -361,28 +371,26 @@ impl Monitor {
             .expect("inserted above");
         if let Some(last) = c.last_t_s {
             if t < last {
-                self.stats.count(BadInput::TimeBackwards);
+                reject(
+                    &mut self.stats,
+                    &mut out,
+                    &m.converter_id,
+                    BadInput::TimeBackwards,
+                );
                 c.good_streak = 0;
-                out.events.push(Event::Rejected {
-                    converter_id: m.converter_id.clone(),
-                    reason: BadInput::TimeBackwards,
-                });
                 return out;
             }
             if t == last {
-                self.stats.count(BadInput::Duplicate);
-                out.events.push(Event::Rejected {
-                    converter_id: m.converter_id.clone(),
-                    reason: BadInput::Duplicate,
-                });
+                reject(
+                    &mut self.stats,
+                    &mut out,
+                    &m.converter_id,
+                    BadInput::Duplicate,
+                );
                 return out;
             }
             if t - last > self.cfg.max_gap_s {
-                self.stats.count(BadInput::Gap);
-                out.events.push(Event::Rejected {
-                    converter_id: m.converter_id.clone(),
-                    reason: BadInput::Gap,
-                });
+                reject(&mut self.stats, &mut out, &m.converter_id, BadInput::Gap);
                 c.good_streak = 0;
                 // Across a gap during a dip the grid angle cannot be propagated.
                 if c.fault.is_some() {
@@ -390,7 +398,8 @@ impl Monitor {
                 }
             }
         }
-        c.prev_t_s = c.last_t_s;
+        // Time since the previous accepted sample [s] (0 for the first).
+        let dt = c.last_t_s.map_or(0.0, |last| t - last);
         c.last_t_s = Some(t);
         c.good_streak = c.good_streak.saturating_add(1);
         self.stats.accepted += 1;
@@ -542,8 +551,7 @@ impl Monitor {
                 // the last settling on) and ask for a new table when it drifts.
                 let since = *c.normal_since_s.get_or_insert(t);
                 if t - since > 2.0 {
-                    let dt = c.prev_t_s.map_or(0.0, |p| (t - p).clamp(0.0, 0.1));
-                    let a = dt / 0.5;
+                    let a = dt.clamp(0.0, 0.1) / 0.5;
                     let pf = c.pre_fault.get_or_insert((est.i_d_a, est.i_q_a));
                     pf.0 += a * (est.i_d_a - pf.0);
                     pf.1 += a * (est.i_q_a - pf.1);
@@ -573,14 +581,15 @@ impl Monitor {
         }
         out
     }
+}
 
-    fn reject(&mut self, out: &mut Output, id: &str, b: BadInput) {
-        self.stats.count(b);
-        out.events.push(Event::Rejected {
-            converter_id: id.to_string(),
-            reason: b,
-        });
-    }
+/// Count a bad input and say so in the output: every class, every path.
+fn reject(stats: &mut Stats, out: &mut Output, id: &str, b: BadInput) {
+    stats.count(b);
+    out.events.push(Event::Rejected {
+        converter_id: id.to_string(),
+        reason: b,
+    });
 }
 
 /// Keep the windows already lived through from `old` (up to `now`) and take

@@ -137,7 +137,7 @@ pub struct Tlroa {
     pub boundary_tol: f64,
     pub metric: Metric,
     pub period: Option<f64>,
-    /// Wall time of the computation [ms], for reports.
+    /// Wall time of the computation, boundary and index [ms], for reports.
     pub compute_ms: f64,
     /// Backward trajectories integrated, per precision tier (configured rtol,
     /// 1e-9, 1e-12; shooting only, front tracking uses the first).
@@ -199,16 +199,13 @@ impl Tlroa {
             )?;
             Ok(sys.to_plane(0.0, &(y0 + x_eq)))
         };
-        // (Stacking four samples into one 8-D integration with a max-norm
-        // error control measured 1.5× faster, but its different rounding
-        // pushed paper-table1 into an unresolvable saddle corner that the
-        // one-at-a-time integration resolves; kept one at a time.)
-        let map_many =
-            |ths: &[f64]| -> Result<Vec<Vec2>, Error> { ths.iter().map(|&t| map(t, 0)).collect() };
         let mut unresolved: Vec<(f64, f64)> = Vec::new();
         let n0 = opts.initial_samples.max(8);
         let mut thetas: Vec<f64> = (0..n0).map(|k| TAU * k as f64 / n0 as f64).collect();
-        let mut points: Vec<Vec2> = map_many(&thetas)?;
+        let mut points: Vec<Vec2> = thetas
+            .iter()
+            .map(|&t| map(t, 0))
+            .collect::<Result<_, _>>()?;
         let mut tiers: Vec<u8> = vec![0; n0];
         loop {
             let n = thetas.len();
@@ -255,16 +252,10 @@ impl Tlroa {
             if mids.is_empty() {
                 break;
             }
-            let low: Vec<f64> = mids.iter().filter(|m| m.2 == 0).map(|m| m.1).collect();
-            let mut low_points = map_many(&low)?.into_iter();
-            let mut mid_points = Vec::with_capacity(mids.len());
-            for &(_, th, tier) in &mids {
-                mid_points.push(if tier == 0 {
-                    low_points.next().expect("one point per low-tier midpoint")
-                } else {
-                    map(th, tier)?
-                });
-            }
+            let mid_points = mids
+                .iter()
+                .map(|&(_, th, tier)| map(th, tier))
+                .collect::<Result<Vec<_>, _>>()?;
             let mut new_t = Vec::with_capacity(n + mids.len());
             let mut new_p = Vec::with_capacity(n + mids.len());
             let mut new_tier = Vec::with_capacity(n + mids.len());
@@ -289,14 +280,8 @@ impl Tlroa {
                 )));
             }
         }
-        let mut tl = Self::from_polygon(
-            points,
-            thetas,
-            t_end,
-            opts,
-            sys.period(),
-            started.elapsed().as_secs_f64() * 1e3,
-        );
+        let mut tl = Self::from_polygon(points, thetas, t_end, opts, sys.period(), 0.0);
+        tl.compute_ms = started.elapsed().as_secs_f64() * 1e3;
         tl.integrations_per_tier = counts.get();
         unresolved.sort_by(|a, b| a.0.total_cmp(&b.0));
         unresolved.dedup_by(|a, b| a.0 == b.0);
@@ -317,14 +302,9 @@ impl Tlroa {
         check_options(opts)?;
         let t_end = sys.breakpoints().last().copied().unwrap_or(0.0).max(0.0) + opts.settle_s;
         let (points, thetas, integrations) = track::track(sys, lyap, opts, t_end)?;
-        let mut tl = Self::from_polygon(
-            points,
-            thetas,
-            t_end,
-            opts,
-            sys.period(),
-            started.elapsed().as_secs_f64() * 1e3,
-        );
+        let mut tl = Self::from_polygon(points, thetas, t_end, opts, sys.period(), 0.0);
+        // Boundary and index together: what a caller waits for.
+        tl.compute_ms = started.elapsed().as_secs_f64() * 1e3;
         tl.integrations_per_tier = [integrations, 0, 0];
         Ok(tl)
     }
@@ -521,10 +501,8 @@ mod tests {
         assert!((max_x1 - 2.00862).abs() < 1e-3, "max|x1| = {max_x1}");
         assert!((max_x2 - 2.67844).abs() < 2e-3, "max|x2| = {max_x2}");
         assert!(r.contains(&Vec2::new(0.0, 0.0)));
-        assert!(
-            r.contains(&Vec2::new(1.9, 0.0)) != r.contains(&Vec2::new(2.1, 0.0))
-                || r.contains(&Vec2::new(1.5, 0.0))
-        );
+        // Just inside and just outside the limit cycle's x₁ = 2.0086 at x₂ = 0.
+        assert!(r.contains(&Vec2::new(1.9, 0.0)));
         assert!(!r.contains(&Vec2::new(2.1, 0.0)) && !r.contains(&Vec2::new(0.0, 2.8)));
         // every segment below the tolerance
         let n = r.samples();
