@@ -5,12 +5,18 @@
 //! samples per millisecond, runs the real node in process, subscribes to the
 //! margins like an operator would, and prints p50 / p99 / max (each sample
 //! from its own send instant) over the fault, where every measurement is
-//! answered. Beside it, the same stream to a plain subscriber: one Zenoh hop
-//! alone, the floor under the node's two hops. `TLROA_LATENCY_WORST=1` lists
-//! the slowest samples (they come as whole 1-ms bursts delayed ~2 ms at
-//! irregular instants: scheduling stalls on two busy cores).
+//! answered.
 //!
-//!     cargo bench --bench latency
+//! Two more figures put it in proportion:
+//! - Zenoh's floor: first, the same stream goes through a bare echo (a
+//!   subscriber that puts every sample straight back): the same two hops
+//!   with no work at all.
+//! - The node's own share: its residence time, from the receive callback to
+//!   the margin handed back to Zenoh ([`tlroa::node::NodeReport::residence`]).
+//!
+//! `TLROA_LATENCY_WORST=1` lists the slowest samples.
+//!
+//!     cargo bench --no-default-features --features zenoh --bench latency -- --bench
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -21,7 +27,7 @@ use tlroa::model::Settings;
 use tlroa::monitor::MonitorConfig;
 use tlroa::node::{self, NodeOptions};
 use tlroa::transport::{self, zenoh as zt};
-use tlroa::wire::{self, StabilityMargin};
+use tlroa::wire::{self, ConverterMeasurement, StabilityMargin};
 use zenoh::Wait;
 
 const PORT: u16 = 17447;
@@ -81,44 +87,53 @@ fn main() {
         .recv_timeout(Duration::from_secs(60))
         .expect("the node's table");
 
-    // A plain subscriber listening on its own port, that the bench also
-    // connects to: one Zenoh hop alone, the floor under the node's latency.
-    let raw_ep = format!("tcp/127.0.0.1:{}", PORT + 1);
-    let raw_cfg = transport::Config {
+    // Zenoh's floor: a bare echo on its own port.
+    let echo_ep = format!("tcp/127.0.0.1:{}", PORT + 1);
+    let echo_cfg = transport::Config {
         zenoh: true,
-        zenoh_listen: vec![raw_ep.clone()],
+        zenoh_listen: vec![echo_ep.clone()],
         zenoh_connect: vec![],
         dds: false,
         ..transport::Config::default()
     };
-    let raw_session = zenoh::open(zt::session_config(&raw_cfg).unwrap())
+    let echo_session = zenoh::open(zt::session_config(&echo_cfg).unwrap())
         .wait()
         .unwrap();
-    let raw: Arc<Mutex<HashMap<u64, Instant>>> = Arc::default();
-    let raw_sink = Arc::clone(&raw);
-    let _raw_sub = raw_session
-        .declare_subscriber(zt::measurement_key("lat"))
+    let echo_pub = echo_session.declare_publisher("floor/pong").wait().unwrap();
+    let _echo_sub = echo_session
+        .declare_subscriber("floor/ping")
+        .callback(move |s| {
+            let _ = echo_pub.put(s.payload().clone()).wait();
+        })
+        .wait()
+        .unwrap();
+
+    let client_cfg = transport::Config {
+        zenoh: true,
+        zenoh_listen: vec![],
+        zenoh_connect: vec![endpoint, echo_ep],
+        dds: false,
+        ..transport::Config::default()
+    };
+    let session = zenoh::open(zt::session_config(&client_cfg).unwrap())
+        .wait()
+        .unwrap();
+    let index = |stamp_s: f64| (stamp_s * RATE_HZ).round() as u64;
+    let echoed: Arc<Mutex<HashMap<u64, Instant>>> = Arc::default();
+    let echo_sink = Arc::clone(&echoed);
+    let _pong = session
+        .declare_subscriber("floor/pong")
         .callback(move |s| {
             let now = Instant::now();
             if let Ok(m) =
                 wire::decode::<tlroa::wire::ConverterMeasurement>(&s.payload().to_bytes())
             {
-                raw_sink
+                echo_sink
                     .lock()
                     .unwrap()
-                    .insert((m.stamp.as_secs_f64() * RATE_HZ).round() as u64, now);
+                    .insert(index(m.stamp.as_secs_f64()), now);
             }
         })
-        .wait()
-        .unwrap();
-    let client_cfg = transport::Config {
-        zenoh: true,
-        zenoh_listen: vec![],
-        zenoh_connect: vec![endpoint, raw_ep],
-        dds: false,
-        ..transport::Config::default()
-    };
-    let session = zenoh::open(zt::session_config(&client_cfg).unwrap())
         .wait()
         .unwrap();
     let received: Arc<Mutex<HashMap<u64, (Instant, u8)>>> = Arc::default();
@@ -128,24 +143,105 @@ fn main() {
         .callback(move |s| {
             let now = Instant::now();
             if let Ok(m) = wire::decode::<StabilityMargin>(&s.payload().to_bytes()) {
-                let k = (m.stamp.as_secs_f64() * RATE_HZ).round() as u64;
-                sink.lock().unwrap().insert(k, (now, m.phase));
+                sink.lock()
+                    .unwrap()
+                    .insert(index(m.stamp.as_secs_f64()), (now, m.phase));
             }
         })
         .wait()
         .unwrap();
+    let ping = session.declare_publisher("floor/ping").wait().unwrap();
     let publisher = session
         .declare_publisher(zt::measurement_key("lat"))
         .wait()
         .unwrap();
     std::thread::sleep(Duration::from_millis(500));
 
+    let floor_sent = paced(&samples, &ping);
+    std::thread::sleep(Duration::from_millis(300));
+    let (sent, behind) = {
+        let start = Instant::now();
+        let sent = paced(&samples, &publisher);
+        let behind = sent.last().map_or(Duration::ZERO, |last| {
+            last.saturating_duration_since(
+                start + Duration::from_secs_f64(samples.len() as f64 / RATE_HZ),
+            )
+        });
+        (sent, behind)
+    };
+    std::thread::sleep(Duration::from_millis(500));
+    let _ = stop_tx.send(());
+    let report = rt.block_on(node).unwrap().unwrap();
+
+    let got = received.lock().unwrap();
+    // Latency [µs] of every sample answered in the fault phase, by index.
+    let fault: Vec<(u64, f64)> = got
+        .iter()
+        .filter(|(_, (_, phase))| *phase == StabilityMargin::PHASE_FAULT)
+        .filter_map(|(&k, (t, _))| {
+            sent.get(k as usize)
+                .map(|s| (k, (*t - *s).as_secs_f64() * 1e6))
+        })
+        .collect();
+    if !measuring {
+        assert!(
+            !fault.is_empty() && report.transport.inbound_dropped == 0,
+            "smoke run: no margins"
+        );
+        println!("latency smoke run: {} fault samples answered (run `cargo bench --bench latency -- --bench` to measure)", fault.len());
+        return;
+    }
+    if std::env::var_os("TLROA_LATENCY_WORST").is_some() {
+        let mut worst = fault.clone();
+        worst.sort_by(|a, b| b.1.total_cmp(&a.1));
+        println!(
+            "  worst samples (index, µs): {:?}",
+            &worst[..worst.len().min(40)]
+        );
+    }
+    // The floor over the same sample indices.
+    let echoed = echoed.lock().unwrap();
+    let floor: Vec<f64> = fault
+        .iter()
+        .filter_map(|(k, _)| {
+            let t = echoed.get(k)?;
+            Some((*t - floor_sent[*k as usize]).as_secs_f64() * 1e6)
+        })
+        .collect();
+    let node = Percentiles::of(fault.iter().map(|(_, l)| *l).collect());
+    let floor = Percentiles::of(floor);
+    println!(
+        "latency measurement → StabilityMargin over Zenoh (loopback, {RATE_HZ} Hz, {} fault-phase samples answered of {} sent in total):",
+        node.n,
+        samples.len()
+    );
+    println!(
+        "  through the node:  {node} (target p99 ≤ 500 µs: {})",
+        if node.p99 <= 500.0 { "met" } else { "NOT met" }
+    );
+    println!("  Zenoh's floor, the same stream through a bare echo (two hops, no work): {floor}");
+    let r = report.residence;
+    println!(
+        "  inside the node, received → margin sent ({} margins): p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; {} waited for a late window prediction",
+        r.count, r.p50_us, r.p99_us, r.max_us, report.windows_waited
+    );
+    println!(
+        "  publisher finished {:.1} ms behind schedule; node: {} measurements, {} dropped inbound, {} dropped outbound",
+        behind.as_secs_f64() * 1e3,
+        report.measurements,
+        report.transport.inbound_dropped,
+        report.transport.outbound_dropped
+    );
+}
+
+/// Sends `samples` at [`RATE_HZ`]: sleeps to each millisecond and sends its
+/// ten samples (a spin-wait would take one of two cores from the node).
+/// Returns each sample's send instant.
+fn paced(samples: &[ConverterMeasurement], publisher: &zenoh::pubsub::Publisher) -> Vec<Instant> {
     let period = Duration::from_secs_f64(1.0 / RATE_HZ);
     let mut sent = Vec::with_capacity(samples.len());
     let start = Instant::now();
     for (k, m) in samples.iter().enumerate() {
-        // Sleep to each millisecond and send its ten samples: a spin-wait
-        // would take one of the two cores away from the node.
         if k % 10 == 0 {
             let due = start + period * k as u32;
             if let Some(wait) = due.checked_duration_since(Instant::now()) {
@@ -156,59 +252,40 @@ fn main() {
         sent.push(Instant::now());
         publisher.put(bytes).wait().unwrap();
     }
-    let behind = Instant::now() - (start + period * samples.len() as u32);
-    std::thread::sleep(Duration::from_millis(500));
-    let _ = stop_tx.send(());
-    let report = rt.block_on(node).unwrap().unwrap();
+    sent
+}
 
-    let got = received.lock().unwrap();
-    let mut lat: Vec<f64> = got
-        .iter()
-        .filter(|(_, (_, phase))| *phase == StabilityMargin::PHASE_FAULT)
-        .filter_map(|(&k, (t, _))| sent.get(k as usize).map(|s| (*t - *s).as_secs_f64() * 1e6))
-        .collect();
-    if std::env::var_os("TLROA_LATENCY_WORST").is_some() {
-        let mut worst: Vec<(u64, f64)> = got
-            .iter()
-            .filter(|(_, (_, phase))| *phase == StabilityMargin::PHASE_FAULT)
-            .filter_map(|(&k, (t, _))| {
-                sent.get(k as usize)
-                    .map(|s| (k, (*t - *s).as_secs_f64() * 1e6))
-            })
-            .collect();
-        worst.sort_by(|a, b| b.1.total_cmp(&a.1));
-        println!(
-            "  worst samples (index, µs): {:?}",
-            &worst[..worst.len().min(40)]
-        );
+/// p50 / p99 / max of a latency sample [µs].
+struct Percentiles {
+    n: usize,
+    p50: f64,
+    p99: f64,
+    max: f64,
+}
+
+impl Percentiles {
+    fn of(mut v: Vec<f64>) -> Self {
+        v.sort_by(f64::total_cmp);
+        let q = |p: f64| {
+            v.get(((v.len() as f64 - 1.0) * p).round() as usize)
+                .copied()
+                .unwrap_or(f64::NAN)
+        };
+        Percentiles {
+            n: v.len(),
+            p50: q(0.5),
+            p99: q(0.99),
+            max: v.last().copied().unwrap_or(f64::NAN),
+        }
     }
-    lat.sort_by(f64::total_cmp);
-    let pct = |p: f64| lat[((lat.len() as f64 - 1.0) * p).round() as usize];
-    if !measuring {
-        assert!(
-            !lat.is_empty() && report.transport.inbound_dropped == 0,
-            "smoke run: no margins"
-        );
-        println!("latency smoke run: {} fault samples answered (run `cargo bench --bench latency` to measure)", lat.len());
-        return;
+}
+
+impl std::fmt::Display for Percentiles {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs",
+            self.p50, self.p99, self.max
+        )
     }
-    println!("latency measurement → StabilityMargin over Zenoh (loopback, {RATE_HZ} Hz, {} fault-phase samples answered of {} sent in total):", lat.len(), samples.len());
-    println!(
-        "  p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs (target p99 ≤ 500 µs: {})",
-        pct(0.5),
-        pct(0.99),
-        lat[lat.len() - 1],
-        if pct(0.99) <= 500.0 { "met" } else { "NOT met" }
-    );
-    let raw = raw.lock().unwrap();
-    let mut hop: Vec<f64> = raw
-        .iter()
-        .filter_map(|(&k, t)| sent.get(k as usize).map(|s| (*t - *s).as_secs_f64() * 1e6))
-        .collect();
-    hop.sort_by(f64::total_cmp);
-    if !hop.is_empty() {
-        let p = |q: f64| hop[((hop.len() as f64 - 1.0) * q).round() as usize];
-        println!("  one Zenoh hop alone (bench → a plain subscriber, {} samples): p50 {:.0} µs, p99 {:.0} µs", hop.len(), p(0.5), p(0.99));
-    }
-    println!("  publisher finished {:.1} ms behind schedule; node: {} measurements, {} dropped inbound, {} dropped outbound", behind.as_secs_f64() * 1e3, report.measurements, report.transport.inbound_dropped, report.transport.outbound_dropped);
 }

@@ -1,22 +1,25 @@
 //! The monitor node: transports in, monitor, transports and observer out.
 //!
-//! One loop reads [`Inbound`] from the transports, pushes each measurement
-//! through the pure [`Monitor`], publishes what comes out and shows it to
-//! the observer (the Rerun logger). The TLRoA table comes from the on-disk
-//! cache or is computed on a blocking thread while the transports are
-//! already up; a table for a drifted operating point is computed the same
-//! way and swapped in between two measurements.
+//! The monitor runs on its own OS thread, fed by one bounded std channel
+//! that the transports' receive callbacks offer into directly: a
+//! measurement reaches [`Monitor::push`] one thread wake-up after it left
+//! the network, and its margin goes back out from the same thread (Zenoh
+//! puts synchronously). Clearing-window predictions, 100 times the cost of
+//! a margin, run on rayon's pool ([`Monitor::defer_windows`]) and come back
+//! before the measurement that applies them. The TLRoA table comes from the
+//! on-disk cache or is computed on a background thread while the
+//! transports are already up; a table for a drifted operating point is
+//! computed the same way and swapped in between two measurements.
 
 use std::future::Future;
 use std::path::PathBuf;
-use std::sync::Arc;
-
-use tokio::sync::mpsc;
+use std::sync::{mpsc, Arc};
+use std::time::{Duration, Instant};
 
 use crate::model::Settings;
-use crate::monitor::{Event, Monitor, MonitorConfig, Observer, Stats};
+use crate::monitor::{Event, Monitor, MonitorConfig, Observer, Stats, WindowsResult};
 use crate::table::{cache, TlroaTable};
-use crate::transport::{self, Inbound, Outbound, StatsSnapshot};
+use crate::transport::{self, Inbound, InboundQueue, Outbound, Publisher, StatsSnapshot};
 
 /// Everything the node needs to run.
 #[derive(Debug, Clone)]
@@ -42,6 +45,51 @@ pub struct NodeReport {
     pub before_table: u64,
     pub tables_swapped: u64,
     pub events: u64,
+    /// Time each margin spent in the node, from the transport's receive
+    /// callback (payload decoded) until the margin was handed back to the
+    /// transports: the node's own share of the end-to-end latency.
+    pub residence: Residence,
+    /// Measurements that had to wait for their window prediction (it was
+    /// late: the machine is short of CPU).
+    pub windows_waited: u64,
+}
+
+/// Percentiles of the node's residence time [µs].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Residence {
+    pub count: u64,
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub max_us: f64,
+}
+
+/// Residence times at 1 % precision from 1 µs to 10 s.
+struct ResidenceHistogram(hdrhistogram::Histogram<u64>);
+
+impl ResidenceHistogram {
+    fn new() -> Self {
+        ResidenceHistogram(
+            hdrhistogram::Histogram::new_with_bounds(1, 10_000_000, 2).expect("valid bounds"),
+        )
+    }
+
+    fn record(&mut self, since: Instant) {
+        let us = since.elapsed().as_micros().clamp(1, 10_000_000) as u64;
+        self.0.saturating_record(us);
+    }
+
+    fn summary(&self) -> Residence {
+        let h = &self.0;
+        if h.is_empty() {
+            return Residence::default();
+        }
+        Residence {
+            count: h.len(),
+            p50_us: h.value_at_quantile(0.5) as f64,
+            p99_us: h.value_at_quantile(0.99) as f64,
+            max_us: h.max() as f64,
+        }
+    }
 }
 
 /// Progress and status lines for people (the binary prints them).
@@ -55,141 +103,309 @@ impl<F: FnMut(&str) + Send> Status for F {
     }
 }
 
-fn compute(settings: Settings) -> Result<TlroaTable, crate::Error> {
-    TlroaTable::compute(&settings.system(), &settings.scenario(), &|_| {})
+/// What reaches the monitor thread, in arrival order.
+enum Input {
+    /// With the instant the transport handed it over.
+    Inbound(Inbound, Instant),
+    /// Boxed: rare, and large beside a measurement.
+    Table(Box<(Settings, Result<TlroaTable, crate::Error>)>),
+    /// Work off what arrived before, then end.
+    Stop,
+}
+
+/// The transports offer straight into the monitor thread's queue.
+struct ToMonitor(mpsc::SyncSender<Input>);
+
+impl InboundQueue for ToMonitor {
+    fn offer(&self, msg: Inbound) -> bool {
+        self.0.try_send(Input::Inbound(msg, Instant::now())).is_ok()
+    }
 }
 
 /// Run until `shutdown` resolves; returns what happened.
 pub async fn run(
     opts: NodeOptions,
-    mut observer: Option<Box<dyn Observer>>,
-    mut status: impl Status,
+    observer: Option<Box<dyn Observer>>,
+    status: impl Status + 'static,
     shutdown: impl Future<Output = ()>,
 ) -> anyhow::Result<NodeReport> {
-    let (tx, mut rx) = mpsc::channel(opts.inbound_queue.max(1));
-    let publisher = transport::start(&opts.transport, tx).await?;
-    status.line(&format!(
-        "transports up: {} (loopback unless configured otherwise)",
-        publisher.transports().join(", ")
-    ));
-    let (table_tx, mut table_rx) = mpsc::channel::<(Settings, Result<TlroaTable, crate::Error>)>(2);
-    let cached = opts
-        .cache_dir
-        .as_deref()
-        .and_then(|d| cache::load(d, &opts.settings));
-    let mut monitor: Option<Monitor> = None;
-    if let Some(t) = cached {
-        status.line("TLRoA table loaded from the cache");
-        monitor = Some(Monitor::new(Arc::new(t), opts.monitor.clone()));
-    } else {
-        status.line(&format!(
-            "computing the TLRoA table for {} ramp rate(s) in the background",
-            opts.settings.ramp_ka_per_s.len()
-        ));
-        spawn_table(&table_tx, opts.settings.clone());
-    }
-    if let (Some(m), Some(o)) = (&monitor, observer.as_mut()) {
-        o.table(m.table());
-    }
-    let mut report = NodeReport::default();
-    let mut recomputing = false;
-    tokio::pin!(shutdown);
-    let mut stopping = false;
-    loop {
-        tokio::select! {
-            biased;
-            // On shutdown stop accepting, but work off what has arrived.
-            () = &mut shutdown, if !stopping => {
-                stopping = true;
-                rx.close();
-            }
-            Some((settings, result)) = table_rx.recv() => {
-                recomputing = false;
-                match result {
-                    Ok(table) => {
-                        if let Some(dir) = &opts.cache_dir {
-                            if let Err(e) = cache::store(dir, &settings, &table) {
-                                status.line(&format!("could not cache the table: {e}"));
-                            }
-                        }
-                        let samples: Vec<String> = table.entries.iter().map(|e| format!("{:.1} kA/s: {} samples, {:.0} ms", e.ramp_a_per_s / 1e3, e.tlroa.samples(), e.tlroa.compute_ms)).collect();
-                        status.line(&format!("TLRoA table ready ({})", samples.join("; ")));
-                        let table = Arc::new(table);
-                        match &mut monitor {
-                            Some(m) => { m.swap_table(table); report.tables_swapped += 1; }
-                            None => monitor = Some(Monitor::new(table, opts.monitor.clone())),
-                        }
-                        let m = monitor.as_ref().expect("set above");
-                        if let Some(o) = observer.as_mut() { o.table(m.table()); }
-                        for id in m.converter_ids() {
-                            for b in m.boundaries(id) { publisher.publish(Outbound::Boundary(b)); }
-                        }
-                    }
-                    Err(e) => status.line(&format!("TLRoA table failed: {e}")),
-                }
-            }
-            inbound = rx.recv() => {
-                let Some(inbound) = inbound else { break };
-                let Some(m) = monitor.as_mut() else {
-                    report.before_table += 1;
-                    continue;
-                };
-                match inbound {
-                    Inbound::Undecodable { transport, error } => {
-                        m.count_undecodable();
-                        log::debug!("{transport}: {error}");
-                    }
-                    Inbound::Measurement(meas) => {
-                        report.measurements += 1;
-                        let out = m.push(&meas);
-                        if out.new_converter {
-                            for b in m.boundaries(&meas.converter_id) { publisher.publish(Outbound::Boundary(b)); }
-                        }
-                        if let Some(o) = observer.as_mut() { o.measurement(&meas, &out); }
-                        for e in &out.events {
-                            report.events += 1;
-                            match e {
-                                Event::TableRequested { pre_fault, .. } if !recomputing => {
-                                    recomputing = true;
-                                    let mut s = opts.settings.clone();
-                                    let ib = m.table().params.base.current_peak_a;
-                                    s.pre_id_pu = pre_fault.i_d_a / ib;
-                                    s.pre_iq_pu = pre_fault.i_q_a / ib;
-                                    s.post_id_pu = s.pre_id_pu;
-                                    status.line(&format!("operating point drifted to i_d = {:.3} pu, i_q = {:.3} pu: recomputing the table", s.pre_id_pu, s.pre_iq_pu));
-                                    spawn_table(&table_tx, s);
-                                }
-                                Event::Rejected { .. } => {}
-                                other => status.line(&describe(other)),
-                            }
-                        }
-                        if let Some(margin) = out.margin { report.margins_published += 1; publisher.publish(Outbound::Margin(margin)); }
-                        for w in out.windows { report.windows_published += 1; publisher.publish(Outbound::Windows(w)); }
-                    }
-                }
-            }
+    let (tx, rx) = mpsc::sync_channel(opts.inbound_queue.max(1));
+    let publisher = transport::start(&opts.transport, ToMonitor(tx.clone())).await?;
+    let (done_tx, done_rx) = tokio::sync::oneshot::channel();
+    let worker = Worker {
+        opts,
+        publisher: publisher.clone(),
+        observer,
+        status,
+        to_self: tx.clone(),
+        monitor: None,
+        recomputing: false,
+        report: NodeReport::default(),
+        residence: ResidenceHistogram::new(),
+        windows: mpsc::channel(),
+        windows_pool: rayon::ThreadPoolBuilder::new()
+            .num_threads(std::thread::available_parallelism().map_or(2, |n| n.get().min(4)))
+            .thread_name(|i| format!("tlroa-windows-{i}"))
+            .start_handler(|_| background_priority())
+            .build()?,
+    };
+    std::thread::Builder::new()
+        .name("tlroa-monitor".into())
+        .spawn(move || {
+            let _ = done_tx.send(worker.run(&rx));
+        })?;
+    tokio::pin!(done_rx);
+    let ended = tokio::select! {
+        () = shutdown => None,
+        r = &mut done_rx => Some(r),
+    };
+    let result = match ended {
+        Some(r) => r,
+        None => {
+            // A full queue makes this send wait for the monitor to drain it.
+            let _ = tokio::task::spawn_blocking(move || tx.send(Input::Stop).is_ok()).await;
+            done_rx.await
         }
-    }
-    if let Some(m) = &monitor {
-        report.monitor = m.stats().clone();
-    }
+    };
+    let mut report = result.map_err(|_| anyhow::anyhow!("the monitor thread panicked"))?;
     report.transport = publisher.stats();
     publisher.close().await;
-    if let Some(o) = observer.as_mut() {
-        o.flush();
-    }
     Ok(report)
 }
 
-fn spawn_table(
-    tx: &mpsc::Sender<(Settings, Result<TlroaTable, crate::Error>)>,
-    settings: Settings,
-) {
-    let tx = tx.clone();
-    tokio::task::spawn_blocking(move || {
-        let r = compute(settings.clone());
-        let _ = tx.blocking_send((settings, r));
-    });
+/// Lowest CPU priority for the calling thread (Linux `SCHED_IDLE`): the
+/// window predictions and table computations yield the core to the monitor
+/// thread the moment a measurement wakes it. On two cores, at normal
+/// priority, they held the margins up to 0.9 ms at p99 (measured with the
+/// latency bench); best effort elsewhere.
+fn background_priority() {
+    #[cfg(target_os = "linux")]
+    {
+        let param = libc::sched_param { sched_priority: 0 };
+        // SAFETY: plain syscall on the calling thread with a valid param.
+        let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) };
+        if rc != 0 {
+            log::debug!("SCHED_IDLE: {}", std::io::Error::last_os_error());
+        }
+    }
+}
+
+/// The monitor thread's state.
+struct Worker<S> {
+    opts: NodeOptions,
+    publisher: Publisher,
+    observer: Option<Box<dyn Observer>>,
+    status: S,
+    /// For the table threads' results.
+    to_self: mpsc::SyncSender<Input>,
+    monitor: Option<Monitor>,
+    recomputing: bool,
+    report: NodeReport,
+    residence: ResidenceHistogram,
+    /// Deferred window predictions come back here.
+    windows: (mpsc::Sender<WindowsResult>, mpsc::Receiver<WindowsResult>),
+    /// Its own pool: a table computation on the global one must not hold
+    /// the predictions up.
+    windows_pool: rayon::ThreadPool,
+}
+
+impl<S: Status> Worker<S> {
+    fn run(mut self, rx: &mpsc::Receiver<Input>) -> NodeReport {
+        self.status.line(&format!(
+            "transports up: {} (loopback unless configured otherwise)",
+            self.publisher.transports().join(", ")
+        ));
+        let cached = self
+            .opts
+            .cache_dir
+            .as_deref()
+            .and_then(|d| cache::load(d, &self.opts.settings));
+        if let Some(t) = cached {
+            self.status.line("TLRoA table loaded from the cache");
+            let mut m = Monitor::new(Arc::new(t), self.opts.monitor.clone());
+            m.defer_windows();
+            if let Some(o) = self.observer.as_mut() {
+                o.table(m.table());
+            }
+            self.monitor = Some(m);
+        } else {
+            self.status.line(&format!(
+                "computing the TLRoA table for {} ramp rate(s) in the background",
+                self.opts.settings.ramp_ka_per_s.len()
+            ));
+            self.spawn_table(self.opts.settings.clone());
+        }
+        // Ends on Stop; the senders (ours, the transports') outlive the loop.
+        while let Ok(input) = rx.recv() {
+            match input {
+                Input::Stop => break,
+                Input::Table(t) => {
+                    let (settings, result) = *t;
+                    self.table(settings, result)
+                }
+                Input::Inbound(inbound, received) => self.inbound(inbound, received),
+            }
+        }
+        if let Some(m) = &self.monitor {
+            self.report.monitor = m.stats().clone();
+        }
+        if let Some(o) = self.observer.as_mut() {
+            o.flush();
+        }
+        self.report.residence = self.residence.summary();
+        self.report
+    }
+
+    fn spawn_table(&self, settings: Settings) {
+        let tx = self.to_self.clone();
+        let spawned = std::thread::Builder::new()
+            .name("tlroa-table".into())
+            .spawn(move || {
+                background_priority();
+                let r = TlroaTable::compute(&settings.system(), &settings.scenario(), &|_| {});
+                let _ = tx.send(Input::Table(Box::new((settings, r))));
+            });
+        if let Err(e) = spawned {
+            let _ = self.to_self.try_send(Input::Table(Box::new((
+                self.opts.settings.clone(),
+                Err(crate::Error::Config(format!(
+                    "no thread for the table: {e}"
+                ))),
+            ))));
+        }
+    }
+
+    fn table(&mut self, settings: Settings, result: Result<TlroaTable, crate::Error>) {
+        self.recomputing = false;
+        let table = match result {
+            Ok(t) => t,
+            Err(e) => {
+                self.status.line(&format!("TLRoA table failed: {e}"));
+                return;
+            }
+        };
+        if let Some(dir) = &self.opts.cache_dir {
+            if let Err(e) = cache::store(dir, &settings, &table) {
+                self.status.line(&format!("could not cache the table: {e}"));
+            }
+        }
+        let samples: Vec<String> = table
+            .entries
+            .iter()
+            .map(|e| {
+                format!(
+                    "{:.1} kA/s: {} samples, {:.0} ms",
+                    e.ramp_a_per_s / 1e3,
+                    e.tlroa.samples(),
+                    e.tlroa.compute_ms
+                )
+            })
+            .collect();
+        self.status
+            .line(&format!("TLRoA table ready ({})", samples.join("; ")));
+        let table = Arc::new(table);
+        match &mut self.monitor {
+            Some(m) => {
+                m.swap_table(table);
+                self.report.tables_swapped += 1;
+            }
+            None => {
+                let mut m = Monitor::new(table, self.opts.monitor.clone());
+                m.defer_windows();
+                self.monitor = Some(m);
+            }
+        }
+        let m = self.monitor.as_ref().expect("set above");
+        if let Some(o) = self.observer.as_mut() {
+            o.table(m.table());
+        }
+        for id in m.converter_ids() {
+            for b in m.boundaries(id) {
+                self.publisher.publish(Outbound::Boundary(b));
+            }
+        }
+    }
+
+    fn inbound(&mut self, inbound: Inbound, received: Instant) {
+        let Some(m) = self.monitor.as_mut() else {
+            self.report.before_table += 1;
+            return;
+        };
+        let meas = match inbound {
+            Inbound::Undecodable { transport, error } => {
+                m.count_undecodable();
+                log::debug!("{transport}: {error}");
+                return;
+            }
+            Inbound::Measurement(meas) => meas,
+        };
+        self.report.measurements += 1;
+        while let Ok(r) = self.windows.1.try_recv() {
+            m.windows_ready(r);
+        }
+        // The prediction this measurement applies must be in: wait for it
+        // (it had windows_delay_s; a dead job is given up after a second).
+        let mut waited = false;
+        while let Some(seq) = m.waiting_for(&meas) {
+            waited = true;
+            match self.windows.1.recv_timeout(Duration::from_secs(1)) {
+                Ok(r) => m.windows_ready(r),
+                Err(_) => {
+                    log::warn!("{}: window prediction {seq} lost", meas.converter_id);
+                    m.windows_ready(WindowsResult::abandoned(&meas.converter_id, seq));
+                }
+            }
+        }
+        self.report.windows_waited += u64::from(waited);
+        let mut out = m.push(&meas);
+        if let Some(job) = out.windows_job.take() {
+            let tx = self.windows.0.clone();
+            self.windows_pool.spawn(move || {
+                let _ = tx.send(job.run());
+            });
+        }
+        if out.new_converter {
+            for b in m.boundaries(&meas.converter_id) {
+                self.publisher.publish(Outbound::Boundary(b));
+            }
+        }
+        // Out before the observer and the status lines: the margin is what
+        // the operator waits for.
+        if let Some(margin) = out.margin.clone() {
+            self.report.margins_published += 1;
+            self.publisher.publish(Outbound::Margin(margin));
+            self.residence.record(received);
+        }
+        for w in &out.windows {
+            self.report.windows_published += 1;
+            self.publisher.publish(Outbound::Windows(w.clone()));
+        }
+        if let Some(o) = self.observer.as_mut() {
+            o.measurement(&meas, &out);
+        }
+        let mut drift = None;
+        for e in &out.events {
+            self.report.events += 1;
+            match e {
+                Event::TableRequested { pre_fault, .. } => drift = Some(*pre_fault),
+                Event::Rejected { .. } => {}
+                other => self.status.line(&describe(other)),
+            }
+        }
+        if let Some(pre_fault) = drift.filter(|_| !self.recomputing) {
+            self.recomputing = true;
+            let mut s = self.opts.settings.clone();
+            let ib = m.table().params.base.current_peak_a;
+            s.pre_id_pu = pre_fault.i_d_a / ib;
+            s.pre_iq_pu = pre_fault.i_q_a / ib;
+            s.post_id_pu = s.pre_id_pu;
+            self.status.line(&format!(
+                "operating point drifted to i_d = {:.3} pu, i_q = {:.3} pu: recomputing the table",
+                s.pre_id_pu, s.pre_iq_pu
+            ));
+            self.spawn_table(s);
+        }
+    }
 }
 
 /// One line for people.

@@ -78,6 +78,11 @@ pub struct MonitorArgs {
     /// Clearing-window refresh period during a fault [s]; 0 = every measurement.
     #[arg(long = "windows-period-s", default_value_t = MonitorConfig::default().windows_period_s)]
     pub windows_period_s: f64,
+    /// Windows are applied this long after the measurement they are
+    /// predicted from [s], computed meanwhile off the margins' path; at most
+    /// windows-period-s. 0 = at once, in line.
+    #[arg(long = "windows-delay-s", default_value_t = MonitorConfig::default().windows_delay_s)]
+    pub windows_delay_s: f64,
     /// Converters tracked at most.
     #[arg(long = "max-converters", default_value_t = MonitorConfig::default().max_converters)]
     pub max_converters: usize,
@@ -96,6 +101,7 @@ impl MonitorArgs {
             fault_exit_pu: self.fault_exit_pu,
             normal_margin_rate_hz: self.normal_margin_hz,
             windows_period_s: self.windows_period_s,
+            windows_delay_s: self.windows_delay_s,
             max_converters: self.max_converters,
             ..MonitorConfig::default()
         };
@@ -103,9 +109,10 @@ impl MonitorArgs {
             && c.fault_exit_pu >= c.fault_enter_pu
             && c.normal_margin_rate_hz > 0.0
             && c.windows_period_s >= 0.0
+            && (0.0..=c.windows_period_s.max(0.0)).contains(&c.windows_delay_s)
             && c.max_converters > 0;
         if !ok {
-            anyhow::bail!("monitor thresholds: need 0 < fault-enter-pu ≤ fault-exit-pu, normal-margin-hz > 0, windows-period-s ≥ 0, max-converters > 0");
+            anyhow::bail!("monitor thresholds: need 0 < fault-enter-pu ≤ fault-exit-pu, normal-margin-hz > 0, windows-period-s ≥ 0, 0 ≤ windows-delay-s ≤ windows-period-s, max-converters > 0");
         }
         Ok(c)
     }
@@ -237,6 +244,7 @@ fn print_report(r: &NodeReport, json: bool) -> Result<()> {
                              "gaps": m.gaps, "absurd": m.absurd, "too_many_converters": m.too_many_converters, "undecodable": m.undecodable},
                 "transport": {"inbound_dropped": r.transport.inbound_dropped, "inbound_undecodable": r.transport.inbound_undecodable,
                               "outbound_dropped": r.transport.outbound_dropped, "outbound_failed": r.transport.outbound_failed},
+                "residence_us": {"count": r.residence.count, "p50": r.residence.p50_us, "p99": r.residence.p99_us, "max": r.residence.max_us},
             })
         );
     } else {
@@ -251,6 +259,12 @@ fn print_report(r: &NodeReport, json: bool) -> Result<()> {
             r.transport.inbound_dropped,
             r.transport.outbound_dropped
         );
+        if r.residence.count > 0 {
+            println!(
+                "time in the node, received → margin sent: p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs ({} margins)",
+                r.residence.p50_us, r.residence.p99_us, r.residence.max_us, r.residence.count
+            );
+        }
     }
     Ok(())
 }

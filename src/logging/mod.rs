@@ -544,6 +544,7 @@ pub fn monitor_config_json(cfg: &MonitorConfig) -> serde_json::Value {
         debounce_samples,
         normal_margin_rate_hz,
         windows_period_s,
+        windows_delay_s,
         horizon_ahead_s,
         max_gap_s,
         trust_after_samples,
@@ -559,6 +560,7 @@ pub fn monitor_config_json(cfg: &MonitorConfig) -> serde_json::Value {
         "debounce_samples": debounce_samples,
         "normal_margin_rate_hz": normal_margin_rate_hz,
         "windows_period_s": windows_period_s,
+        "windows_delay_s": windows_delay_s,
         "horizon_ahead_s": horizon_ahead_s,
         "max_gap_s": max_gap_s,
         "trust_after_samples": trust_after_samples,
@@ -570,12 +572,17 @@ pub fn monitor_config_json(cfg: &MonitorConfig) -> serde_json::Value {
 }
 
 /// Inverse of [`monitor_config_json`]. Fields the recording lacks (it is
-/// older than they are) keep today's default; unknown fields are an error.
+/// older than they are) keep today's default, except `windows_delay_s`:
+/// recordings older than it applied windows at once (0); unknown fields are
+/// an error.
 pub fn monitor_config_from_json(text: &str) -> Result<MonitorConfig, String> {
     let v: serde_json::Value =
         serde_json::from_str(text).map_err(|e| format!("config/monitor is not JSON: {e}"))?;
     let obj = v.as_object().ok_or("config/monitor is not a JSON object")?;
-    let mut c = MonitorConfig::default();
+    let mut c = MonitorConfig {
+        windows_delay_s: 0.0,
+        ..MonitorConfig::default()
+    };
     for (k, val) in obj {
         let f = || {
             val.as_f64()
@@ -593,6 +600,7 @@ pub fn monitor_config_from_json(text: &str) -> Result<MonitorConfig, String> {
             "debounce_samples" => c.debounce_samples = n()?.try_into().map_err(|_| k.clone())?,
             "normal_margin_rate_hz" => c.normal_margin_rate_hz = f()?,
             "windows_period_s" => c.windows_period_s = f()?,
+            "windows_delay_s" => c.windows_delay_s = f()?,
             "horizon_ahead_s" => c.horizon_ahead_s = f()?,
             "max_gap_s" => c.max_gap_s = f()?,
             "trust_after_samples" => {
@@ -665,7 +673,14 @@ mod tests {
         };
         let text = monitor_config_json(&cfg).to_string();
         assert_eq!(monitor_config_from_json(&text), Ok(cfg));
-        assert_eq!(monitor_config_from_json("{}"), Ok(MonitorConfig::default()));
+        // Older recordings applied their windows at once.
+        assert_eq!(
+            monitor_config_from_json("{}"),
+            Ok(MonitorConfig {
+                windows_delay_s: 0.0,
+                ..MonitorConfig::default()
+            })
+        );
         assert!(monitor_config_from_json(r#"{"nope": 1}"#).is_err());
         assert!(monitor_config_from_json(r#"{"debounce_samples": -1}"#).is_err());
         assert!(monitor_config_from_json("[").is_err());

@@ -5,6 +5,17 @@
 //! and does no I/O, so tests drive it synchronously and the transports only
 //! adapt. Many converters share one TLRoA table, keyed by `converter_id`.
 //!
+//! Clearing windows are pipelined: a prediction started from the state at
+//! one measurement is applied (merged, published, used by the margins) at
+//! the first measurement `windows_delay_s` later. It costs ~0.25 ms per ramp
+//! rate, 100 times a margin; computed in line it held up every margin queued
+//! behind it (the node's p99 residence 0.7 ms instead of 0.1 ms). With
+//! [`Monitor::defer_windows`] the prediction is handed out as a
+//! [`WindowsJob`] for another thread, and the caller gives the result back
+//! ([`Monitor::windows_ready`]) before pushing the measurement that applies
+//! it ([`Monitor::waiting_for`]); in line or deferred, the outputs are the
+//! same, so a recording of the live node replays exactly.
+//!
 //! Bad input never panics: each class is counted ([`Stats`]), reported as an
 //! [`Event::Rejected`], and a converter whose data cannot be trusted is
 //! published as *not* stable (`stable_if_cleared_now = false`, NaN distance
@@ -40,6 +51,10 @@ pub struct MonitorConfig {
     pub normal_margin_rate_hz: f64,
     /// Clearing-window refresh period during a fault [s] (0 = every sample).
     pub windows_period_s: f64,
+    /// A window prediction is applied this long after the measurement it
+    /// starts from [s] (0 = at once, in line): time for another thread to
+    /// compute it off the margins' path. At most `windows_period_s`.
+    pub windows_delay_s: f64,
     /// Prediction horizon ahead of the current instant [s].
     pub horizon_ahead_s: f64,
     /// Gap between samples that breaks trust [s].
@@ -65,6 +80,7 @@ impl Default for MonitorConfig {
             debounce_samples: 10,
             normal_margin_rate_hz: 10.0,
             windows_period_s: 0.005,
+            windows_delay_s: 0.0025,
             horizon_ahead_s: 1.0,
             max_gap_s: 0.005,
             trust_after_samples: 20,
@@ -172,6 +188,91 @@ pub struct Output {
     pub estimate: Option<Estimate>,
     /// The converter was seen for the first time (announce its boundaries).
     pub new_converter: bool,
+    /// A window prediction to run elsewhere (only with
+    /// [`Monitor::defer_windows`]).
+    pub windows_job: Option<WindowsJob>,
+}
+
+/// One clearing-window prediction, with everything it needs, owned, so that
+/// it can run on any thread.
+#[derive(Debug, Clone)]
+pub struct WindowsJob {
+    pub converter_id: String,
+    /// Which prediction of this converter it is.
+    pub seq: u64,
+    table: Arc<TlroaTable>,
+    model: PllModel,
+    inputs: Inputs,
+    elapsed_s: f64,
+    state: crate::model::Vec2,
+    horizon_s: f64,
+}
+
+impl PartialEq for WindowsJob {
+    fn eq(&self, other: &Self) -> bool {
+        self.converter_id == other.converter_id && self.seq == other.seq
+    }
+}
+
+impl WindowsJob {
+    /// The prediction: windows of every ramp rate, [s since inception].
+    pub fn run(&self) -> WindowsResult {
+        let windows = FaultOnPrediction::from_state(
+            self.model,
+            self.inputs,
+            self.elapsed_s,
+            self.state,
+            self.horizon_s,
+        )
+        .ok()
+        .map(|pred| {
+            self.table
+                .entries
+                .iter()
+                .map(|e| clearing_windows(&pred, e))
+                .collect()
+        });
+        WindowsResult {
+            converter_id: self.converter_id.clone(),
+            seq: self.seq,
+            windows,
+        }
+    }
+}
+
+/// What a [`WindowsJob`] produced.
+#[derive(Debug, Clone)]
+pub struct WindowsResult {
+    pub converter_id: String,
+    pub seq: u64,
+    /// `None`: no prediction (it failed, or never came back).
+    windows: Option<Vec<RampWindows>>,
+}
+
+impl WindowsResult {
+    /// A prediction that will not come (its thread died): the converter
+    /// keeps its windows and starts a new prediction.
+    pub fn abandoned(converter_id: &str, seq: u64) -> Self {
+        WindowsResult {
+            converter_id: converter_id.to_string(),
+            seq,
+            windows: None,
+        }
+    }
+}
+
+/// A prediction started and not applied yet.
+#[derive(Debug, Clone)]
+struct PendingWindows {
+    seq: u64,
+    /// Of the measurement it starts from.
+    stamp: Time,
+    elapsed_s: f64,
+    horizon_s: f64,
+    apply_at_s: f64,
+    table: Arc<TlroaTable>,
+    /// `None` while the deferred job runs.
+    result: Option<Option<Vec<RampWindows>>>,
 }
 
 /// How long after inception the measured currents are still in their step
@@ -200,6 +301,7 @@ struct FaultContext {
     /// End of the last prediction [s since inception].
     horizon_s: f64,
     last_windows_s: f64,
+    pending: Option<PendingWindows>,
     /// Per-ramp margins frozen at clearing (published during RECOVERY).
     at_clearing: Option<Vec<RampMargin>>,
 }
@@ -217,6 +319,8 @@ struct Converter {
     table_requested: bool,
     /// Start of the current NORMAL stretch [s].
     normal_since_s: Option<f64>,
+    /// Window predictions started so far.
+    windows_seq: u64,
 }
 
 /// The monitor of many converters.
@@ -230,6 +334,7 @@ pub struct Monitor {
     max_i: f64,
     converters: HashMap<String, Converter>,
     stats: Stats,
+    defer_windows: bool,
 }
 
 impl Monitor {
@@ -263,7 +368,41 @@ impl Monitor {
             phase_cfg,
             converters: HashMap::new(),
             stats: Stats::default(),
+            defer_windows: false,
         }
+    }
+
+    /// Hand window predictions out as [`Output::windows_job`] instead of
+    /// computing them in [`Monitor::push`] (needs `windows_delay_s > 0`).
+    pub fn defer_windows(&mut self) {
+        self.defer_windows = self.cfg.windows_delay_s > 0.0;
+    }
+
+    /// The result of a deferred [`WindowsJob`]; stale ones are dropped.
+    pub fn windows_ready(&mut self, r: WindowsResult) {
+        let pending = self
+            .converters
+            .get_mut(&r.converter_id)
+            .and_then(|c| c.fault.as_mut())
+            .and_then(|f| f.pending.as_mut())
+            .filter(|p| p.seq == r.seq && p.result.is_none());
+        if let Some(p) = pending {
+            p.result = Some(r.windows);
+        }
+    }
+
+    /// The deferred prediction that pushing `m` would apply and that has not
+    /// come back yet: wait for it (and give it to
+    /// [`Monitor::windows_ready`]) before [`Monitor::push`].
+    pub fn waiting_for(&self, m: &ConverterMeasurement) -> Option<u64> {
+        let p = self
+            .converters
+            .get(&m.converter_id)?
+            .fault
+            .as_ref()?
+            .pending
+            .as_ref()?;
+        (p.result.is_none() && m.stamp.as_secs_f64() >= p.apply_at_s).then_some(p.seq)
     }
 
     pub fn table(&self) -> &Arc<TlroaTable> {
@@ -284,9 +423,11 @@ impl Monitor {
         let cfg = self.cfg.clone();
         let converters = std::mem::take(&mut self.converters);
         let stats = self.stats.clone();
+        let defer = self.defer_windows;
         *self = Monitor::new(table, cfg);
         self.converters = converters;
         self.stats = stats;
+        self.defer_windows = defer;
         for c in self.converters.values_mut() {
             c.table_requested = false;
         }
@@ -361,6 +502,7 @@ impl Monitor {
                 pre_fault: None,
                 table_requested: false,
                 normal_since_s: None,
+                windows_seq: 0,
             };
             self.converters.insert(m.converter_id.clone(), c);
             out.new_converter = true;
@@ -419,6 +561,7 @@ impl Monitor {
                     windows: Vec::new(),
                     horizon_s: 0.0,
                     last_windows_s: f64::NEG_INFINITY,
+                    pending: None,
                     at_clearing: None,
                 });
                 out.events.push(Event::FaultDetected {
@@ -478,38 +621,72 @@ impl Monitor {
                     f.inputs.i_d += a * (u.i_d - f.inputs.i_d);
                     f.inputs.i_q += a * (u.i_q - f.inputs.i_q);
                 }
-                if t - f.last_windows_s >= self.cfg.windows_period_s || f.windows.is_empty() {
+                // Start a prediction when one is due (and none runs) …
+                let due = t - f.last_windows_s >= self.cfg.windows_period_s
+                    || (f.windows.is_empty() && f.pending.is_none());
+                if due && f.pending.is_none() {
                     f.last_windows_s = t;
-                    if let Ok(pred) = FaultOnPrediction::from_state(
-                        *model,
-                        f.inputs,
-                        elapsed,
-                        est.state(),
-                        elapsed + self.cfg.horizon_ahead_s,
-                    ) {
-                        let fresh: Vec<RampWindows> = table
-                            .entries
-                            .iter()
-                            .map(|e| clearing_windows(&pred, e))
-                            .collect();
-                        f.windows = if f.windows.is_empty() {
-                            fresh
-                        } else {
-                            merge_windows(&f.windows, fresh, elapsed)
-                        };
-                        let horizon = elapsed + self.cfg.horizon_ahead_s;
-                        f.horizon_s = horizon;
-                        for w in &f.windows {
-                            out.windows.push(ClearingWindows {
-                                stamp: m.stamp,
-                                converter_id: id.clone(),
-                                fault_inception: Time::from_secs_f64(f.inception_s),
-                                horizon,
-                                ramp_rate: w.ramp_a_per_s,
-                                window_start: w.stable_intervals_s.iter().map(|i| i[0]).collect(),
-                                window_end: w.stable_intervals_s.iter().map(|i| i[1]).collect(),
-                            });
+                    c.windows_seq += 1;
+                    let job = WindowsJob {
+                        converter_id: id.clone(),
+                        seq: c.windows_seq,
+                        table: Arc::clone(table),
+                        model: *model,
+                        inputs: f.inputs,
+                        elapsed_s: elapsed,
+                        state: est.state(),
+                        horizon_s: elapsed + self.cfg.horizon_ahead_s,
+                    };
+                    let result = if self.defer_windows {
+                        None
+                    } else {
+                        Some(job.run().windows)
+                    };
+                    f.pending = Some(PendingWindows {
+                        seq: job.seq,
+                        stamp: m.stamp,
+                        elapsed_s: elapsed,
+                        horizon_s: job.horizon_s,
+                        apply_at_s: t + self.cfg.windows_delay_s.max(0.0),
+                        table: Arc::clone(table),
+                        result: None,
+                    });
+                    let p = f.pending.as_mut().expect("set above");
+                    match result {
+                        Some(r) => p.result = Some(r),
+                        None => out.windows_job = Some(job),
+                    }
+                }
+                // … and apply the one whose time has come.
+                if f.pending.as_ref().is_some_and(|p| t >= p.apply_at_s) {
+                    let p = f.pending.take().expect("checked");
+                    match p.result {
+                        Some(Some(fresh)) if Arc::ptr_eq(&p.table, table) => {
+                            f.windows = if f.windows.is_empty() {
+                                fresh
+                            } else {
+                                merge_windows(&f.windows, fresh, p.elapsed_s)
+                            };
+                            f.horizon_s = p.horizon_s;
+                            for w in &f.windows {
+                                out.windows.push(ClearingWindows {
+                                    stamp: p.stamp,
+                                    converter_id: id.clone(),
+                                    fault_inception: Time::from_secs_f64(f.inception_s),
+                                    horizon: p.horizon_s,
+                                    ramp_rate: w.ramp_a_per_s,
+                                    window_start: w
+                                        .stable_intervals_s
+                                        .iter()
+                                        .map(|i| i[0])
+                                        .collect(),
+                                    window_end: w.stable_intervals_s.iter().map(|i| i[1]).collect(),
+                                });
+                            }
                         }
+                        // No prediction, a table swapped since, or a deferred
+                        // result the caller did not wait for.
+                        _ => {}
                     }
                 }
                 let ramps = ramp_margins(

@@ -1,15 +1,19 @@
 //! Transports (features `zenoh`, `ros2`): the monitor's only contact with the
 //! network, behind one transport-neutral interface.
 //!
-//! - Inbound: every transport decodes what it receives and pushes
-//!   [`Inbound`] into the one `tokio::sync::mpsc::Sender` given to [`start`];
-//!   payloads that do not decode arrive as [`Inbound::Undecodable`], never as
-//!   a panic. A full inbound queue drops the sample (counted): a stale
-//!   measurement is worth less than the next one.
-//! - Outbound: [`Publisher::publish`] is `try_send` into one bounded queue per
-//!   transport, so the monitor's hot path never waits on the network; a full
-//!   queue drops the message (counted). One task per transport drains its
-//!   queue and does the I/O.
+//! - Inbound: every transport decodes what it receives on its own callback
+//!   thread and offers [`Inbound`] to the one [`InboundQueue`] given to
+//!   [`start`] (a tokio or a std bounded channel); payloads that do not
+//!   decode arrive as [`Inbound::Undecodable`], never as a panic. A full
+//!   inbound queue drops the sample (counted): a stale measurement is worth
+//!   less than the next one.
+//! - Outbound: [`Publisher::publish`] never waits on the network. Zenoh puts
+//!   straight from the caller's thread (a put only queues the sample in
+//!   Zenoh's own transmission pipeline: measured ~1 µs, and it saves the
+//!   wake-up of a forwarding task, which cost milliseconds at the tail);
+//!   ROS 2 takes a bounded queue drained by its own task, because a reliable
+//!   DDS write can wait for acknowledgements. A full queue drops the message
+//!   (counted).
 //!
 //! Defaults keep every byte on loopback: Zenoh in peer mode listening on
 //! `tcp/127.0.0.1:7447` with multicast and gossip scouting off; RustDDS
@@ -151,10 +155,30 @@ impl Stats {
     }
 }
 
+/// Where the transports put what they receive. Implemented for tokio's and
+/// std's bounded senders; `offer` must never wait (it runs on a transport's
+/// receive thread).
+pub trait InboundQueue: Send + Sync + 'static {
+    /// Queues `msg`; `false` when it could not be queued (full or closed).
+    fn offer(&self, msg: Inbound) -> bool;
+}
+
+impl InboundQueue for mpsc::Sender<Inbound> {
+    fn offer(&self, msg: Inbound) -> bool {
+        self.try_send(msg).is_ok()
+    }
+}
+
+impl InboundQueue for std::sync::mpsc::SyncSender<Inbound> {
+    fn offer(&self, msg: Inbound) -> bool {
+        self.try_send(msg).is_ok()
+    }
+}
+
 /// The inbound side shared by the transports' receive paths.
 #[derive(Clone)]
 pub(crate) struct InboundSink {
-    tx: mpsc::Sender<Inbound>,
+    queue: Arc<dyn InboundQueue>,
     stats: Arc<Stats>,
 }
 
@@ -175,20 +199,42 @@ impl InboundSink {
                 Inbound::Undecodable { transport, error }
             }
         };
-        if self.tx.try_send(msg).is_err() {
+        if !self.queue.offer(msg) {
             self.stats.inbound_dropped.fetch_add(1, Ordering::Relaxed);
         }
     }
 }
 
-/// One transport's outbound queue.
-struct Lane {
-    name: &'static str,
-    tx: mpsc::Sender<Arc<Outbound>>,
+/// One transport's outbound side.
+pub(crate) trait Lane: Send + Sync {
+    fn name(&self) -> &'static str;
+    /// Hands `msg` to the transport without waiting on the network; counts
+    /// in `stats` what it drops or fails to send.
+    fn send(&self, msg: &Arc<Outbound>, stats: &Stats);
+}
+
+/// A lane that queues for a task of its transport.
+#[cfg_attr(not(feature = "ros2"), allow(dead_code))]
+pub(crate) struct QueueLane {
+    pub(crate) name: &'static str,
+    pub(crate) tx: mpsc::Sender<Arc<Outbound>>,
+}
+
+impl Lane for QueueLane {
+    fn name(&self) -> &'static str {
+        self.name
+    }
+
+    fn send(&self, msg: &Arc<Outbound>, stats: &Stats) {
+        if self.tx.try_send(Arc::clone(msg)).is_err() {
+            stats.outbound_dropped.fetch_add(1, Ordering::Relaxed);
+            log::trace!("{}: outbound queue full, dropped", self.name);
+        }
+    }
 }
 
 struct Inner {
-    lanes: Vec<Lane>,
+    lanes: Vec<Box<dyn Lane>>,
     stats: Arc<Stats>,
     tasks: std::sync::Mutex<Vec<tokio::task::JoinHandle<()>>>,
 }
@@ -201,24 +247,19 @@ pub struct Publisher {
 }
 
 impl Publisher {
-    /// Queues `msg` on every running transport without waiting; a full queue
-    /// drops it there and counts it in [`Stats::outbound_dropped`].
+    /// Hands `msg` to every running transport without waiting on the
+    /// network; a full queue drops it there and counts it in
+    /// [`Stats::outbound_dropped`]. Callable from any thread.
     pub fn publish(&self, msg: Outbound) {
         let msg = Arc::new(msg);
         for lane in &self.inner.lanes {
-            if lane.tx.try_send(Arc::clone(&msg)).is_err() {
-                self.inner
-                    .stats
-                    .outbound_dropped
-                    .fetch_add(1, Ordering::Relaxed);
-                log::trace!("{}: outbound queue full, dropped", lane.name);
-            }
+            lane.send(&msg, &self.inner.stats);
         }
     }
 
     /// Names of the running transports (`"zenoh"`, `"ros2"`).
     pub fn transports(&self) -> Vec<&'static str> {
-        self.inner.lanes.iter().map(|l| l.name).collect()
+        self.inner.lanes.iter().map(|l| l.name()).collect()
     }
 
     pub fn stats(&self) -> StatsSnapshot {
@@ -240,32 +281,33 @@ impl Publisher {
     }
 }
 
-/// The outbound half of a lane, handed to a transport's task.
+/// The outbound half of a queue lane, handed to a transport's task.
+#[cfg_attr(not(feature = "ros2"), allow(dead_code))]
 pub(crate) type OutboundRx = mpsc::Receiver<Arc<Outbound>>;
 
 /// Starts the transports that `config` enables (must be called inside a
 /// tokio runtime). Inbound traffic goes to `inbound`.
 pub async fn start(
     config: &Config,
-    inbound: mpsc::Sender<Inbound>,
+    inbound: impl InboundQueue,
 ) -> Result<Publisher, TransportError> {
     if config.queue_len == 0 {
         return Err(TransportError::Config("queue_len must be > 0".into()));
     }
     let stats = Arc::new(Stats::default());
     let sink = InboundSink {
-        tx: inbound,
+        queue: Arc::new(inbound),
         stats: Arc::clone(&stats),
     };
-    let mut lanes = Vec::new();
+    let mut lanes: Vec<Box<dyn Lane>> = Vec::new();
     let mut tasks = Vec::new();
 
     if config.zenoh {
         #[cfg(feature = "zenoh")]
         {
-            let (tx, rx) = mpsc::channel(config.queue_len);
-            tasks.push(zenoh::start(config, sink.clone(), rx, Arc::clone(&stats)).await?);
-            lanes.push(Lane { name: "zenoh", tx });
+            let (lane, task) = zenoh::start(config, sink.clone()).await?;
+            tasks.push(task);
+            lanes.push(Box::new(lane));
         }
         #[cfg(not(feature = "zenoh"))]
         return Err(TransportError::NotCompiled("zenoh"));
@@ -275,7 +317,7 @@ pub async fn start(
         {
             let (tx, rx) = mpsc::channel(config.queue_len);
             tasks.push(ros2::start(config, sink.clone(), rx, Arc::clone(&stats))?);
-            lanes.push(Lane { name: "ros2", tx });
+            lanes.push(Box::new(QueueLane { name: "ros2", tx }));
         }
         #[cfg(not(feature = "ros2"))]
         return Err(TransportError::NotCompiled("ros2"));
@@ -299,7 +341,7 @@ mod tests {
         let (tx, mut rx) = mpsc::channel(2);
         let publisher = Publisher {
             inner: Arc::new(Inner {
-                lanes: vec![Lane { name: "test", tx }],
+                lanes: vec![Box::new(QueueLane { name: "test", tx })],
                 stats: Arc::default(),
                 tasks: std::sync::Mutex::new(vec![]),
             }),

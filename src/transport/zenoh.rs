@@ -17,13 +17,13 @@
 //! the endpoints it is given.
 
 use std::{
-    collections::BTreeMap,
+    collections::{BTreeMap, HashMap},
     sync::{atomic::Ordering, Arc, Mutex},
 };
 
-use zenoh::{bytes::Encoding, key_expr::KeyExpr, query::Query, Wait};
+use zenoh::{bytes::Encoding, key_expr::KeyExpr, qos::Priority, query::Query, Wait};
 
-use super::{Config, InboundSink, Outbound, OutboundRx, Stats, TransportError};
+use super::{Config, InboundSink, Lane, Outbound, Stats, TransportError};
 use crate::wire::{self, ConverterMeasurement};
 
 /// The transport's name in [`super::Inbound::Undecodable`].
@@ -76,12 +76,28 @@ pub fn session_config(config: &Config) -> Result<zenoh::Config, TransportError> 
 /// Latest boundary payload per (converter, ramp-rate bits).
 type BoundaryStore = Arc<Mutex<BTreeMap<(String, u64), (KeyExpr<'static>, f64, Vec<u8>)>>>;
 
+/// The declared publishers of one converter's three output keys.
+struct Outputs {
+    margin: zenoh::pubsub::Publisher<'static>,
+    windows: zenoh::pubsub::Publisher<'static>,
+    boundary: zenoh::pubsub::Publisher<'static>,
+}
+
+/// The outbound side: puts straight from the caller's thread.
+pub(crate) struct ZenohLane {
+    session: zenoh::Session,
+    /// Publishers per converter, declared on its first output (a declared
+    /// key travels as a number and its routes are resolved once).
+    outputs: Mutex<HashMap<String, Arc<Outputs>>>,
+    store: BoundaryStore,
+    /// Dropped with the lane: tells the closing task to close the session.
+    _closed: tokio::sync::oneshot::Sender<()>,
+}
+
 pub(crate) async fn start(
     config: &Config,
     sink: InboundSink,
-    rx: OutboundRx,
-    stats: Arc<Stats>,
-) -> Result<tokio::task::JoinHandle<()>, TransportError> {
+) -> Result<(ZenohLane, tokio::task::JoinHandle<()>), TransportError> {
     let session = zenoh::open(session_config(config)?)
         .await
         .map_err(|e| zerr("open", e))?;
@@ -105,14 +121,96 @@ pub(crate) async fn start(
         .await
         .map_err(|e| zerr("declare queryable", e))?;
 
-    Ok(tokio::spawn(async move {
-        run(&session, rx, &store, &stats).await;
+    let (closed_tx, closed_rx) = tokio::sync::oneshot::channel::<()>();
+    let closing = session.clone();
+    let task = tokio::spawn(async move {
+        let _ = closed_rx.await;
         drop(subscriber);
         drop(queryable);
-        if let Err(e) = session.close().await {
+        if let Err(e) = closing.close().await {
             log::warn!("zenoh: close: {e}");
         }
-    }))
+    });
+    let lane = ZenohLane {
+        session,
+        outputs: Mutex::default(),
+        store,
+        _closed: closed_tx,
+    };
+    Ok((lane, task))
+}
+
+impl ZenohLane {
+    fn outputs(&self, id: &str) -> Result<Arc<Outputs>, String> {
+        let mut map = self.outputs.lock().map_err(|_| "publisher map poisoned")?;
+        if let Some(o) = map.get(id) {
+            return Ok(Arc::clone(o));
+        }
+        let declare = |key: String, priority: Priority| {
+            self.session
+                .declare_publisher(key.clone())
+                .encoding(Encoding::APPLICATION_CDR)
+                .priority(priority)
+                .wait()
+                .map_err(|e| format!("declare publisher {key}: {e}"))
+        };
+        // Margins get a queue of their own: Zenoh's sender backs off for
+        // its 1-ms timer tick when it finds a queue being written to, and
+        // windows follow a margin within microseconds (measured: p99 of the
+        // margins 0.7 → 0.3 ms with the queues apart).
+        let o = Arc::new(Outputs {
+            margin: declare(stability_margin_key(id), Priority::InteractiveHigh)?,
+            windows: declare(clearing_windows_key(id), Priority::Data)?,
+            boundary: declare(boundary_key(id), Priority::Data)?,
+        });
+        map.insert(id.to_owned(), Arc::clone(&o));
+        Ok(o)
+    }
+
+    fn put(&self, msg: &Outbound) -> Result<(), String> {
+        let id = msg.converter_id();
+        if !is_key_chunk(id) {
+            return Err(format!(
+                "converter id {id:?} cannot be a key chunk; not sent"
+            ));
+        }
+        let outputs = self.outputs(id)?;
+        let (publisher, bytes) = match msg {
+            Outbound::Margin(m) => (&outputs.margin, wire::encode(m)),
+            Outbound::Windows(w) => (&outputs.windows, wire::encode(w)),
+            Outbound::Boundary(b) => (&outputs.boundary, wire::encode(b)),
+        };
+        let ke = publisher.key_expr();
+        let bytes = bytes.map_err(|e| format!("{ke}: {e}"))?;
+        if let Outbound::Boundary(b) = msg {
+            if let Ok(mut map) = self.store.lock() {
+                map.insert(
+                    (b.converter_id.clone(), b.ramp_rate.to_bits()),
+                    (ke.clone().into_owned(), b.ramp_rate, bytes.clone()),
+                );
+            }
+        }
+        // Not express: batching keeps up with a margin per measurement at
+        // 10 kHz when a bench streams as fast as it can (express puts
+        // measured no better latency and dropped under that load).
+        publisher
+            .put(bytes)
+            .wait()
+            .map_err(|e| format!("put {ke}: {e}"))
+    }
+}
+
+impl Lane for ZenohLane {
+    fn name(&self) -> &'static str {
+        NAME
+    }
+
+    fn send(&self, msg: &Arc<Outbound>, stats: &Stats) {
+        if let Err(e) = self.put(msg) {
+            stats.outbound_failed.fetch_add(1, Ordering::Relaxed);
+            log::warn!("zenoh: {e}");
+        }
+    }
 }
 
 fn answer_boundary_query(query: &Query, store: &BoundaryStore) {
@@ -138,58 +236,6 @@ fn answer_boundary_query(query: &Query, store: &BoundaryStore) {
             .wait()
         {
             log::warn!("zenoh: boundary reply: {e}");
-        }
-    }
-}
-
-async fn run(session: &zenoh::Session, mut rx: OutboundRx, store: &BoundaryStore, stats: &Stats) {
-    while let Some(msg) = rx.recv().await {
-        let id = msg.converter_id();
-        if !is_key_chunk(id) {
-            stats.outbound_failed.fetch_add(1, Ordering::Relaxed);
-            log::warn!("zenoh: converter id {id:?} cannot be a key chunk; not sent");
-            continue;
-        }
-        let (key, bytes) = match &*msg {
-            Outbound::Margin(m) => (stability_margin_key(id), wire::encode(m)),
-            Outbound::Windows(w) => (clearing_windows_key(id), wire::encode(w)),
-            Outbound::Boundary(b) => (boundary_key(id), wire::encode(b)),
-        };
-        let fail = |what: String| {
-            stats.outbound_failed.fetch_add(1, Ordering::Relaxed);
-            log::warn!("zenoh: {what}");
-        };
-        let bytes = match bytes {
-            Ok(b) => b,
-            Err(e) => {
-                fail(format!("{key}: {e}"));
-                continue;
-            }
-        };
-        let ke = match KeyExpr::try_from(key) {
-            Ok(k) => k,
-            Err(e) => {
-                fail(format!("key for converter {id:?}: {e}"));
-                continue;
-            }
-        };
-        if let Outbound::Boundary(b) = &*msg {
-            if let Ok(mut map) = store.lock() {
-                map.insert(
-                    (b.converter_id.clone(), b.ramp_rate.to_bits()),
-                    (ke.clone(), b.ramp_rate, bytes.clone()),
-                );
-            }
-        }
-        // Not express: batching keeps up with a margin per measurement at
-        // 10 kHz when a bench streams as fast as it can (express puts
-        // measured no better latency and dropped under that load).
-        if let Err(e) = session
-            .put(&ke, bytes)
-            .encoding(Encoding::APPLICATION_CDR)
-            .await
-        {
-            fail(format!("put {ke}: {e}"));
         }
     }
 }
