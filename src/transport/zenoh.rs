@@ -70,8 +70,14 @@ pub fn session_config(config: &Config) -> Result<zenoh::Config, TransportError> 
     set("connect/endpoints", &json(&config.zenoh_connect)?)?;
     set("scouting/multicast/enabled", "false")?;
     set("scouting/gossip/enabled", "false")?;
+    // Express margins take a batch each: room for a burst of them (16 is
+    // Zenoh's maximum; batches are allocated lazily).
+    set("transport/link/tx/queue/size/interactive_high", "16")?;
     Ok(c)
 }
+
+/// The margins' Zenoh priority: a transmission queue apart from the rest.
+const MARGIN_PRIORITY: Priority = Priority::InteractiveHigh;
 
 /// Latest boundary payload per (converter, ramp-rate bits).
 type BoundaryStore = Arc<Mutex<BTreeMap<(String, u64), (KeyExpr<'static>, f64, Vec<u8>)>>>;
@@ -146,20 +152,23 @@ impl ZenohLane {
         if let Some(o) = map.get(id) {
             return Ok(Arc::clone(o));
         }
+        // Margins are express, on a queue of their own: a batched put that
+        // finds Zenoh's sender reading its queue makes the sender back off
+        // until its next 1-ms timer tick, and margins come in bursts (one per
+        // queued measurement). Measured with the latency bench: the 2-ms
+        // stalls of whole bursts are gone, p99 ~2.1 → ~1.1 ms. Windows and
+        // boundaries stay batched.
         let declare = |key: String, priority: Priority| {
             self.session
                 .declare_publisher(key.clone())
                 .encoding(Encoding::APPLICATION_CDR)
                 .priority(priority)
+                .express(priority == MARGIN_PRIORITY)
                 .wait()
                 .map_err(|e| format!("declare publisher {key}: {e}"))
         };
-        // Margins get a queue of their own: Zenoh's sender backs off for
-        // its 1-ms timer tick when it finds a queue being written to, and
-        // windows follow a margin within microseconds (measured: p99 of the
-        // margins 0.7 → 0.3 ms with the queues apart).
         let o = Arc::new(Outputs {
-            margin: declare(stability_margin_key(id), Priority::InteractiveHigh)?,
+            margin: declare(stability_margin_key(id), MARGIN_PRIORITY)?,
             windows: declare(clearing_windows_key(id), Priority::Data)?,
             boundary: declare(boundary_key(id), Priority::Data)?,
         });
