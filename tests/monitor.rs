@@ -309,3 +309,78 @@ fn averaged_plant_estimate_follows_the_truth() {
         assert_eq!(predicted, Some(want), "cleared after {clear_after} s");
     }
 }
+
+/// Window predictions handed out (as the node does, `defer_windows`) and
+/// given back before the measurement that applies them give exactly the
+/// outputs of the in-line monitor; one never given back is skipped, the
+/// converter goes on (a new prediction starts) and its verdicts do not
+/// change.
+#[test]
+fn deferred_windows_give_the_in_line_outputs() {
+    let t = table();
+    let sc = scenario(0.3, 28.4, "");
+    let samples: Vec<ConverterMeasurement> = Simulation::new(&sc)
+        .unwrap()
+        .map(|r| measurement(&r.unwrap().sample))
+        .collect();
+    let mut inline = Monitor::new(t.clone(), MonitorConfig::default());
+    let reference: Vec<Output> = samples.iter().map(|m| inline.push(m)).collect();
+
+    let run_deferred = |drop_job: Option<u64>| {
+        let mut m = Monitor::new(t.clone(), MonitorConfig::default());
+        m.defer_windows();
+        let mut jobs = Vec::new();
+        let mut outs = Vec::new();
+        let mut handed_out = 0;
+        for meas in &samples {
+            if let Some(seq) = m.waiting_for(meas) {
+                let k = jobs
+                    .iter()
+                    .position(|j: &tlroa::monitor::WindowsJob| j.seq == seq)
+                    .expect("the job is out");
+                let job = jobs.remove(k);
+                if drop_job != Some(seq) {
+                    m.windows_ready(job.run());
+                } else {
+                    m.windows_ready(tlroa::monitor::WindowsResult::abandoned(
+                        &job.converter_id,
+                        seq,
+                    ));
+                }
+            }
+            let mut out = m.push(meas);
+            if let Some(job) = out.windows_job.take() {
+                handed_out += 1;
+                jobs.push(job);
+            }
+            outs.push(out);
+        }
+        (outs, handed_out)
+    };
+    let (outs, handed_out) = run_deferred(None);
+    // A 200-ms fault, a prediction every 5 ms.
+    assert!(handed_out >= 35, "{handed_out} predictions handed out");
+    assert_eq!(outs.len(), reference.len());
+    // Debug text: exact for floats, and NaN (no window) equals NaN.
+    for (k, (a, b)) in outs.iter().zip(&reference).enumerate() {
+        assert_eq!(format!("{a:?}"), format!("{b:?}"), "output {k} differs");
+    }
+
+    let (outs, _) = run_deferred(Some(3));
+    let windows = |o: &[Output]| o.iter().map(|o| o.windows.len()).sum::<usize>();
+    assert!(windows(&outs) < windows(&reference) && windows(&outs) > 0);
+    let verdicts = |o: &[Output]| -> Vec<Option<Vec<bool>>> {
+        o.iter()
+            .map(|o| {
+                o.margin
+                    .as_ref()
+                    .map(|m| m.ramps.iter().map(|r| r.stable_if_cleared_now).collect())
+            })
+            .collect()
+    };
+    assert_eq!(verdicts(&outs), verdicts(&reference));
+    assert_eq!(
+        format!("{:?}", events(&outs)),
+        format!("{:?}", events(&reference))
+    );
+}
