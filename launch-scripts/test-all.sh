@@ -3,7 +3,8 @@
 #
 # 1. Installs what the tests need, idempotently: the Python peers' venv
 #    (real cyclonedds, eclipse-zenoh, rclpy, rerun-sdk) and the Debian tools
-#    for network namespaces (launch-scripts/setup-python.sh).
+#    for network namespaces (launch-scripts/setup-python.sh); builds msgs/
+#    with colcon against the ROS 2 Jazzy wheels (launch-scripts/build-msgs.sh).
 # 2. Fetches the crates (the only step that needs the registry).
 # 3. Runs every test inside a private network namespace that has only `lo`
 #    (launch-scripts/netns-run.sh), so DDS discovery and Zenoh stay on this
@@ -20,6 +21,8 @@ mkdir -p "$(dirname "$CARGO_TARGET_DIR")"
 
 echo "== setting up the Python peers ($TLROA_VENV)"
 launch-scripts/setup-python.sh >/dev/null
+echo "== building msgs/ (tlroa_msgs) with colcon"
+launch-scripts/build-msgs.sh >/dev/null
 echo "== fetching crates"
 cargo fetch --locked >/dev/null
 echo "== building"

@@ -30,7 +30,7 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use common::{free_port, in_private_netns, runtime, Peer};
+use common::{free_port, in_private_netns, msgs_overlay, runtime, Peer};
 use serde_json::Value;
 use tlroa::assessment::{all_windows, FaultOnPrediction, RampWindows};
 use tlroa::bench::{Scenario, Simulation, Truth};
@@ -579,6 +579,58 @@ fn dds_cyclonedds_peer_through_the_node() {
             (got, node.stop().await)
         });
         if report.measurements < seq.len() as u64 && domain == 11 {
+            eprintln!(
+                "DDS lost {} of {} measurements on the way in; once more",
+                seq.len() as u64 - report.measurements,
+                seq.len()
+            );
+            continue;
+        }
+        let _ = std::fs::remove_file(&file);
+        check_report(&report, seq.len(), 0);
+        check_run(&seq, &mut got, true, true);
+        check_windows(Plant::ReducedOrder, &run, &got.windows);
+        assert_eq!(got.boundaries.len(), offline().0.entries.len());
+        return;
+    }
+}
+
+/// A ROS 2 user's view: `msgs/` built with colcon against the Jazzy wheels
+/// (`launch-scripts/build-msgs.sh`), and rclpy streaming the paper scenario
+/// into the real node with the generated `tlroa_msgs.msg` classes and
+/// decoding its margins, windows and boundaries with them.
+#[test]
+fn colcon_built_msgs_through_the_node_with_rclpy() {
+    let overlay = msgs_overlay().display().to_string();
+    if !in_private_netns("colcon_built_msgs_through_the_node_with_rclpy") {
+        return;
+    }
+    let ns = "/lab";
+    let run = with_truth(Plant::ReducedOrder);
+    let seq: Vec<ConverterMeasurement> = run.iter().map(|(m, _)| m.clone()).collect();
+    let file = write_jsonl(&seq, "rclpy");
+    let until = until_stamp(&seq).to_string();
+    let file_s = file.display().to_string();
+    // Best effort in, like the cyclonedds test: one more try on a fresh
+    // domain if a busy machine lost samples on the way in.
+    for domain in [13u16, 14] {
+        let d = domain.to_string();
+        let (mut got, report) = runtime().block_on(async {
+            let node = RunningNode::start(dds_node(ns, domain)).await;
+            let mut args = vec![
+                "rclpy-stream",
+                "--overlay",
+                &overlay,
+                "--domain",
+                &d,
+                "--namespace",
+                ns,
+            ];
+            args.extend(peer_stream_args(&file_s, "2000", &until));
+            let got = stream_through_peer(&args).await;
+            (got, node.stop().await)
+        });
+        if report.measurements < seq.len() as u64 && domain == 13 {
             eprintln!(
                 "DDS lost {} of {} measurements on the way in; once more",
                 seq.len() as u64 - report.measurements,

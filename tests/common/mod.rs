@@ -44,6 +44,23 @@ pub fn python() -> &'static PathBuf {
     })
 }
 
+/// The colcon install prefix of `msgs/` (`launch-scripts/build-msgs.sh`:
+/// idempotent; needs the registry only the first time, so call it outside the
+/// network namespace first).
+pub fn msgs_overlay() -> &'static PathBuf {
+    static OVERLAY: OnceLock<PathBuf> = OnceLock::new();
+    OVERLAY.get_or_init(|| {
+        let out = Command::new("bash")
+            .arg(repo().join("launch-scripts/build-msgs.sh"))
+            .stderr(Stdio::inherit())
+            .output()
+            .expect("run launch-scripts/build-msgs.sh");
+        assert!(out.status.success(), "build-msgs.sh failed");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        PathBuf::from(stdout.lines().last().expect("the install prefix").trim())
+    })
+}
+
 /// A running `peer.py`; its stdout JSON events arrive on `events`.
 pub struct Peer {
     pub child: Child,

@@ -12,9 +12,10 @@ exits 0 when it saw everything it was told to expect, 1 on time-out:
   {"event": "graph", "nodes": [...], "topics": {...}}
   {"event": "done", "ok": true}
 
-zenoh-stream / dds-stream (tests/node.rs) publish a given JSONL file of
-measurements to the real monitor node and print everything it published
-back as "received" events once the stream is done.
+zenoh-stream / dds-stream / rclpy-stream (tests/node.rs) publish a given
+JSONL file of measurements to the real monitor node and print everything it
+published back as "received" events once the stream is done; rclpy-stream
+with the message classes colcon generated from msgs/.
 
 Values are the decoded messages as JSON (NaN -> null, as serde_json writes
 it), so the Rust test compares them field by field with what it sent.
@@ -488,6 +489,119 @@ def dds_stream(args) -> int:
     return stream.report(ok)
 
 
+class RclpyTypes:
+    """The `idl` interface of `Stream`, on the Python classes colcon generated
+    from msgs/ (`tlroa_msgs.msg`): what a ROS 2 user's code works with."""
+
+    def __init__(self):
+        import tlroa_msgs.msg as msg
+
+        self.TYPES = {n: getattr(msg, n) for n in ("ConverterMeasurement", "StabilityMargin", "ClearingWindows", "TlroaBoundary")}
+
+    def from_jsonable(self, name: str, obj: dict):
+        def fill(m, obj):
+            for field in m.get_fields_and_field_types():
+                v, current = obj[field], getattr(m, field)
+                if hasattr(current, "get_fields_and_field_types"):
+                    fill(current, v)
+                else:
+                    setattr(m, field, math.nan if v is None else v)
+            return m
+
+        return fill(self.TYPES[name](), obj)
+
+    def to_jsonable(self, value):
+        if hasattr(value, "get_fields_and_field_types"):
+            return {f: self.to_jsonable(getattr(value, f)) for f in value.get_fields_and_field_types()}
+        if isinstance(value, (str, bytes)):
+            return value
+        if hasattr(value, "__iter__"):  # list, array.array, numpy array
+            return [self.to_jsonable(v) for v in value]
+        if isinstance(value, float) and math.isnan(value):
+            return None
+        return value
+
+
+def with_overlay(prefix: str) -> None:
+    """Re-executes this process with the colcon overlay at `prefix` in its
+    environment, as `. install/local_setup.sh` would set it: the loader reads
+    LD_LIBRARY_PATH only at start-up."""
+    pkg = os.path.join(prefix, "tlroa_msgs")
+    lib = os.path.join(pkg, "lib")
+    if lib in os.environ.get("LD_LIBRARY_PATH", "").split(":"):
+        return
+    env = dict(os.environ)
+    site = os.path.join(lib, f"python{sys.version_info.major}.{sys.version_info.minor}", "site-packages")
+    for var, value in [("LD_LIBRARY_PATH", lib), ("PYTHONPATH", site), ("AMENT_PREFIX_PATH", pkg)]:
+        env[var] = value + (":" + env[var] if env.get(var) else "")
+    os.execve(sys.executable, [sys.executable] + sys.argv, env)
+
+
+def rclpy_stream(args) -> int:
+    """dds-stream's job done by rclpy (Fast DDS) with the message classes
+    colcon generated from msgs/: typed publish and subscribe, no hand IDL."""
+    with_overlay(args.overlay)
+    require_netns()
+    os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    import rclpy
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    types = RclpyTypes()
+    stream = Stream(types, args)
+    rclpy.init(domain_id=args.domain)
+    node = rclpy.create_node("tlroa_rclpy_peer")
+    ns = args.namespace.rstrip("/")
+    keep_all = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+    late = QoSProfile(
+        history=HistoryPolicy.KEEP_ALL,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+    subs = []
+    for name, base, qos in [
+        ("StabilityMargin", "stability_margin", keep_all),
+        ("ClearingWindows", "clearing_windows", keep_all),
+        ("TlroaBoundary", "boundary", late),
+    ]:
+
+        def on_msg(m, name=name):
+            stamp = m.stamp.sec + m.stamp.nanosec * 1e-9 if name == "StabilityMargin" else None
+            stream.add(name, f"{ns}/tlroa/{base}", m, stamp)
+
+        subs.append(node.create_subscription(types.TYPES[name], f"{ns}/tlroa/{base}", on_msg, qos))
+    pub = node.create_publisher(
+        types.TYPES["ConverterMeasurement"],
+        f"{ns}/tlroa/measurement",
+        QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=256, reliability=ReliabilityPolicy.RELIABLE),
+    )
+
+    def poll() -> None:
+        rclpy.spin_once(node, timeout_sec=0)
+
+    def matched() -> bool:
+        return pub.get_subscription_count() > 0 and all(s.get_publisher_count() > 0 for s in subs)
+
+    match_deadline = time.monotonic() + 20.0
+    while not matched() and time.monotonic() < match_deadline:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    ok = matched()
+    emit(event="matched", ok=ok)
+    end = time.monotonic() + 0.5  # the node's writers discover our readers on their own schedule
+    while time.monotonic() < end:
+        poll()
+    # spin_once takes one callback per call: drain what is ready.
+    def drain() -> None:
+        for _ in range(64):
+            poll()
+
+    ok = ok and stream.run(lambda k: pub.publish(stream.measurements[k]), drain)
+    code = stream.report(ok)
+    node.destroy_node()
+    rclpy.shutdown()
+    return code
+
+
 def msg_spec(args) -> int:
     """The .msg files as ROS 2's own parser (rosidl_adapter) reads them."""
     from rosidl_adapter.parser import parse_message_file
@@ -532,7 +646,7 @@ def main() -> int:
             d.add_argument("--expect-topic", action="append", default=[], help="NAME=TYPE")
         else:
             common(d)
-    for name in ("zenoh-stream", "dds-stream"):
+    for name in ("zenoh-stream", "dds-stream", "rclpy-stream"):
         st = sub.add_parser(name, help="publish a JSONL measurement file to the real node, collect its output")
         st.add_argument("--file", required=True, help="ConverterMeasurement per line, as serde_json writes it")
         st.add_argument("--converter", default="wt1")
@@ -546,6 +660,8 @@ def main() -> int:
         else:
             st.add_argument("--domain", type=int, default=0)
             st.add_argument("--namespace", default="/")
+        if name == "rclpy-stream":
+            st.add_argument("--overlay", required=True, help="install/ of the colcon build of msgs/ (launch-scripts/build-msgs.sh)")
     sub.add_parser("msg-spec")
     args = p.parse_args()
     return {
@@ -556,6 +672,7 @@ def main() -> int:
         "rclpy-graph": rclpy_graph,
         "zenoh-stream": zenoh_stream,
         "dds-stream": dds_stream,
+        "rclpy-stream": rclpy_stream,
     }[args.cmd](args)
 
 
