@@ -69,7 +69,7 @@ fn main() {
             ..transport::Config::default()
         },
         cache_dir: None,
-        inbound_queue: 1 << 16,
+        observer_queue: 1 << 16,
     };
     let node = rt.spawn(node::run(
         opts,

@@ -1,25 +1,28 @@
 //! The monitor node: transports in, monitor, transports and observer out.
 //!
-//! The monitor runs on its own OS thread, fed by one bounded std channel
-//! that the transports' receive callbacks offer into directly: a
-//! measurement reaches [`Monitor::push`] one thread wake-up after it left
-//! the network, and its margin goes back out from the same thread (Zenoh
-//! puts synchronously). Clearing-window predictions, 100 times the cost of
-//! a margin, run on rayon's pool ([`Monitor::defer_windows`]) and come back
-//! before the measurement that applies them. The TLRoA table comes from the
-//! on-disk cache or is computed on a background thread while the
-//! transports are already up; a table for a drifted operating point is
-//! computed the same way and swapped in between two measurements.
+//! Each measurement is pushed through the [`Monitor`] on the thread that
+//! received it (a Zenoh callback, the ROS 2 task), under one mutex, and its
+//! margin goes straight back out from there: no queue and no thread
+//! wake-up between the network and the margin. Around that hot path:
+//! - clearing-window predictions, 100 times the cost of a margin, run on a
+//!   `SCHED_IDLE` pool ([`Monitor::defer_windows`]) and come back before the
+//!   measurement that applies them;
+//! - the observer (the Rerun logger) runs on its own thread, fed in order;
+//! - a control thread takes the TLRoA tables (from the on-disk cache, or
+//!   computed in the background while the transports are already up; again
+//!   when the operating point drifts) and swaps them in between two
+//!   measurements, and ends the node on shutdown.
 
 use std::future::Future;
 use std::path::PathBuf;
-use std::sync::{mpsc, Arc};
+use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use crate::model::Settings;
-use crate::monitor::{Event, Monitor, MonitorConfig, Observer, Stats, WindowsResult};
+use crate::monitor::{Event, Monitor, MonitorConfig, Observer, Output, Stats, WindowsResult};
 use crate::table::{cache, TlroaTable};
 use crate::transport::{self, Inbound, InboundQueue, Outbound, Publisher, StatsSnapshot};
+use crate::wire::ConverterMeasurement;
 
 /// Everything the node needs to run.
 #[derive(Debug, Clone)]
@@ -29,8 +32,9 @@ pub struct NodeOptions {
     pub transport: transport::Config,
     /// Where TLRoA tables are cached; `None` computes every time.
     pub cache_dir: Option<PathBuf>,
-    /// Inbound queue length: the node never drops while it keeps up.
-    pub inbound_queue: usize,
+    /// Measurements queued for the observer (the logger) at most; a full
+    /// queue makes the node wait for it, so nothing goes unlogged.
+    pub observer_queue: usize,
 }
 
 /// What the node did, for the final report.
@@ -103,22 +107,34 @@ impl<F: FnMut(&str) + Send> Status for F {
     }
 }
 
-/// What reaches the monitor thread, in arrival order.
-enum Input {
-    /// With the instant the transport handed it over.
-    Inbound(Inbound, Instant),
-    /// Boxed: rare, and large beside a measurement.
+/// What reaches the control thread.
+enum Control {
+    /// Boxed: large beside the other variant.
     Table(Box<(Settings, Result<TlroaTable, crate::Error>)>),
-    /// Work off what arrived before, then end.
     Stop,
 }
 
-/// The transports offer straight into the monitor thread's queue.
-struct ToMonitor(mpsc::SyncSender<Input>);
+/// What the observer thread is given, in the order it happened.
+enum Observed {
+    Table(Arc<TlroaTable>),
+    Measurement(Box<(ConverterMeasurement, Output)>),
+}
+
+/// The transports hand each measurement to the worker on their own thread.
+struct ToMonitor(Arc<Mutex<Worker>>);
 
 impl InboundQueue for ToMonitor {
     fn offer(&self, msg: Inbound) -> bool {
-        self.0.try_send(Input::Inbound(msg, Instant::now())).is_ok()
+        let received = Instant::now();
+        match self.0.lock() {
+            Ok(mut w) if !w.stopped => {
+                w.inbound(msg, received);
+                true
+            }
+            // Stopped, or a panic poisoned the worker: not taken (counted
+            // as dropped by the transport).
+            _ => false,
+        }
     }
 }
 
@@ -129,15 +145,24 @@ pub async fn run(
     status: impl Status + 'static,
     shutdown: impl Future<Output = ()>,
 ) -> anyhow::Result<NodeReport> {
-    let (tx, rx) = mpsc::sync_channel(opts.inbound_queue.max(1));
-    let publisher = transport::start(&opts.transport, ToMonitor(tx.clone())).await?;
-    let (done_tx, done_rx) = tokio::sync::oneshot::channel();
-    let worker = Worker {
+    let (ctl_tx, ctl_rx) = mpsc::channel();
+    let (observer_tx, observer_thread) = match observer {
+        Some(o) => {
+            let (tx, rx) = mpsc::sync_channel(opts.observer_queue.max(1));
+            let t = std::thread::Builder::new()
+                .name("tlroa-observer".into())
+                .spawn(move || observe(o, &rx))?;
+            (Some(tx), Some(t))
+        }
+        None => (None, None),
+    };
+    let worker = Arc::new(Mutex::new(Worker {
         opts,
-        publisher: publisher.clone(),
-        observer,
-        status,
-        to_self: tx.clone(),
+        publisher: None,
+        observer: observer_tx,
+        status: Box::new(status),
+        stopped: false,
+        to_control: ctl_tx.clone(),
         monitor: None,
         recomputing: false,
         report: NodeReport::default(),
@@ -148,29 +173,57 @@ pub async fn run(
             .thread_name(|i| format!("tlroa-windows-{i}"))
             .start_handler(|_| background_priority())
             .build()?,
-    };
+    }));
+    let transport_cfg = lock(&worker).opts.transport.clone();
+    let publisher = transport::start(&transport_cfg, ToMonitor(Arc::clone(&worker))).await?;
+    lock(&worker).start(publisher.clone());
+
+    let (done_tx, done_rx) = tokio::sync::oneshot::channel();
+    let control = Arc::clone(&worker);
     std::thread::Builder::new()
-        .name("tlroa-monitor".into())
+        .name("tlroa-control".into())
         .spawn(move || {
-            let _ = done_tx.send(worker.run(&rx));
+            while let Ok(c) = ctl_rx.recv() {
+                match c {
+                    Control::Table(t) => {
+                        let (settings, result) = *t;
+                        lock(&control).table(settings, result);
+                    }
+                    Control::Stop => break,
+                }
+            }
+            let _ = done_tx.send(lock(&control).finish());
         })?;
-    tokio::pin!(done_rx);
-    let ended = tokio::select! {
-        () = shutdown => None,
-        r = &mut done_rx => Some(r),
-    };
-    let result = match ended {
-        Some(r) => r,
-        None => {
-            // A full queue makes this send wait for the monitor to drain it.
-            let _ = tokio::task::spawn_blocking(move || tx.send(Input::Stop).is_ok()).await;
-            done_rx.await
-        }
-    };
-    let mut report = result.map_err(|_| anyhow::anyhow!("the monitor thread panicked"))?;
+    shutdown.await;
+    let _ = ctl_tx.send(Control::Stop);
+    let mut report = done_rx
+        .await
+        .map_err(|_| anyhow::anyhow!("the node's control thread panicked"))?;
     report.transport = publisher.stats();
+    // The worker (and its publisher clone) goes with the transports' last
+    // callbacks; ours closes them.
+    drop(worker);
     publisher.close().await;
+    if let Some(t) = observer_thread {
+        let _ = tokio::task::spawn_blocking(move || t.join()).await;
+    }
     Ok(report)
+}
+
+/// The worker even if a panic poisoned its mutex (for the final report).
+fn lock(w: &Mutex<Worker>) -> std::sync::MutexGuard<'_, Worker> {
+    w.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// The observer thread: everything in order, then flush.
+fn observe(mut o: Box<dyn Observer>, rx: &mpsc::Receiver<Observed>) {
+    while let Ok(x) = rx.recv() {
+        match x {
+            Observed::Table(t) => o.table(&t),
+            Observed::Measurement(b) => o.measurement(&b.0, &b.1),
+        }
+    }
+    o.flush();
 }
 
 /// Lowest CPU priority for the calling thread (Linux `SCHED_IDLE`): the
@@ -190,14 +243,16 @@ fn background_priority() {
     }
 }
 
-/// The monitor thread's state.
-struct Worker<S> {
+/// The node's state, behind one mutex.
+struct Worker {
     opts: NodeOptions,
-    publisher: Publisher,
-    observer: Option<Box<dyn Observer>>,
-    status: S,
+    /// Set once the transports are up.
+    publisher: Option<Publisher>,
+    observer: Option<mpsc::SyncSender<Observed>>,
+    status: Box<dyn Status>,
+    stopped: bool,
     /// For the table threads' results.
-    to_self: mpsc::SyncSender<Input>,
+    to_control: mpsc::Sender<Control>,
     monitor: Option<Monitor>,
     recomputing: bool,
     report: NodeReport,
@@ -209,12 +264,13 @@ struct Worker<S> {
     windows_pool: rayon::ThreadPool,
 }
 
-impl<S: Status> Worker<S> {
-    fn run(mut self, rx: &mpsc::Receiver<Input>) -> NodeReport {
+impl Worker {
+    fn start(&mut self, publisher: Publisher) {
         self.status.line(&format!(
             "transports up: {} (loopback unless configured otherwise)",
-            self.publisher.transports().join(", ")
+            publisher.transports().join(", ")
         ));
+        self.publisher = Some(publisher);
         let cached = self
             .opts
             .cache_dir
@@ -222,12 +278,7 @@ impl<S: Status> Worker<S> {
             .and_then(|d| cache::load(d, &self.opts.settings));
         if let Some(t) = cached {
             self.status.line("TLRoA table loaded from the cache");
-            let mut m = Monitor::new(Arc::new(t), self.opts.monitor.clone());
-            m.defer_windows();
-            if let Some(o) = self.observer.as_mut() {
-                o.table(m.table());
-            }
-            self.monitor = Some(m);
+            self.use_table(Arc::new(t));
         } else {
             self.status.line(&format!(
                 "computing the TLRoA table for {} ramp rate(s) in the background",
@@ -235,38 +286,45 @@ impl<S: Status> Worker<S> {
             ));
             self.spawn_table(self.opts.settings.clone());
         }
-        // Ends on Stop; the senders (ours, the transports') outlive the loop.
-        while let Ok(input) = rx.recv() {
-            match input {
-                Input::Stop => break,
-                Input::Table(t) => {
-                    let (settings, result) = *t;
-                    self.table(settings, result)
-                }
-                Input::Inbound(inbound, received) => self.inbound(inbound, received),
-            }
-        }
+    }
+
+    fn finish(&mut self) -> NodeReport {
+        self.stopped = true;
         if let Some(m) = &self.monitor {
             self.report.monitor = m.stats().clone();
         }
-        if let Some(o) = self.observer.as_mut() {
-            o.flush();
-        }
+        // Closing the channel lets the observer flush and end.
+        self.observer = None;
+        self.publisher = None;
         self.report.residence = self.residence.summary();
-        self.report
+        self.report.clone()
+    }
+
+    fn publish(&self, msg: Outbound) {
+        if let Some(p) = &self.publisher {
+            p.publish(msg);
+        }
+    }
+
+    fn observe(&mut self, x: Observed) {
+        if let Some(tx) = &self.observer {
+            if tx.send(x).is_err() {
+                self.observer = None;
+            }
+        }
     }
 
     fn spawn_table(&self, settings: Settings) {
-        let tx = self.to_self.clone();
+        let tx = self.to_control.clone();
         let spawned = std::thread::Builder::new()
             .name("tlroa-table".into())
             .spawn(move || {
                 background_priority();
                 let r = TlroaTable::compute(&settings.system(), &settings.scenario(), &|_| {});
-                let _ = tx.send(Input::Table(Box::new((settings, r))));
+                let _ = tx.send(Control::Table(Box::new((settings, r))));
             });
         if let Err(e) = spawned {
-            let _ = self.to_self.try_send(Input::Table(Box::new((
+            let _ = self.to_control.send(Control::Table(Box::new((
                 self.opts.settings.clone(),
                 Err(crate::Error::Config(format!(
                     "no thread for the table: {e}"
@@ -303,7 +361,11 @@ impl<S: Status> Worker<S> {
             .collect();
         self.status
             .line(&format!("TLRoA table ready ({})", samples.join("; ")));
-        let table = Arc::new(table);
+        self.use_table(Arc::new(table));
+    }
+
+    /// Swap `table` in (or start the monitor with it) and announce it.
+    fn use_table(&mut self, table: Arc<TlroaTable>) {
         match &mut self.monitor {
             Some(m) => {
                 m.swap_table(table);
@@ -316,13 +378,11 @@ impl<S: Status> Worker<S> {
             }
         }
         let m = self.monitor.as_ref().expect("set above");
-        if let Some(o) = self.observer.as_mut() {
-            o.table(m.table());
-        }
-        for id in m.converter_ids() {
-            for b in m.boundaries(id) {
-                self.publisher.publish(Outbound::Boundary(b));
-            }
+        let table = Arc::clone(m.table());
+        let boundaries: Vec<_> = m.converter_ids().flat_map(|id| m.boundaries(id)).collect();
+        self.observe(Observed::Table(table));
+        for b in boundaries {
+            self.publish(Outbound::Boundary(b));
         }
     }
 
@@ -364,26 +424,25 @@ impl<S: Status> Worker<S> {
                 let _ = tx.send(job.run());
             });
         }
+        let publisher = self.publisher.as_ref().expect("set before any table");
         if out.new_converter {
             for b in m.boundaries(&meas.converter_id) {
-                self.publisher.publish(Outbound::Boundary(b));
+                publisher.publish(Outbound::Boundary(b));
             }
         }
         // Out before the observer and the status lines: the margin is what
         // the operator waits for.
         if let Some(margin) = out.margin.clone() {
             self.report.margins_published += 1;
-            self.publisher.publish(Outbound::Margin(margin));
+            publisher.publish(Outbound::Margin(margin));
             self.residence.record(received);
         }
         for w in &out.windows {
             self.report.windows_published += 1;
-            self.publisher.publish(Outbound::Windows(w.clone()));
-        }
-        if let Some(o) = self.observer.as_mut() {
-            o.measurement(&meas, &out);
+            publisher.publish(Outbound::Windows(w.clone()));
         }
         let mut drift = None;
+        let ib = m.table().params.base.current_peak_a;
         for e in &out.events {
             self.report.events += 1;
             match e {
@@ -392,10 +451,12 @@ impl<S: Status> Worker<S> {
                 other => self.status.line(&describe(other)),
             }
         }
+        if self.observer.is_some() {
+            self.observe(Observed::Measurement(Box::new((meas, out))));
+        }
         if let Some(pre_fault) = drift.filter(|_| !self.recomputing) {
             self.recomputing = true;
             let mut s = self.opts.settings.clone();
-            let ib = m.table().params.base.current_peak_a;
             s.pre_id_pu = pre_fault.i_d_a / ib;
             s.pre_iq_pu = pre_fault.i_q_a / ib;
             s.post_id_pu = s.pre_id_pu;

@@ -115,7 +115,9 @@ pub mod cache {
     use std::path::{Path, PathBuf};
 
     /// Bump when the engine changes what it computes.
-    const ENGINE_VERSION: u32 = 1;
+    // 2: tables cached before 2026-12-13 differ from what the engine computes
+    // now (found by replaying a live recording made with a cached table).
+    const ENGINE_VERSION: u32 = 2;
 
     #[derive(serde::Serialize, serde::Deserialize)]
     struct Stored {

@@ -150,7 +150,7 @@ impl RunningNode {
             monitor: MonitorConfig::default(),
             transport,
             cache_dir: None,
-            inbound_queue: 1 << 16,
+            observer_queue: 1 << 16,
         };
         let (line_tx, mut lines) = mpsc::unbounded_channel::<String>();
         let status = move |l: &str| {

@@ -277,7 +277,7 @@ pub fn monitor(cmd: &MonitorCmd) -> Result<()> {
         monitor: cfg.clone(),
         transport: cmd.transport.config(),
         cache_dir: cmd.monitor.cache_dir(),
-        inbound_queue: 1 << 16,
+        observer_queue: 1 << 16,
     };
     #[cfg(feature = "rerun")]
     let obs = rerun_observer::observer(&cmd.rerun, &settings, &cfg)?;
@@ -361,7 +361,7 @@ pub fn demo(cmd: &DemoCmd) -> Result<()> {
             ..transport::Config::default()
         },
         cache_dir: cache_dir.clone(),
-        inbound_queue: 1 << 16,
+        observer_queue: 1 << 16,
     };
     let scenario_toml = format!(
         "converter_id = \"wt-demo\"\nduration_s = {}\noutput_rate_hz = 10000\n[system]\n{}\n[[fault]]\ninception_s = 0.5\nclearing_s = {}\nramp_ka_per_s = {}\n[plant]\nkind = \"averaged\"\n",

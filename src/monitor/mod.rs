@@ -280,7 +280,8 @@ struct PendingWindows {
 const FAULT_TRANSIENT_S: f64 = 0.002;
 
 /// Watches the monitor's work, e.g. to log it (the Rerun logger is one).
-/// Called on the node's loop; implementations must not block for long.
+/// The node calls it on a thread of its own, in order; a slow observer
+/// makes the node wait once its queue is full.
 pub trait Observer: Send {
     /// A (new) TLRoA table is in use.
     fn table(&mut self, _table: &TlroaTable) {}
