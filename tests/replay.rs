@@ -330,3 +330,40 @@ fn corrupt_or_missing_files_are_one_line_and_exit_2() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A recording of the live node (`tlroa demo`: the bench streams over Zenoh
+/// on loopback into the node, window predictions computed on the node's
+/// pool, the logger on its own thread) replays exactly with the in-line
+/// monitor.
+#[cfg(feature = "zenoh")]
+#[test]
+fn a_live_node_recording_replays_exactly() {
+    let dir = std::env::temp_dir().join(format!("tlroa-live-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rrd = dir.join("live.rrd");
+    // A free loopback port for the node's Zenoh endpoint.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let out = tlroa()
+        .args(["demo", "--as-fast-as-possible", "--port", &port.to_string()])
+        .arg("--rerun-save")
+        .arg(&rrd)
+        // Its own table cache: what the node uses is what replay computes.
+        .env("XDG_CACHE_HOME", &dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "demo: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let replay = tlroa().arg("replay").arg(&rrd).output().unwrap();
+    let stdout = String::from_utf8_lossy(&replay.stdout);
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(replay.status.code(), Some(0), "{stdout}");
+    assert!(stdout.contains("replay agrees"), "{stdout}");
+    assert!(stdout.contains("clearing-window messages"), "{stdout}");
+}
