@@ -227,10 +227,10 @@ fn observe(mut o: Box<dyn Observer>, rx: &mpsc::Receiver<Observed>) {
 }
 
 /// Lowest CPU priority for the calling thread (Linux `SCHED_IDLE`): the
-/// window predictions and table computations yield the core to the monitor
-/// thread the moment a measurement wakes it. On two cores, at normal
-/// priority, they held the margins up to 0.9 ms at p99 (measured with the
-/// latency bench); best effort elsewhere.
+/// window predictions and table computations yield the core to the thread
+/// that receives the next measurement. On two cores, at normal priority,
+/// they held the margins up to 0.9 ms at p99 (measured with the latency
+/// bench); best effort elsewhere.
 fn background_priority() {
     #[cfg(target_os = "linux")]
     {
