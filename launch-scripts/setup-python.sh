@@ -24,22 +24,26 @@ pins=(
 stamp="$venv/.tlroa-pins"
 want="$(printf '%s\n' "${pins[@]}")"
 
-if [[ -f "$stamp" && "$(cat "$stamp")" == "$want" && -x "$venv/bin/python" ]]; then
-  echo "$venv"
-  exit 0
-fi
-
 as_root() { if [[ $(id -u) -eq 0 ]]; then "$@"; else sudo "$@"; fi; }
 
-# System tools the tests need: venv/ensurepip, `ip` and `unshare` for the
-# private network namespace of the DDS tests.
+# System tools the tests need (checked every time: cheap): venv/ensurepip,
+# `ip` and `unshare` for the private network namespace of the DDS tests.
 missing=()
 "$python" -c 'import venv, ensurepip' 2>/dev/null || missing+=(python3-venv)
 command -v ip >/dev/null || missing+=(iproute2)
 command -v unshare >/dev/null || missing+=(util-linux)
+# The Rerun viewer's screenshot test: a virtual X server and a software
+# Vulkan driver.
+command -v xvfb-run >/dev/null || missing+=(xvfb xauth)
+dpkg -s mesa-vulkan-drivers >/dev/null 2>&1 || missing+=(mesa-vulkan-drivers)
 if ((${#missing[@]})); then
   as_root apt-get update -qq
   DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq "${missing[@]}" >/dev/null
+fi
+
+if [[ -f "$stamp" && "$(cat "$stamp")" == "$want" && -x "$venv/bin/python" ]]; then
+  echo "$venv"
+  exit 0
 fi
 
 if [[ ! -x "$venv/bin/python" ]]; then

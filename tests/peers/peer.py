@@ -602,6 +602,25 @@ def rclpy_stream(args) -> int:
     return code
 
 
+def png_colors(args) -> int:
+    """Size of a PNG and how many of its pixels are near each given colour
+    (the viewer screenshot test)."""
+    from PIL import Image
+
+    img = Image.open(args.file).convert("RGB")
+    want = [tuple(int(c) for c in spec.split(",")) for spec in args.color]
+    counts = [0] * len(want)
+    data = img.tobytes()
+    for i in range(0, len(data), 3):
+        r, g, b = data[i], data[i + 1], data[i + 2]
+        for k, (wr, wg, wb) in enumerate(want):
+            if abs(r - wr) + abs(g - wg) + abs(b - wb) <= args.tolerance:
+                counts[k] += 1
+    emit(event="png", width=img.width, height=img.height, colors=[list(c) for c in want], counts=counts)
+    emit(event="done", ok=True)
+    return 0
+
+
 def msg_spec(args) -> int:
     """The .msg files as ROS 2's own parser (rosidl_adapter) reads them."""
     from rosidl_adapter.parser import parse_message_file
@@ -663,9 +682,14 @@ def main() -> int:
         if name == "rclpy-stream":
             st.add_argument("--overlay", required=True, help="install/ of the colcon build of msgs/ (launch-scripts/build-msgs.sh)")
     sub.add_parser("msg-spec")
+    pc = sub.add_parser("png-colors")
+    pc.add_argument("--file", required=True)
+    pc.add_argument("--color", action="append", default=[], help="R,G,B")
+    pc.add_argument("--tolerance", type=int, default=30, help="L1 distance in RGB")
     args = p.parse_args()
     return {
         "msg-spec": msg_spec,
+        "png-colors": png_colors,
         "zenoh": zenoh_peer,
         "dds": dds_peer,
         "dds-garbage": dds_garbage,
