@@ -553,32 +553,30 @@ fn zenoh_python_peer_through_the_node() {
     assert_eq!(got.boundaries.len(), offline().0.entries.len());
 }
 
-/// PyPI cyclonedds does the same over DDS, inside the private namespace.
-#[test]
-fn dds_cyclonedds_peer_through_the_node() {
-    if !in_private_netns("dds_cyclonedds_peer_through_the_node") {
-        return;
-    }
-    let ns = "/bench";
+/// Streams the paper scenario (reduced-order plant) into the real node over
+/// DDS with `peer.py <peer...>` (which gets the domain, the namespace and the
+/// stream arguments appended) and checks what came back.
+fn dds_stream_through_the_node(peer: &[&str], ns: &str, domains: [u16; 2], name: &str) {
     let run = with_truth(Plant::ReducedOrder);
     let seq: Vec<ConverterMeasurement> = run.iter().map(|(m, _)| m.clone()).collect();
-    let file = write_jsonl(&seq, "dds");
+    let file = write_jsonl(&seq, name);
     let until = until_stamp(&seq).to_string();
     let file_s = file.display().to_string();
     // The node's DDS subscription is best effort with a short history: on a
     // very busy machine a stalled reader task can lose a run of samples on
     // the way in (the node reports it). Such a run proves nothing about the
     // answer; it is tried once more, on a fresh domain.
-    for domain in [11u16, 12] {
+    for (attempt, domain) in domains.into_iter().enumerate() {
         let d = domain.to_string();
         let (mut got, report) = runtime().block_on(async {
             let node = RunningNode::start(dds_node(ns, domain)).await;
-            let mut args = vec!["dds-stream", "--domain", &d, "--namespace", ns];
+            let mut args = peer.to_vec();
+            args.extend(["--domain", &d, "--namespace", ns]);
             args.extend(peer_stream_args(&file_s, "2000", &until));
             let got = stream_through_peer(&args).await;
             (got, node.stop().await)
         });
-        if report.measurements < seq.len() as u64 && domain == 11 {
+        if report.measurements < seq.len() as u64 && attempt == 0 {
             eprintln!(
                 "DDS lost {} of {} measurements on the way in; once more",
                 seq.len() as u64 - report.measurements,
@@ -595,6 +593,15 @@ fn dds_cyclonedds_peer_through_the_node() {
     }
 }
 
+/// PyPI cyclonedds does the same over DDS, inside the private namespace.
+#[test]
+fn dds_cyclonedds_peer_through_the_node() {
+    if !in_private_netns("dds_cyclonedds_peer_through_the_node") {
+        return;
+    }
+    dds_stream_through_the_node(&["dds-stream"], "/bench", [11, 12], "dds");
+}
+
 /// A ROS 2 user's view: `msgs/` built with colcon against the Jazzy wheels
 /// (`launch-scripts/build-msgs.sh`), and rclpy streaming the paper scenario
 /// into the real node with the generated `tlroa_msgs.msg` classes and
@@ -605,46 +612,12 @@ fn colcon_built_msgs_through_the_node_with_rclpy() {
     if !in_private_netns("colcon_built_msgs_through_the_node_with_rclpy") {
         return;
     }
-    let ns = "/lab";
-    let run = with_truth(Plant::ReducedOrder);
-    let seq: Vec<ConverterMeasurement> = run.iter().map(|(m, _)| m.clone()).collect();
-    let file = write_jsonl(&seq, "rclpy");
-    let until = until_stamp(&seq).to_string();
-    let file_s = file.display().to_string();
-    // Best effort in, like the cyclonedds test: one more try on a fresh
-    // domain if a busy machine lost samples on the way in.
-    for domain in [13u16, 14] {
-        let d = domain.to_string();
-        let (mut got, report) = runtime().block_on(async {
-            let node = RunningNode::start(dds_node(ns, domain)).await;
-            let mut args = vec![
-                "rclpy-stream",
-                "--overlay",
-                &overlay,
-                "--domain",
-                &d,
-                "--namespace",
-                ns,
-            ];
-            args.extend(peer_stream_args(&file_s, "2000", &until));
-            let got = stream_through_peer(&args).await;
-            (got, node.stop().await)
-        });
-        if report.measurements < seq.len() as u64 && domain == 13 {
-            eprintln!(
-                "DDS lost {} of {} measurements on the way in; once more",
-                seq.len() as u64 - report.measurements,
-                seq.len()
-            );
-            continue;
-        }
-        let _ = std::fs::remove_file(&file);
-        check_report(&report, seq.len(), 0);
-        check_run(&seq, &mut got, true, true);
-        check_windows(Plant::ReducedOrder, &run, &got.windows);
-        assert_eq!(got.boundaries.len(), offline().0.entries.len());
-        return;
-    }
+    dds_stream_through_the_node(
+        &["rclpy-stream", "--overlay", &overlay],
+        "/lab",
+        [13, 14],
+        "rclpy",
+    );
 }
 
 /// rclpy (Fast DDS) sees the real node and its four topics with their
