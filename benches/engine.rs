@@ -109,10 +109,14 @@ fn monitor(c: &mut Criterion) {
                     }
                     (m, range.start)
                 },
+                // The output is dropped inside, as the node does: returning
+                // it made criterion keep 900 of them per batch, and glibc's
+                // heap trimming then faulted fresh pages in for the next
+                // batch (measured: NORMAL 1.1 µs or 2.1 µs depending on an
+                // unrelated 8-byte change of `Output`).
                 |(m, k)| {
-                    let out = m.push(&stream[*k]);
+                    std::hint::black_box(m.push(&stream[*k]));
                     *k = (*k + 1).min(range.end);
-                    out
                 },
                 BatchSize::NumIterations(range.len() as u64),
             )

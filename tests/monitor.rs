@@ -351,7 +351,7 @@ fn deferred_windows_give_the_in_line_outputs() {
             let mut out = m.push(meas);
             if let Some(job) = out.windows_job.take() {
                 handed_out += 1;
-                jobs.push(job);
+                jobs.push(*job);
             }
             outs.push(out);
         }

@@ -189,8 +189,9 @@ pub struct Output {
     /// The converter was seen for the first time (announce its boundaries).
     pub new_converter: bool,
     /// A window prediction to run elsewhere (only with
-    /// [`Monitor::defer_windows`]).
-    pub windows_job: Option<WindowsJob>,
+    /// [`Monitor::defer_windows`]). Boxed: rare, and an `Output` is made per
+    /// measurement (unboxed, NORMAL went from 0.94 to 2.05 µs).
+    pub windows_job: Option<Box<WindowsJob>>,
 }
 
 /// One clearing-window prediction, with everything it needs, owned, so that
@@ -622,74 +623,21 @@ impl Monitor {
                     f.inputs.i_d += a * (u.i_d - f.inputs.i_d);
                     f.inputs.i_q += a * (u.i_q - f.inputs.i_q);
                 }
-                // Start a prediction when one is due (and none runs) …
-                let due = t - f.last_windows_s >= self.cfg.windows_period_s
-                    || (f.windows.is_empty() && f.pending.is_none());
-                if due && f.pending.is_none() {
-                    f.last_windows_s = t;
-                    c.windows_seq += 1;
-                    let job = WindowsJob {
-                        converter_id: id.clone(),
-                        seq: c.windows_seq,
-                        table: Arc::clone(table),
-                        model: *model,
-                        inputs: f.inputs,
-                        elapsed_s: elapsed,
+                refresh_windows(
+                    f,
+                    &mut c.windows_seq,
+                    Refresh {
+                        table,
+                        model,
+                        cfg: &self.cfg,
+                        defer: self.defer_windows,
+                        m,
+                        t,
+                        elapsed,
                         state: est.state(),
-                        horizon_s: elapsed + self.cfg.horizon_ahead_s,
-                    };
-                    let result = if self.defer_windows {
-                        None
-                    } else {
-                        Some(job.run().windows)
-                    };
-                    f.pending = Some(PendingWindows {
-                        seq: job.seq,
-                        stamp: m.stamp,
-                        elapsed_s: elapsed,
-                        horizon_s: job.horizon_s,
-                        apply_at_s: t + self.cfg.windows_delay_s.max(0.0),
-                        table: Arc::clone(table),
-                        result: None,
-                    });
-                    let p = f.pending.as_mut().expect("set above");
-                    match result {
-                        Some(r) => p.result = Some(r),
-                        None => out.windows_job = Some(job),
-                    }
-                }
-                // … and apply the one whose time has come.
-                if f.pending.as_ref().is_some_and(|p| t >= p.apply_at_s) {
-                    let p = f.pending.take().expect("checked");
-                    match p.result {
-                        Some(Some(fresh)) if Arc::ptr_eq(&p.table, table) => {
-                            f.windows = if f.windows.is_empty() {
-                                fresh
-                            } else {
-                                merge_windows(&f.windows, fresh, p.elapsed_s)
-                            };
-                            f.horizon_s = p.horizon_s;
-                            for w in &f.windows {
-                                out.windows.push(ClearingWindows {
-                                    stamp: p.stamp,
-                                    converter_id: id.clone(),
-                                    fault_inception: Time::from_secs_f64(f.inception_s),
-                                    horizon: p.horizon_s,
-                                    ramp_rate: w.ramp_a_per_s,
-                                    window_start: w
-                                        .stable_intervals_s
-                                        .iter()
-                                        .map(|i| i[0])
-                                        .collect(),
-                                    window_end: w.stable_intervals_s.iter().map(|i| i[1]).collect(),
-                                });
-                            }
-                        }
-                        // No prediction, a table swapped since, or a deferred
-                        // result the caller did not wait for.
-                        _ => {}
-                    }
-                }
+                    },
+                    &mut out,
+                );
                 let ramps = ramp_margins(
                     model,
                     &f.inputs,
@@ -758,6 +706,89 @@ impl Monitor {
             }
         }
         out
+    }
+}
+
+/// What [`refresh_windows`] reads.
+struct Refresh<'a> {
+    table: &'a Arc<TlroaTable>,
+    model: &'a PllModel,
+    cfg: &'a MonitorConfig,
+    defer: bool,
+    m: &'a ConverterMeasurement,
+    t: f64,
+    elapsed: f64,
+    state: crate::model::Vec2,
+}
+
+/// The windows' pipeline during a fault: start a prediction when one is
+/// due, apply the one whose time has come. Out of line: rare work, kept off
+/// the code of every measurement.
+#[inline(never)]
+fn refresh_windows(f: &mut FaultContext, windows_seq: &mut u64, r: Refresh<'_>, out: &mut Output) {
+    // Start a prediction when one is due (and none runs) …
+    let due = r.t - f.last_windows_s >= r.cfg.windows_period_s
+        || (f.windows.is_empty() && f.pending.is_none());
+    if due && f.pending.is_none() {
+        f.last_windows_s = r.t;
+        *windows_seq += 1;
+        let job = WindowsJob {
+            converter_id: r.m.converter_id.clone(),
+            seq: *windows_seq,
+            table: Arc::clone(r.table),
+            model: *r.model,
+            inputs: f.inputs,
+            elapsed_s: r.elapsed,
+            state: r.state,
+            horizon_s: r.elapsed + r.cfg.horizon_ahead_s,
+        };
+        let result = if r.defer {
+            None
+        } else {
+            Some(job.run().windows)
+        };
+        f.pending = Some(PendingWindows {
+            seq: job.seq,
+            stamp: r.m.stamp,
+            elapsed_s: r.elapsed,
+            horizon_s: job.horizon_s,
+            apply_at_s: r.t + r.cfg.windows_delay_s.max(0.0),
+            table: Arc::clone(r.table),
+            result: None,
+        });
+        let p = f.pending.as_mut().expect("set above");
+        match result {
+            Some(w) => p.result = Some(w),
+            None => out.windows_job = Some(Box::new(job)),
+        }
+    }
+    // … and apply the one whose time has come.
+    if f.pending.as_ref().is_some_and(|p| r.t >= p.apply_at_s) {
+        let p = f.pending.take().expect("checked");
+        match p.result {
+            Some(Some(fresh)) if Arc::ptr_eq(&p.table, r.table) => {
+                f.windows = if f.windows.is_empty() {
+                    fresh
+                } else {
+                    merge_windows(&f.windows, fresh, p.elapsed_s)
+                };
+                f.horizon_s = p.horizon_s;
+                for w in &f.windows {
+                    out.windows.push(ClearingWindows {
+                        stamp: p.stamp,
+                        converter_id: r.m.converter_id.clone(),
+                        fault_inception: Time::from_secs_f64(f.inception_s),
+                        horizon: p.horizon_s,
+                        ramp_rate: w.ramp_a_per_s,
+                        window_start: w.stable_intervals_s.iter().map(|i| i[0]).collect(),
+                        window_end: w.stable_intervals_s.iter().map(|i| i[1]).collect(),
+                    });
+                }
+            }
+            // No prediction, a table swapped since, or a deferred
+            // result the caller did not wait for.
+            _ => {}
+        }
     }
 }
 
