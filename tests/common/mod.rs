@@ -29,19 +29,23 @@ pub fn python() -> &'static PathBuf {
         if let Some(p) = std::env::var_os("TLROA_PYTHON") {
             return PathBuf::from(p);
         }
-        let out = Command::new("bash")
-            .arg(repo().join("launch-scripts/setup-python.sh"))
-            .stderr(Stdio::inherit())
-            .output()
-            .expect("run launch-scripts/setup-python.sh");
-        assert!(out.status.success(), "setup-python.sh failed");
-        let stdout = String::from_utf8_lossy(&out.stdout);
-        let venv = stdout
-            .lines()
-            .last()
-            .expect("setup-python.sh prints the venv path");
-        PathBuf::from(venv.trim()).join("bin/python")
+        PathBuf::from(last_line_of("setup-python.sh")).join("bin/python")
     })
+}
+
+/// Runs `launch-scripts/<script>` and returns the path it prints last.
+fn last_line_of(script: &str) -> String {
+    let out = Command::new("bash")
+        .arg(repo().join("launch-scripts").join(script))
+        .stderr(Stdio::inherit())
+        .output()
+        .unwrap_or_else(|e| panic!("run launch-scripts/{script}: {e}"));
+    assert!(out.status.success(), "{script} failed");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let last = stdout.lines().last();
+    last.unwrap_or_else(|| panic!("{script} printed nothing"))
+        .trim()
+        .to_string()
 }
 
 /// The colcon install prefix of `msgs/` (`launch-scripts/build-msgs.sh`:
@@ -49,16 +53,7 @@ pub fn python() -> &'static PathBuf {
 /// network namespace first).
 pub fn msgs_overlay() -> &'static PathBuf {
     static OVERLAY: OnceLock<PathBuf> = OnceLock::new();
-    OVERLAY.get_or_init(|| {
-        let out = Command::new("bash")
-            .arg(repo().join("launch-scripts/build-msgs.sh"))
-            .stderr(Stdio::inherit())
-            .output()
-            .expect("run launch-scripts/build-msgs.sh");
-        assert!(out.status.success(), "build-msgs.sh failed");
-        let stdout = String::from_utf8_lossy(&out.stdout);
-        PathBuf::from(stdout.lines().last().expect("the install prefix").trim())
-    })
+    OVERLAY.get_or_init(|| PathBuf::from(last_line_of("build-msgs.sh")))
 }
 
 /// A running `peer.py`; its stdout JSON events arrive on `events`.
