@@ -3,10 +3,11 @@
 //!
 //! - Inbound: every transport decodes what it receives on its own callback
 //!   thread and offers [`Inbound`] to the one [`InboundQueue`] given to
-//!   [`start`] (a tokio or a std bounded channel); payloads that do not
-//!   decode arrive as [`Inbound::Undecodable`], never as a panic. A full
-//!   inbound queue drops the sample (counted): a stale measurement is worth
-//!   less than the next one.
+//!   [`start`]: a bounded tokio channel (tests), or the node, which pushes
+//!   it through the monitor right there. Payloads that do not decode arrive
+//!   as [`Inbound::Undecodable`], never as a panic. An offer not taken (a
+//!   full queue, a stopped node) drops the sample, counted: a stale
+//!   measurement is worth less than the next one.
 //! - Outbound: [`Publisher::publish`] never waits on the network. Zenoh puts
 //!   straight from the caller's thread (a put only queues the sample in
 //!   Zenoh's own transmission pipeline: measured ~1 µs, and it saves the
@@ -155,21 +156,15 @@ impl Stats {
     }
 }
 
-/// Where the transports put what they receive. Implemented for tokio's and
-/// std's bounded senders; `offer` must never wait (it runs on a transport's
-/// receive thread).
+/// Where the transports put what they receive: a tokio bounded sender, or
+/// the node (`node.rs`). `offer` runs on a transport's receive thread: it
+/// must not wait for long.
 pub trait InboundQueue: Send + Sync + 'static {
     /// Queues `msg`; `false` when it could not be queued (full or closed).
     fn offer(&self, msg: Inbound) -> bool;
 }
 
 impl InboundQueue for mpsc::Sender<Inbound> {
-    fn offer(&self, msg: Inbound) -> bool {
-        self.try_send(msg).is_ok()
-    }
-}
-
-impl InboundQueue for std::sync::mpsc::SyncSender<Inbound> {
     fn offer(&self, msg: Inbound) -> bool {
         self.try_send(msg).is_ok()
     }
