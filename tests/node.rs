@@ -628,45 +628,11 @@ fn rclpy_sees_the_running_node() {
         return;
     }
     let domain = 13u16;
-    let topic = |base: &str, ty: String| format!("/tlroa/{base}={ty}");
-    let expect = [
-        topic("measurement", ConverterMeasurement::ros_type()),
-        topic("stability_margin", StabilityMargin::ros_type()),
-        topic("clearing_windows", ClearingWindows::ros_type()),
-        topic("boundary", TlroaBoundary::ros_type()),
-    ];
-    let (code, events, report) = runtime().block_on(async {
+    let report = runtime().block_on(async {
         let node = RunningNode::start(dds_node("/", domain)).await;
-        let d = domain.to_string();
-        let mut args = vec![
-            "rclpy-graph",
-            "--domain",
-            &d,
-            "--timeout",
-            "90",
-            "--expect-node",
-            "/tlroa_monitor",
-        ];
-        for e in &expect {
-            args.extend(["--expect-topic", e.as_str()]);
-        }
-        let mut peer = Peer::spawn(&args);
-        let code = tokio::task::block_in_place(|| peer.wait(Duration::from_secs(120)));
-        let mut events = vec![];
-        while let Ok(e) = peer.events.try_recv() {
-            events.push(e);
-        }
-        (code, events, node.stop().await)
+        tokio::task::block_in_place(|| common::rclpy_sees_the_monitor(domain));
+        node.stop().await
     });
-    let graph = common::rclpy_graph(code, &events);
-    for e in &expect {
-        let (name, ty) = e.split_once('=').expect("NAME=TYPE");
-        let types = graph["topics"][name]
-            .as_array()
-            .cloned()
-            .unwrap_or_default();
-        assert!(types.contains(&Value::from(ty)), "{name}: {types:?}");
-    }
     assert_eq!(report.transport.outbound_failed, 0);
 }
 

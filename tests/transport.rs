@@ -350,39 +350,14 @@ fn rclpy_sees_node_and_topic_types() {
     }
     let domain = 9u16;
     let config = dds_only("/", domain);
-    let topic = |base: &str, ty: String| format!("/tlroa/{base}={ty}");
-    let expect = [
-        topic("measurement", ConverterMeasurement::ros_type()),
-        topic("stability_margin", StabilityMargin::ros_type()),
-        topic("clearing_windows", ClearingWindows::ros_type()),
-        topic("boundary", TlroaBoundary::ros_type()),
-    ];
-    let (code, events) = runtime().block_on(async {
+    runtime().block_on(async {
         let (tx, _rx) = mpsc::channel(64);
         let publisher = transport::start(&config, tx)
             .await
             .expect("start transport");
-        let d = domain.to_string();
-        let mut args = vec![
-            "rclpy-graph",
-            "--domain",
-            &d,
-            "--expect-node",
-            "/tlroa_monitor",
-        ];
-        for e in &expect {
-            args.extend(["--expect-topic", e.as_str()]);
-        }
-        let mut peer = Peer::spawn(&args);
-        let code = tokio::task::block_in_place(|| peer.wait(Duration::from_secs(60)));
-        let mut events = vec![];
-        while let Ok(e) = peer.events.try_recv() {
-            events.push(e);
-        }
+        tokio::task::block_in_place(|| common::rclpy_sees_the_monitor(domain));
         publisher.close().await;
-        (code, events)
     });
-    common::rclpy_graph(code, &events);
 }
 
 /// ROS 2's own `.msg` parser (rosidl_adapter, from the rclpy wheels) reads

@@ -152,9 +152,40 @@ pub fn in_private_netns(name: &str) -> bool {
     false
 }
 
-/// The ROS graph an rclpy peer reported, after checking that the peer
-/// succeeded and saw the monitor's node.
-pub fn rclpy_graph(code: Option<i32>, events: &[Value]) -> Value {
+/// Runs the rclpy graph probe on `domain` against a running monitor node and
+/// checks that it saw the node `/tlroa_monitor` and its four topics with their
+/// `tlroa_msgs/msg/...` types; returns the graph. Blocks: call it with
+/// `block_in_place` from async code.
+pub fn rclpy_sees_the_monitor(domain: u16) -> Value {
+    use tlroa::wire::{
+        ClearingWindows, ConverterMeasurement, Message, StabilityMargin, TlroaBoundary,
+    };
+    let topic = |base: &str, ty: String| format!("/tlroa/{base}={ty}");
+    let expect = [
+        topic("measurement", ConverterMeasurement::ros_type()),
+        topic("stability_margin", StabilityMargin::ros_type()),
+        topic("clearing_windows", ClearingWindows::ros_type()),
+        topic("boundary", TlroaBoundary::ros_type()),
+    ];
+    let d = domain.to_string();
+    let mut args = vec![
+        "rclpy-graph",
+        "--domain",
+        &d,
+        "--timeout",
+        "90",
+        "--expect-node",
+        "/tlroa_monitor",
+    ];
+    for e in &expect {
+        args.extend(["--expect-topic", e.as_str()]);
+    }
+    let mut peer = Peer::spawn(&args);
+    let code = peer.wait(Duration::from_secs(120));
+    let mut events = vec![];
+    while let Ok(e) = peer.events.try_recv() {
+        events.push(e);
+    }
     assert_eq!(
         code,
         Some(0),
@@ -168,5 +199,13 @@ pub fn rclpy_graph(code: Option<i32>, events: &[Value]) -> Value {
     eprintln!("rclpy graph: {graph}");
     let nodes = graph["nodes"].as_array().cloned().unwrap_or_default();
     assert!(nodes.contains(&Value::from("/tlroa_monitor")), "{nodes:?}");
+    for e in &expect {
+        let (name, ty) = e.split_once('=').expect("NAME=TYPE");
+        let types = graph["topics"][name]
+            .as_array()
+            .cloned()
+            .unwrap_or_default();
+        assert!(types.contains(&Value::from(ty)), "{name}: {types:?}");
+    }
     graph
 }
