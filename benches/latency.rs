@@ -61,13 +61,7 @@ fn main() {
     let opts = NodeOptions {
         settings,
         monitor: MonitorConfig::default(),
-        transport: transport::Config {
-            zenoh: true,
-            zenoh_listen: vec![endpoint.clone()],
-            zenoh_connect: vec![],
-            dds: false,
-            ..transport::Config::default()
-        },
+        transport: transport::Config::zenoh_only(vec![endpoint.clone()], vec![]),
         cache_dir: None,
         observer_queue: 1 << 16,
     };
@@ -89,13 +83,7 @@ fn main() {
 
     // Zenoh's floor: a bare echo on its own port.
     let echo_ep = format!("tcp/127.0.0.1:{}", PORT + 1);
-    let echo_cfg = transport::Config {
-        zenoh: true,
-        zenoh_listen: vec![echo_ep.clone()],
-        zenoh_connect: vec![],
-        dds: false,
-        ..transport::Config::default()
-    };
+    let echo_cfg = transport::Config::zenoh_only(vec![echo_ep.clone()], vec![]);
     let echo_session = zenoh::open(zt::session_config(&echo_cfg).unwrap())
         .wait()
         .unwrap();
@@ -108,13 +96,7 @@ fn main() {
         .wait()
         .unwrap();
 
-    let client_cfg = transport::Config {
-        zenoh: true,
-        zenoh_listen: vec![],
-        zenoh_connect: vec![endpoint, echo_ep],
-        dds: false,
-        ..transport::Config::default()
-    };
+    let client_cfg = transport::Config::zenoh_only(vec![], vec![endpoint, echo_ep]);
     let session = zenoh::open(zt::session_config(&client_cfg).unwrap())
         .wait()
         .unwrap();

@@ -385,13 +385,7 @@ fn bench_publishes_every_sample_to_the_monitors_zenoh_receiver() {
         .build()
         .unwrap();
     let (tx, mut rx) = tokio::sync::mpsc::channel(100_000);
-    let config = transport::Config {
-        zenoh: true,
-        zenoh_listen: vec![endpoint.clone()],
-        zenoh_connect: vec![],
-        dds: false,
-        ..transport::Config::default()
-    };
+    let config = transport::Config::zenoh_only(vec![endpoint.clone()], vec![]);
     let publisher = rt.block_on(transport::start(&config, tx)).unwrap();
     let started = Instant::now();
     let out = tlroa_bin()

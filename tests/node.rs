@@ -194,13 +194,7 @@ impl RunningNode {
 }
 
 fn zenoh_node(port: u16) -> Config {
-    Config {
-        zenoh: true,
-        zenoh_listen: vec![format!("tcp/127.0.0.1:{port}")],
-        zenoh_connect: vec![],
-        dds: false,
-        ..Config::default()
-    }
+    Config::zenoh_only(vec![format!("tcp/127.0.0.1:{port}")], vec![])
 }
 
 fn dds_node(namespace: &str, domain: u16) -> Config {
@@ -646,13 +640,7 @@ fn bench_feed_through_the_node_over_zenoh() {
     let port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let until = until_stamp(&seq);
-    let client = Config {
-        zenoh: true,
-        zenoh_listen: vec![],
-        zenoh_connect: vec![endpoint],
-        dds: false,
-        ..Config::default()
-    };
+    let client = Config::zenoh_only(vec![], vec![endpoint]);
     let got: Arc<Mutex<Collected>> = Arc::default();
     let report = runtime().block_on(async {
         let node = RunningNode::start(zenoh_node(port)).await;

@@ -217,13 +217,7 @@ fn check_common(ex: &Exchange) {
 
 #[cfg(feature = "zenoh")]
 fn zenoh_only(port: u16) -> Config {
-    Config {
-        zenoh: true,
-        zenoh_listen: vec![format!("tcp/127.0.0.1:{port}")],
-        zenoh_connect: vec![],
-        dds: false,
-        ..Config::default()
-    }
+    Config::zenoh_only(vec![format!("tcp/127.0.0.1:{port}")], vec![])
 }
 
 #[cfg(feature = "zenoh")]

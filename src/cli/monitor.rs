@@ -353,13 +353,7 @@ pub fn demo(cmd: &DemoCmd) -> Result<()> {
     let opts = NodeOptions {
         settings: settings.clone(),
         monitor: cfg.clone(),
-        transport: transport::Config {
-            zenoh: true,
-            zenoh_listen: vec![endpoint.clone()],
-            zenoh_connect: vec![],
-            dds: false,
-            ..transport::Config::default()
-        },
+        transport: transport::Config::zenoh_only(vec![endpoint.clone()], vec![]),
         cache_dir: cache_dir.clone(),
         observer_queue: 1 << 16,
     };
@@ -393,13 +387,7 @@ pub fn demo(cmd: &DemoCmd) -> Result<()> {
                 let _ = done_rx.await;
             },
         ));
-        let feed_cfg = transport::Config {
-            zenoh: true,
-            zenoh_listen: vec![],
-            zenoh_connect: vec![endpoint],
-            dds: false,
-            ..transport::Config::default()
-        };
+        let feed_cfg = transport::Config::zenoh_only(vec![], vec![endpoint]);
         tokio::time::sleep(Duration::from_millis(500)).await;
         let mut feed = Feed::open(&feed_cfg).await?;
         tokio::time::sleep(Duration::from_millis(300)).await;

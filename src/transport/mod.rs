@@ -110,6 +110,19 @@ impl Default for Config {
     }
 }
 
+impl Config {
+    /// Zenoh only, on the given endpoints (the rest as [`Config::default`]).
+    pub fn zenoh_only(listen: Vec<String>, connect: Vec<String>) -> Config {
+        Config {
+            zenoh: true,
+            zenoh_listen: listen,
+            zenoh_connect: connect,
+            dds: false,
+            ..Config::default()
+        }
+    }
+}
+
 /// Why a transport could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum TransportError {

@@ -87,18 +87,25 @@ class Expect:
         return all(self.got.get(k, 0) >= v for k, v in self.wanted.items())
 
 
+def open_zenoh(endpoint: str):
+    """A peer session that talks only to the node's loopback endpoint."""
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("scouting/gossip/enabled", "false")
+    return zenoh.open(conf)
+
+
 def zenoh_peer(args) -> int:
     import zenoh
 
     import tlroa_idl as idl
 
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("connect/endpoints", json.dumps([args.endpoint]))
-    conf.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("scouting/gossip/enabled", "false")
-    session = zenoh.open(conf)
+    session = open_zenoh(args.endpoint)
 
     expect = Expect(
         {"StabilityMargin": args.margins, "ClearingWindows": args.windows, "TlroaBoundary": args.boundaries}
@@ -389,13 +396,7 @@ def zenoh_stream(args) -> int:
     import tlroa_idl as idl
 
     stream = Stream(idl, args)
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("connect/endpoints", json.dumps([args.endpoint]))
-    conf.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("scouting/gossip/enabled", "false")
-    session = zenoh.open(conf)
+    session = open_zenoh(args.endpoint)
     subs = []
     for name, base in [
         ("StabilityMargin", "stability_margin"),
