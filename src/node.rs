@@ -431,15 +431,26 @@ impl Worker {
             }
         }
         // Out before the observer and the status lines: the margin is what
-        // the operator waits for.
-        if let Some(margin) = out.margin.clone() {
+        // the operator waits for. Copied only when the observer wants it too.
+        let observed = self.observer.is_some();
+        let margin = if observed {
+            out.margin.clone()
+        } else {
+            out.margin.take()
+        };
+        if let Some(margin) = margin {
             self.report.margins_published += 1;
             publisher.publish(Outbound::Margin(margin));
             self.residence.record(received);
         }
-        for w in &out.windows {
+        let windows = if observed {
+            out.windows.clone()
+        } else {
+            std::mem::take(&mut out.windows)
+        };
+        for w in windows {
             self.report.windows_published += 1;
-            publisher.publish(Outbound::Windows(w.clone()));
+            publisher.publish(Outbound::Windows(w));
         }
         let mut drift = None;
         let ib = m.table().params.base.current_peak_a;
@@ -451,7 +462,7 @@ impl Worker {
                 other => self.status.line(&describe(other)),
             }
         }
-        if self.observer.is_some() {
+        if observed {
             self.observe(Observed::Measurement(Box::new((meas, out))));
         }
         if let Some(pre_fault) = drift.filter(|_| !self.recomputing) {
