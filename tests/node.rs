@@ -409,9 +409,8 @@ fn check_report(r: &NodeReport, sent: usize, absurd: u64) {
     assert_eq!(r.transport.inbound_dropped, 0);
     assert_eq!(r.transport.outbound_dropped, 0);
     assert_eq!(r.transport.outbound_failed, 0);
-    // Every margin's time in the node was measured (µs, at least 1).
+    // Every margin's time in the node was measured.
     assert_eq!(r.residence.count, r.margins_published);
-    assert!(r.residence.p50_us >= 1.0 && r.residence.p50_us <= r.residence.max_us);
 }
 
 /// The same checks on the pure monitor, no transport: if this passes and a

@@ -363,12 +363,19 @@ fn a_live_node_recording_replays_exactly() {
         "demo: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let replay = tlroa().arg("replay").arg(&rrd).output().unwrap();
+    let replay = tlroa()
+        .args(["replay", "--json"])
+        .arg(&rrd)
+        .output()
+        .unwrap();
     let stdout = String::from_utf8_lossy(&replay.stdout);
     let _ = std::fs::remove_dir_all(&dir);
     assert_eq!(replay.status.code(), Some(0), "{stdout}");
-    assert!(stdout.contains("replay agrees"), "{stdout}");
-    assert!(stdout.contains("clearing-window messages"), "{stdout}");
+    let doc: serde_json::Value = serde_json::from_str(&stdout).expect("replay --json");
+    assert_eq!(doc["agree"], true, "{stdout}");
+    // The deferred windows are in the recording, not only margins.
+    assert!(doc["windows"].as_u64() > Some(0), "{stdout}");
+    assert!(doc["margins"].as_u64() > Some(1000), "{stdout}");
 }
 
 /// The Rerun viewer (PyPI rerun-sdk 0.36.3, under Xvfb with Mesa's software
