@@ -742,12 +742,7 @@ fn refresh_windows(f: &mut FaultContext, windows_seq: &mut u64, r: Refresh<'_>, 
             state: r.state,
             horizon_s: r.elapsed + r.cfg.horizon_ahead_s,
         };
-        let result = if r.defer {
-            None
-        } else {
-            Some(job.run().windows)
-        };
-        f.pending = Some(PendingWindows {
+        let pending = PendingWindows {
             seq: job.seq,
             stamp: r.m.stamp,
             elapsed_s: r.elapsed,
@@ -755,12 +750,14 @@ fn refresh_windows(f: &mut FaultContext, windows_seq: &mut u64, r: Refresh<'_>, 
             apply_at_s: r.t + r.cfg.windows_delay_s.max(0.0),
             table: Arc::clone(r.table),
             result: None,
-        });
-        let p = f.pending.as_mut().expect("set above");
-        match result {
-            Some(w) => p.result = Some(w),
-            None => out.windows_job = Some(Box::new(job)),
-        }
+        };
+        let result = if r.defer {
+            out.windows_job = Some(Box::new(job));
+            None
+        } else {
+            Some(job.run().windows)
+        };
+        f.pending = Some(PendingWindows { result, ..pending });
     }
     // … and apply the one whose time has come.
     if f.pending.as_ref().is_some_and(|p| r.t >= p.apply_at_s) {
