@@ -26,6 +26,8 @@
 //! - [`node`]: the running monitor: transports → monitor → publish + observe.
 //! - [`logging`]: the Rerun observer (feature `rerun`).
 //! - [`bench`]: the lab test-bench plant simulator.
+//! - [`style`]: the colours every picture shares (green stable, red not,
+//!   grey not known; a ramp palette without them).
 //!
 //! Units: SI everywhere inside (V and A *peak*, rad, rad/s, s); names carry
 //! the unit where it is not obvious (`_s`, `_rad`, `_a_per_s`).
@@ -43,6 +45,7 @@ pub mod model;
 pub mod monitor;
 #[cfg(any(feature = "zenoh", feature = "ros2"))]
 pub mod node;
+pub mod style;
 pub mod table;
 pub mod tlroa;
 #[cfg(any(feature = "zenoh", feature = "ros2"))]

@@ -459,7 +459,7 @@ impl Worker {
             match e {
                 Event::TableRequested { pre_fault, .. } => drift = Some(*pre_fault),
                 Event::Rejected { .. } => {}
-                other => self.status.line(&describe(other)),
+                other => self.status.line(&other.to_string()),
             }
         }
         if observed {
@@ -476,45 +476,6 @@ impl Worker {
                 s.pre_id_pu, s.pre_iq_pu
             ));
             self.spawn_table(s);
-        }
-    }
-}
-
-/// One line for people.
-pub fn describe(e: &Event) -> String {
-    match e {
-        Event::FaultDetected {
-            converter_id,
-            inception_s,
-        } => format!("{converter_id}: FAULT detected at t = {inception_s:.4} s"),
-        Event::FaultCleared {
-            converter_id,
-            clearing_s,
-            fault_duration_s,
-            predicted_stable_ramps_a_per_s,
-        } => {
-            let ramps: Vec<String> = predicted_stable_ramps_a_per_s
-                .iter()
-                .map(|r| format!("{:.1} kA/s", r / 1e3))
-                .collect();
-            format!(
-                "{converter_id}: fault CLEARED at t = {clearing_s:.4} s after {:.1} ms; predicted stable with: {}",
-                fault_duration_s * 1e3,
-                if ramps.is_empty() { "no ramp rate".to_string() } else { ramps.join(", ") }
-            )
-        }
-        Event::Settled { converter_id, t_s } => {
-            format!("{converter_id}: SETTLED at t = {t_s:.4} s")
-        }
-        Event::LostSync { converter_id, t_s } => {
-            format!("{converter_id}: LOSS OF SYNCHRONISM at t = {t_s:.4} s")
-        }
-        Event::Rejected {
-            converter_id,
-            reason,
-        } => format!("{converter_id}: rejected input ({reason:?})"),
-        Event::TableRequested { converter_id, .. } => {
-            format!("{converter_id}: operating point drifted")
         }
     }
 }

@@ -1,10 +1,8 @@
 //! Replay every recording in `recordings/` and check its verdicts; check the
 //! logger → file → readback round trip, that replay notices a changed
 //! output, and that a corrupt file is one error line with exit code 2.
+//! (The viewer's pictures of recordings: `tests/viewer.rs`.)
 #![cfg(feature = "rerun")]
-
-#[cfg(feature = "zenoh")]
-mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -376,84 +374,4 @@ fn a_live_node_recording_replays_exactly() {
     // The deferred windows are in the recording, not only margins.
     assert!(doc["windows"].as_u64() > Some(0), "{stdout}");
     assert!(doc["margins"].as_u64() > Some(1000), "{stdout}");
-}
-
-/// The Rerun viewer (PyPI rerun-sdk 0.36.3, under Xvfb with Mesa's software
-/// Vulkan) opens a committed recording with the logger's layout and draws
-/// the TLRoA and lines of both ramp rates in their colours.
-#[cfg(feature = "zenoh")]
-#[test]
-fn the_viewer_renders_a_recording() {
-    use std::time::{Duration, Instant};
-    let python = common::python();
-    let rerun = python.with_file_name("rerun");
-    let dir = std::env::temp_dir().join(format!("tlroa-viewer-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let png = dir.join("viewer.png");
-    let mut child = Command::new("xvfb-run")
-        .args(["-a", "-s", "-screen 0 1280x800x24"])
-        .arg(&rerun)
-        .arg(recordings().join("first-window-both.rrd"))
-        .arg("--screenshot-to")
-        .arg(&png)
-        .args(["--window-size", "1280x800", "--bind", "127.0.0.1"])
-        .env("XDG_RUNTIME_DIR", &dir)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .expect("xvfb-run (launch-scripts/setup-python.sh installs it)");
-    let deadline = Instant::now() + Duration::from_secs(120);
-    // The viewer saves the screenshot, then exits; rerun 0.36.3 panics on
-    // that way out (exit 102) after the file is written, so the file is what
-    // counts.
-    while child.try_wait().unwrap().is_none() && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    let _ = child.kill();
-    let _ = child.wait();
-    assert!(png.exists(), "no screenshot from the viewer");
-    let out = Command::new(python)
-        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/peers/peer.py"))
-        .args(["png-colors", "--file"])
-        .arg(&png)
-        // The two ramp rates' palette colours, and an unused third one.
-        .args([
-            "--color",
-            "31,119,180",
-            "--color",
-            "214,39,40",
-            "--color",
-            "44,160,44",
-        ])
-        .output()
-        .unwrap();
-    let _ = std::fs::remove_dir_all(&dir);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let ev: serde_json::Value = String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .find_map(|l| {
-            serde_json::from_str::<serde_json::Value>(l)
-                .ok()
-                .filter(|v| v["event"] == "png")
-        })
-        .expect("png event");
-    assert!(ev["width"].as_u64() >= Some(1280), "{ev}");
-    let counts: Vec<u64> = ev["counts"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|c| c.as_u64().unwrap())
-        .collect();
-    assert!(
-        counts[0] > 2000 && counts[1] > 2000,
-        "ramp colours drawn: {ev}"
-    );
-    assert!(
-        counts[2] < counts[0] / 20,
-        "an unused colour is (almost) absent: {ev}"
-    );
 }

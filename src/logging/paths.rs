@@ -1,7 +1,9 @@
 //! Every entity path, timeline and field name of a `tlroa` recording, in one
 //! place: the logger writes them, the blueprint shows them, replay reads them.
 //!
-//! Layout (`{id}` is the converter id, `{ramp}` a ramp label like `28.4 kA/s`):
+//! Layout (`{id}` is the converter id, `{ramp}` a ramp rate as a plain path
+//! part, `ramp_28_4` for 28.4 kA/s: the viewer shows it without escapes; the
+//! label `28.4 kA/s` is on the data, in the legend):
 //!
 //! | path | what | archetype |
 //! |---|---|---|
@@ -9,15 +11,15 @@
 //! | `config/monitor` | the `MonitorConfig` (static) | `TextDocument` |
 //! | `config/scenario` | the bench scenario, if any (static) | `TextDocument` |
 //! | `phase_plane/tlroa/{ramp}` | TLRoA polygon (static) | `LineStrips2D` |
-//! | `phase_plane/{id}/post_clearing/{ramp}` | post-clearing state if cleared now | `Points2D` |
+//! | `phase_plane/{id}/post_clearing` | post-clearing state per ramp if cleared now, in its verdict's colour | `Points2D` |
 //! | `phase_plane/{id}/trajectory/{ramp}` | its predicted post-clearing trajectory | `LineStrips2D` |
 //! | `phase_plane/{id}/state` | the estimated fault-on state | `Points2D` |
 //! | `measurement/{id}/{voltage,current,pll_angle,pll_frequency}` | raw measurement | `Scalars` |
 //! | `estimate/{id}/{delta,omega,v_g}` | state estimate | `Scalars` |
-//! | `margin/{id}/distance` | signed boundary distance per ramp | `Scalars` |
-//! | `lanes/{id}/phase`, `lanes/{id}/stable/{ramp}` | phase, stable-if-cleared-now | `StateChange` |
-//! | `windows/{id}/lanes` | latest predicted clearing windows per ramp | `LineStrips2D` |
-//! | `events/{id}` | fault detected, cleared, settled, lost sync, rejected | `TextLog` |
+//! | `margin/{id}/{ramp}` | signed boundary distance, in its verdict's colour | `Scalars` |
+//! | `lanes/{id}/phase`, `lanes/{id}/stable/{ramp}` | phase, verdict if cleared now | `StateChange` |
+//! | `windows/{id}/lanes`, `windows/{id}/names` | latest predicted clearing windows per ramp (green), the rest of the horizon (red) | `LineStrips2D`, `Points2D` |
+//! | `events/{id}` | fault detected, cleared, settled, lost sync; rejections counted per second | `TextLog` |
 //! | `replay/{id}/{measurement,margin,windows,events}` | machine-readable copy for replay | `AnyValues` |
 //!
 //! The phase plane is a 2D view whose y axis points *down*, and δ [rad] and
@@ -28,11 +30,10 @@
 
 use rerun::{EntityPath, EntityPathPart};
 
-/// Timeline of the measurement stamp (duration for bench runs that start
-/// at 0, timestamp for wall-clock stamps).
-pub const TIMELINE_STAMP: &str = "stamp";
-/// Timeline of the host's wall clock when the sample was logged.
-pub const TIMELINE_WALL_CLOCK: &str = "wall_clock";
+/// Timeline of the measurement stamps (duration for bench runs that start
+/// at 0, timestamp for wall-clock stamps): the viewer opens on it, and it is
+/// what a replay shares with the live run.
+pub const TIMELINE_MEASUREMENT: &str = "measurement_time";
 /// Timeline of the push order (replay feeds the monitor in this order).
 pub const TIMELINE_SAMPLE: &str = "sample";
 
@@ -101,25 +102,29 @@ pub fn ramp_label(ramp_a_per_s: f64) -> String {
     format!("{:.1} kA/s", ramp_a_per_s / 1e3)
 }
 
+/// `ramp_28_4`: a ramp rate given in A/s as an entity path part that needs
+/// no escaping, to 1 A/s (so 28.4 and 28.45 kA/s stay apart).
+pub fn ramp_part(ramp_a_per_s: f64) -> String {
+    let ka = (ramp_a_per_s.abs()).round() / 1e3;
+    let sign = if ramp_a_per_s < 0.0 { "minus_" } else { "" };
+    format!("ramp_{sign}{}", format!("{ka}").replace('.', "_"))
+}
+
 fn path(parts: &[&str]) -> EntityPath {
     EntityPath::new(parts.iter().map(|p| EntityPathPart::new(*p)).collect())
 }
 
 pub fn tlroa(ramp_a_per_s: f64) -> EntityPath {
-    path(&["phase_plane", "tlroa", &ramp_label(ramp_a_per_s)])
+    path(&["phase_plane", "tlroa", &ramp_part(ramp_a_per_s)])
 }
 
-pub fn post_clearing(id: &str, ramp_a_per_s: f64) -> EntityPath {
-    path(&[
-        "phase_plane",
-        id,
-        "post_clearing",
-        &ramp_label(ramp_a_per_s),
-    ])
+/// The post-clearing states of every ramp rate if cleared now.
+pub fn post_clearing(id: &str) -> EntityPath {
+    path(&["phase_plane", id, "post_clearing"])
 }
 
 pub fn trajectory(id: &str, ramp_a_per_s: f64) -> EntityPath {
-    path(&["phase_plane", id, "trajectory", &ramp_label(ramp_a_per_s)])
+    path(&["phase_plane", id, "trajectory", &ramp_part(ramp_a_per_s)])
 }
 
 pub fn fault_on_state(id: &str) -> EntityPath {
@@ -136,8 +141,10 @@ pub fn estimate(id: &str, what: &str) -> EntityPath {
     path(&["estimate", id, what])
 }
 
-pub fn margin_distance(id: &str) -> EntityPath {
-    path(&["margin", id, "distance"])
+/// The boundary distance of one ramp rate (an entity each, so that each
+/// line takes its own verdict's colour).
+pub fn margin_distance(id: &str, ramp_a_per_s: f64) -> EntityPath {
+    path(&["margin", id, &ramp_part(ramp_a_per_s)])
 }
 
 pub fn phase_lane(id: &str) -> EntityPath {
@@ -145,11 +152,16 @@ pub fn phase_lane(id: &str) -> EntityPath {
 }
 
 pub fn stable_lane(id: &str, ramp_a_per_s: f64) -> EntityPath {
-    path(&["lanes", id, "stable", &ramp_label(ramp_a_per_s)])
+    path(&["lanes", id, "stable", &ramp_part(ramp_a_per_s)])
 }
 
 pub fn window_lanes(id: &str) -> EntityPath {
     path(&["windows", id, "lanes"])
+}
+
+/// The ramp-rate names at the start of the window lanes.
+pub fn window_lane_names(id: &str) -> EntityPath {
+    path(&["windows", id, "names"])
 }
 
 pub fn events(id: &str) -> EntityPath {
@@ -183,5 +195,21 @@ mod tests {
             assert_eq!(parse_replay(&p), Some((id.to_string(), ReplayKind::Margin)));
         }
         assert_eq!(parse_replay(&events("x")), None);
+    }
+
+    #[test]
+    fn ramp_paths_read_plainly() {
+        assert_eq!(ramp_part(28_400.0), "ramp_28_4");
+        assert_eq!(ramp_part(42_600.0), "ramp_42_6");
+        assert_eq!(ramp_part(30_000.0), "ramp_30");
+        assert_eq!(ramp_part(28_450.0), "ramp_28_45");
+        assert_eq!(ramp_part(14_200.4), "ramp_14_2");
+        let p = stable_lane("wt-01", 28_400.0);
+        assert_eq!(p.to_string(), "/lanes/wt-01/stable/ramp_28_4");
+        assert_eq!(
+            margin_distance("wt-01", 42_600.0).to_string(),
+            "/margin/wt-01/ramp_42_6"
+        );
+        assert_eq!(tlroa(28_400.0).to_string(), "/phase_plane/tlroa/ramp_28_4");
     }
 }

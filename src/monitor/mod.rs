@@ -178,6 +178,51 @@ pub enum Event {
     },
 }
 
+/// One line for people (the node's status lines, the viewer's event log).
+impl std::fmt::Display for Event {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Event::FaultDetected {
+                converter_id,
+                inception_s,
+            } => write!(
+                f,
+                "{converter_id}: FAULT detected at t = {inception_s:.4} s"
+            ),
+            Event::FaultCleared {
+                converter_id,
+                clearing_s,
+                fault_duration_s,
+                predicted_stable_ramps_a_per_s,
+            } => {
+                let ramps: Vec<String> = predicted_stable_ramps_a_per_s
+                    .iter()
+                    .map(|r| format!("{:.1} kA/s", r / 1e3))
+                    .collect();
+                write!(
+                    f,
+                    "{converter_id}: fault CLEARED at t = {clearing_s:.4} s after {:.1} ms; predicted stable with: {}",
+                    fault_duration_s * 1e3,
+                    if ramps.is_empty() { "no ramp rate".to_string() } else { ramps.join(", ") }
+                )
+            }
+            Event::Settled { converter_id, t_s } => {
+                write!(f, "{converter_id}: SETTLED at t = {t_s:.4} s")
+            }
+            Event::LostSync { converter_id, t_s } => {
+                write!(f, "{converter_id}: LOSS OF SYNCHRONISM at t = {t_s:.4} s")
+            }
+            Event::Rejected {
+                converter_id,
+                reason,
+            } => write!(f, "{converter_id}: rejected input ({reason:?})"),
+            Event::TableRequested { converter_id, .. } => {
+                write!(f, "{converter_id}: operating point drifted")
+            }
+        }
+    }
+}
+
 /// What one measurement produced.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Output {

@@ -1,0 +1,223 @@
+//! The Rerun viewer (PyPI rerun-sdk 0.36.3, under Xvfb with Mesa's software
+//! Vulkan) opens recordings made by the logger with the logger's layout,
+//! and a verdict reads the same everywhere: the lane of a ramp rate that is
+//! stable if cleared now is green, of one that is not, red; the TLRoAs are
+//! drawn in the ramp palette, which holds neither.
+#![cfg(all(feature = "zenoh", feature = "rerun"))]
+
+mod common;
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+use tlroa::logging::readback::read_rrd;
+use tlroa::style;
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("tlroa-viewer-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A screenshot of the viewer showing `rrd` (1280×800 logical pixels; the
+/// viewer may render at 2× scale).
+fn screenshot(rrd: &Path, dir: &Path) -> PathBuf {
+    let rerun = common::python().with_file_name("rerun");
+    let png = dir.join("viewer.png");
+    // Rerun's usage analytics off, in a config of the test's own (the tests
+    // run without a network anyway).
+    let off = Command::new(&rerun)
+        .args(["analytics", "disable"])
+        .env("XDG_CONFIG_HOME", dir)
+        .output()
+        .expect("rerun");
+    assert!(off.status.success());
+    let mut child = Command::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 1280x800x24"])
+        .arg(&rerun)
+        .arg(rrd)
+        .arg("--screenshot-to")
+        .arg(&png)
+        .args(["--window-size", "1280x800", "--bind", "127.0.0.1"])
+        .env("XDG_RUNTIME_DIR", dir)
+        .env("XDG_CONFIG_HOME", dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("xvfb-run (launch-scripts/setup-python.sh installs it)");
+    let deadline = Instant::now() + Duration::from_secs(120);
+    // The viewer saves the screenshot, then exits; rerun 0.36.3 panics on
+    // that way out (exit 102) after the file is written, so the file is what
+    // counts.
+    while child.try_wait().unwrap().is_none() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    assert!(png.exists(), "no screenshot from the viewer");
+    png
+}
+
+fn rgb(c: style::Rgb) -> String {
+    format!("rgb:{},{},{}", c[0], c[1], c[2])
+}
+
+/// Pixel counts and lane-like bands of each match: `green`, `red` (a hue,
+/// at any shade) or `rgb:R,G,B` (tests/peers/screenshot.py).
+fn colours(png: &Path, matches: &[String]) -> Value {
+    let mut cmd = Command::new(common::python());
+    cmd.arg(common::repo().join("tests/peers/screenshot.py"))
+        .arg("--file")
+        .arg(png);
+    for m in matches {
+        cmd.args(["--match", m]);
+    }
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn bands(doc: &Value, k: usize) -> Vec<[i64; 4]> {
+    doc["bands"][k]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| {
+            let v: Vec<i64> = b
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_i64().unwrap())
+                .collect();
+            [v[0], v[1], v[2], v[3]]
+        })
+        .collect()
+}
+
+/// A converter in normal operation whose table has two ramp rates: at
+/// 28.4 kA/s a fault cleared at once is stable (`tlroa windows`: stable
+/// within [0, 0.383] s), at 300 kA/s never. So the whole recording has one
+/// lane green and one red; the screenshot must show exactly that.
+#[test]
+fn the_stable_lane_is_green_and_the_unstable_lane_red() {
+    let dir = scratch("lanes");
+    let scenario = dir.join("normal-two-ramps.toml");
+    std::fs::write(
+        &scenario,
+        r#"converter_id = "wt-07"
+duration_s = 1.5
+output_rate_hz = 2000
+[system]
+preset = "paper-eq19"
+ramp_ka_per_s = [28.4, 300.0]
+[plant]
+kind = "reduced-order"
+"#,
+    )
+    .unwrap();
+    let rrd = dir.join("lanes.rrd");
+    let out = Command::new(env!("CARGO_BIN_EXE_tlroa"))
+        .args(["record", "--scenario"])
+        .arg(&scenario)
+        .arg("--out")
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // What the monitor said: trusted margins, 28.4 stable and 300 not.
+    let rec = read_rrd(&rrd).unwrap();
+    let trusted: Vec<_> = rec
+        .capture
+        .margins
+        .iter()
+        .map(|m| &m.1)
+        .filter(|m| m.ramps.iter().all(|r| r.boundary_distance.is_finite()))
+        .collect();
+    assert!(trusted.len() >= 10, "{} trusted margins", trusted.len());
+    for m in &trusted {
+        assert!(m.ramps[0].stable_if_cleared_now && !m.ramps[1].stable_if_cleared_now);
+    }
+
+    let png = screenshot(&rrd, &dir);
+    let doc = colours(
+        &png,
+        &[
+            "green".into(),
+            "red".into(),
+            rgb(style::ramp(0)),
+            rgb(style::ramp(1)),
+        ],
+    );
+    let width = doc["width"].as_i64().unwrap();
+    assert!(width >= 1280, "{doc}");
+    let (green, red) = (bands(&doc, 0), bands(&doc, 1));
+    // One lane each (the margin lines are thinner than a lane, the markers
+    // shorter): the stable lane green, the unstable lane red, one above the
+    // other in the lanes view (ramp_28_4 before ramp_300), spanning the
+    // same time axis.
+    assert_eq!(green.len(), 1, "green bands {green:?}; {doc}");
+    assert_eq!(red.len(), 1, "red bands {red:?}; {doc}");
+    let (g, r) = (green[0], red[0]);
+    assert!(
+        g[1] <= r[0],
+        "the 28.4 kA/s lane is above the 300 kA/s one: {g:?} {r:?}"
+    );
+    assert!(r[0] - g[1] < 120, "adjacent lanes: {g:?} {r:?}");
+    let overlap = g[3].min(r[3]) - g[2].max(r[2]);
+    assert!(
+        overlap > (g[3] - g[2]).min(r[3] - r[2]) / 2,
+        "one time axis: {g:?} {r:?}"
+    );
+    assert!(
+        g[3] - g[2] > width / 10,
+        "a lane across the time axis: {g:?}"
+    );
+    // The TLRoAs in the ramp palette, which no lane uses.
+    let counts: Vec<i64> = doc["counts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_i64().unwrap())
+        .collect();
+    assert!(
+        counts[2] > 500 && counts[3] > 500,
+        "TLRoA colours drawn: {doc}"
+    );
+    assert!(
+        bands(&doc, 2).is_empty() && bands(&doc, 3).is_empty(),
+        "{doc}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A committed fault recording opens with the layout and shows both
+/// verdicts (during its fault one ramp rate turns unstable).
+#[test]
+fn a_fault_recording_shows_both_verdicts() {
+    let dir = scratch("fault");
+    let rrd = common::repo().join("recordings/between-critical-times.rrd");
+    let png = screenshot(&rrd, &dir);
+    let doc = colours(&png, &["green".into(), "red".into()]);
+    let counts: Vec<i64> = doc["counts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_i64().unwrap())
+        .collect();
+    assert!(counts[0] > 5000 && counts[1] > 2000, "{doc}");
+    assert!(
+        !bands(&doc, 0).is_empty() && !bands(&doc, 1).is_empty(),
+        "{doc}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
