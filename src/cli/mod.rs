@@ -1,6 +1,7 @@
 //! The `tlroa` command line: a file per subcommand; `main` maps errors to exit codes.
 
 pub mod bench;
+pub mod dry_run;
 pub mod engine;
 #[cfg(any(feature = "zenoh", feature = "ros2"))]
 pub mod monitor;
@@ -12,6 +13,8 @@ pub mod progress;
 pub mod record;
 #[cfg(feature = "rerun")]
 pub mod replay;
+#[cfg(feature = "zenoh")]
+pub mod status;
 
 use clap::{Parser, Subcommand};
 
@@ -24,6 +27,10 @@ use clap::{Parser, Subcommand};
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
+    /// Check the arguments, the parameters and the files they name, say
+    /// what would run, and exit without running it.
+    #[arg(long = "dry-run", global = true)]
+    pub dry_run: bool,
 }
 
 #[derive(Debug, Subcommand)]
@@ -55,6 +62,10 @@ pub enum Command {
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
+    if cli.dry_run {
+        println!("{}", dry_run::check(&cli.command)?);
+        return Ok(());
+    }
     match &cli.command {
         Command::Windows(a) => engine::windows(a),
         Command::Boundary(a) => engine::boundary(a),

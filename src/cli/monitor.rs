@@ -4,6 +4,8 @@
 #[cfg(feature = "zenoh")]
 use super::engine::compute_table;
 use super::params::ParamArgs;
+#[cfg(feature = "zenoh")]
+use super::status::StatusLine;
 use anyhow::{Context, Result};
 use clap::Args;
 use std::path::PathBuf;
@@ -312,7 +314,41 @@ pub struct DemoCmd {
     pub fast: bool,
     #[cfg(feature = "rerun")]
     #[command(flatten)]
-    pub rerun: super::record::RerunArgs,
+    pub rerun: DemoRerunArgs,
+}
+
+/// The demo's recording: saved by default, so there is always something to
+/// open in the viewer afterwards.
+#[cfg(all(feature = "zenoh", feature = "rerun"))]
+#[derive(Debug, Clone, Args)]
+pub struct DemoRerunArgs {
+    /// Write the recording to this .rrd file.
+    #[arg(
+        long = "rerun-save",
+        value_name = "FILE.rrd",
+        default_value = "demo.rrd"
+    )]
+    pub save: PathBuf,
+    /// Save no recording.
+    #[arg(long = "no-rerun-save")]
+    pub no_save: bool,
+    /// Also stream to a running viewer, e.g. rerun+http://127.0.0.1:9876/proxy.
+    #[arg(long = "rerun-connect", value_name = "URL")]
+    pub connect: Option<String>,
+    /// Also start a viewer (`rerun` on PATH) and stream to it.
+    #[arg(long = "rerun-spawn")]
+    pub spawn: bool,
+}
+
+#[cfg(all(feature = "zenoh", feature = "rerun"))]
+impl DemoRerunArgs {
+    pub fn args(&self) -> super::record::RerunArgs {
+        super::record::RerunArgs {
+            save: (!self.no_save).then(|| self.save.clone()),
+            connect: self.connect.clone(),
+            spawn: self.spawn,
+        }
+    }
 }
 
 #[cfg(feature = "zenoh")]
@@ -372,17 +408,24 @@ pub fn demo(cmd: &DemoCmd) -> Result<()> {
         if cmd.fast { " as fast as possible" } else { " in real time" }
     );
     #[cfg(feature = "rerun")]
-    let obs = rerun_observer::observer(&cmd.rerun, &settings, &cfg)?;
+    let rerun_args = cmd.rerun.args();
+    #[cfg(feature = "rerun")]
+    let recorder = rerun_observer::observer(&rerun_args, &settings, &cfg)?;
     #[cfg(not(feature = "rerun"))]
-    let obs: Option<Box<dyn tlroa::monitor::Observer>> = None;
+    let recorder: Option<Box<dyn tlroa::monitor::Observer>> = None;
+    let status = StatusLine::new();
+    let obs: Box<dyn tlroa::monitor::Observer> = Box::new(Observers(
+        recorder.into_iter().chain([status.observer()]).collect(),
+    ));
     let fast = cmd.fast;
     let rt = runtime()?;
+    let lines = status.clone();
     let report = rt.block_on(async move {
         let (done_tx, done_rx) = tokio::sync::oneshot::channel::<()>();
         let node = tokio::spawn(node::run(
             opts,
-            obs,
-            |l: &str| println!("monitor: {l}"),
+            Some(obs),
+            move |l: &str| lines.println(&format!("monitor: {l}")),
             async move {
                 let _ = done_rx.await;
             },
@@ -404,12 +447,95 @@ pub fn demo(cmd: &DemoCmd) -> Result<()> {
         feed.close().await;
         let _ = done_tx.send(());
         node.await.context("monitor task")?
-    })?;
+    });
+    status.finish();
+    let report = report?;
     print_report(&report, false)?;
     if report.measurements == 0 {
         anyhow::bail!("the monitor received nothing from the bench");
     }
+    #[cfg(feature = "rerun")]
+    if let Some(path) = &rerun_args.save {
+        let mb = std::fs::metadata(path).map_or(0.0, |m| m.len() as f64 / 1e6);
+        println!(
+            "recording saved: {} ({mb:.1} MB); open it with:",
+            path.display()
+        );
+        println!("    {}", open_command(path));
+    }
     Ok(())
+}
+
+/// Several observers of one node, in order (the recording, the status line).
+struct Observers(Vec<Box<dyn tlroa::monitor::Observer>>);
+
+impl tlroa::monitor::Observer for Observers {
+    fn table(&mut self, table: &tlroa::table::TlroaTable) {
+        for o in &mut self.0 {
+            o.table(table);
+        }
+    }
+    fn measurement(&mut self, m: &tlroa::wire::ConverterMeasurement, out: &tlroa::monitor::Output) {
+        for o in &mut self.0 {
+            o.measurement(m, out);
+        }
+    }
+    fn flush(&mut self) {
+        for o in &mut self.0 {
+            o.flush();
+        }
+    }
+}
+
+/// The command that opens a recording in the viewer: `rerun` on PATH, else
+/// the one `launch-scripts/setup-python.sh` installs, else how to get it.
+#[cfg(feature = "rerun")]
+pub fn open_command(rrd: &std::path::Path) -> String {
+    let file = shell_word(&rrd.display().to_string());
+    if let Some(exe) = find_viewer() {
+        let exe = exe.display().to_string();
+        let exe = if exe == "rerun" {
+            exe
+        } else {
+            shell_word(&exe)
+        };
+        return format!("{exe} {file}");
+    }
+    // The viewer must be the version this build logs with.
+    format!(
+        "rerun {file}    (the viewer: pip install rerun-sdk=={}, or launch-scripts/setup-python.sh)",
+        rerun::build_info().version
+    )
+}
+
+/// `rerun` if it is on PATH, else the venv's (`$TLROA_VENV`, default
+/// `~/.cache/tlroa/venv`).
+#[cfg(feature = "rerun")]
+pub fn find_viewer() -> Option<PathBuf> {
+    let on_path = std::env::var_os("PATH")
+        .map(|p| std::env::split_paths(&p).any(|d| d.join("rerun").is_file()))
+        .unwrap_or(false);
+    if on_path {
+        return Some(PathBuf::from("rerun"));
+    }
+    let venv = std::env::var_os("TLROA_VENV")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache/tlroa/venv")))?;
+    let exe = venv.join("bin/rerun");
+    exe.is_file().then_some(exe)
+}
+
+/// Quoted for a POSIX shell when it needs to be.
+#[cfg(feature = "rerun")]
+fn shell_word(s: &str) -> String {
+    if !s.is_empty()
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_./+=:@%".contains(c))
+    {
+        s.to_string()
+    } else {
+        format!("'{}'", s.replace('\'', "'\\''"))
+    }
 }
 
 /// The `[system]` table of a bench scenario for these settings.
