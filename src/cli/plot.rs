@@ -9,6 +9,11 @@
 //!   clearing time, without the jump (fault-on) and with it (post-clearing),
 //!   and the stable clearing windows per ramp as bands.
 //!
+//! - `PREFIX-answer.{png,svg}`: what the tool answers, in one picture (the
+//!   README's): per ramp rate, the clearing times after inception that are
+//!   stable (green) and not (red), with the critical clearing times, over
+//!   the phase plane that explains them.
+//!
 //! Text is drawn with a bundled DejaVu Sans through `ab_glyph`, so no system
 //! font (fontconfig) is needed: plots render the same headless and in CI.
 
@@ -45,24 +50,22 @@ pub struct PlotArgs {
     /// Clearing-time samples along the trajectory.
     #[arg(long, default_value_t = 4000)]
     pub samples: usize,
+    /// Only these figures (repeatable; default all three).
+    #[arg(long = "figure", value_enum)]
+    pub figures: Vec<Figure>,
 }
 
-/// Colours of the ramp rates, in table order (the logger uses the same).
-const RAMP_COLORS: [RGBColor; 6] = [
-    RGBColor(31, 119, 180),
-    RGBColor(214, 39, 40),
-    RGBColor(44, 160, 44),
-    RGBColor(148, 103, 189),
-    RGBColor(255, 127, 14),
-    RGBColor(23, 190, 207),
-];
-
+/// The colour of the `k`-th ramp rate: the palette the viewer uses too
+/// (`tlroa::style`: no green, no red, so no ramp reads as a verdict).
 fn ramp_color(k: usize) -> RGBColor {
-    RAMP_COLORS[k % RAMP_COLORS.len()]
+    let [r, g, b] = tlroa::style::ramp(k);
+    RGBColor(r, g, b)
 }
 
-/// Everything both figures show, computed once.
+/// Everything the figures show, computed once.
 struct Figures {
+    /// The converter and fault, in a line.
+    what: String,
     table: TlroaTable,
     windows: Vec<RampWindows>,
     /// Clearing times [s since inception].
@@ -118,7 +121,17 @@ impl Figures {
                     .collect()
             })
             .collect();
+        let what = format!(
+            "SCR {:.2}, X/R {:.1}, PLL kp {} ki {}; fault V_g = {} pu, i_q = {} pu",
+            settings.scr,
+            settings.x_over_r,
+            settings.kp,
+            settings.ki,
+            settings.fault_vg_pu,
+            settings.fault_iq_pu
+        );
         Ok(Figures {
+            what,
             table,
             windows,
             t,
@@ -518,10 +531,123 @@ fn draw_clearing<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figures)
     Ok(())
 }
 
-#[derive(Debug, Clone, Copy)]
-enum Figure {
+/// The figures `tlroa plot` draws.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Figure {
+    /// Fig. 9: the TLRoAs and the post-clearing trajectory.
     PhasePlane,
+    /// Fig. 8: δ and ω against the clearing time.
     Clearing,
+    /// The windows per ramp rate over the phase plane (the README's picture).
+    Answer,
+}
+
+impl Figure {
+    fn stem(self) -> &'static str {
+        match self {
+            Figure::PhasePlane => "phase-plane",
+            Figure::Clearing => "clearing",
+            Figure::Answer => "answer",
+        }
+    }
+}
+
+/// Per ramp rate, a lane over the clearing time: green where clearing is
+/// stable, red where not, the critical clearing times written at the edges.
+fn draw_windows<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, f: &Figures) -> Result<()> {
+    let green = {
+        let [r, g, b] = tlroa::style::STABLE_GREEN;
+        RGBColor(r, g, b)
+    };
+    let red = {
+        let [r, g, b] = tlroa::style::UNSTABLE_RED;
+        RGBColor(r, g, b)
+    };
+    let n = f.windows.len();
+    let horizon = f.t.last().copied().unwrap_or(1.0);
+    let labels: Vec<String> = f.windows.iter().map(|w| label(w.ramp_a_per_s)).collect();
+    let mut chart = ChartBuilder::on(area)
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(95)
+        .build_cartesian_2d(0.0..horizon, -0.6..(n as f64 - 0.4))
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .disable_y_mesh()
+        .y_labels(n.max(1))
+        .y_label_formatter(&|y| {
+            // Lane k (from the top) sits at y = n − 1 − k.
+            let k = n as f64 - 1.0 - y.round();
+            if (y - y.round()).abs() < 1e-6 && k >= 0.0 && (k as usize) < labels.len() {
+                labels[k as usize].clone()
+            } else {
+                String::new()
+            }
+        })
+        .x_desc("fault cleared this long after it began [s]")
+        .label_style(("sans-serif", 16))
+        .axis_desc_style(("sans-serif", 17))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(err)?;
+    for (k, w) in f.windows.iter().enumerate() {
+        let y = (n - 1 - k) as f64;
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(0.0, y - 0.28), (horizon, y + 0.28)],
+                red.filled(),
+            )))
+            .map_err(err)?;
+        chart
+            .draw_series(
+                w.stable_intervals_s.iter().map(|iv| {
+                    Rectangle::new([(iv[0], y - 0.28), (iv[1], y + 0.28)], green.filled())
+                }),
+            )
+            .map_err(err)?;
+        for &tc in &w.critical_clearing_times_s {
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    format!("{tc:.3}"),
+                    (tc, y + 0.3),
+                    ("sans-serif", 14).into_font().color(&BLACK).pos(
+                        plotters::style::text_anchor::Pos::new(
+                            plotters::style::text_anchor::HPos::Center,
+                            plotters::style::text_anchor::VPos::Bottom,
+                        ),
+                    ),
+                )))
+                .map_err(err)?;
+        }
+    }
+    Ok(())
+}
+
+/// The README's picture: the windows per ramp rate, then the phase plane.
+fn draw_answer<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figures) -> Result<()> {
+    root.fill(&WHITE).map_err(err)?;
+    let root = root
+        .titled(
+            "When may the fault be cleared so that the converter stays in sync? Per post-fault ramp rate:",
+            ("sans-serif", 24),
+        )
+        .map_err(err)?;
+    let (_, h) = root.dim_in_pixel();
+    let lanes_h = (110 + 60 * f.windows.len() as u32).min(h / 2);
+    let (top, bottom) = root.split_vertically(lanes_h);
+    let (top, note) = top.split_vertically(lanes_h - 24);
+    draw_windows(&top, f)?;
+    note.draw(&Text::new(
+        format!(
+            "green: cleared then, the PLL re-synchronises; red: it slips poles.   {}",
+            f.what
+        ),
+        (110, 2),
+        ("sans-serif", 15).into_font().color(&RGBColor(70, 70, 70)),
+    ))
+    .map_err(err)?;
+    draw_phase_plane(&bottom, f)
 }
 
 fn draw<DB: DrawingBackend>(
@@ -532,6 +658,7 @@ fn draw<DB: DrawingBackend>(
     match which {
         Figure::PhasePlane => draw_phase_plane(root, f),
         Figure::Clearing => draw_clearing(root, f),
+        Figure::Answer => draw_answer(root, f),
     }
 }
 
@@ -570,20 +697,16 @@ pub fn plot(args: &PlotArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out_dir)
         .with_context(|| format!("cannot create {}", args.out_dir.display()))?;
     let size = (args.width, args.height);
-    let mut written = write_both(
-        &args.out_dir,
-        &format!("{}-phase-plane", args.prefix),
-        size,
-        &f,
-        Figure::PhasePlane,
-    )?;
-    written.extend(write_both(
-        &args.out_dir,
-        &format!("{}-clearing", args.prefix),
-        size,
-        &f,
-        Figure::Clearing,
-    )?);
+    let which = if args.figures.is_empty() {
+        vec![Figure::PhasePlane, Figure::Clearing, Figure::Answer]
+    } else {
+        args.figures.clone()
+    };
+    let mut written = Vec::new();
+    for fig in which {
+        let stem = format!("{}-{}", args.prefix, fig.stem());
+        written.extend(write_both(&args.out_dir, &stem, size, &f, fig)?);
+    }
     for p in written {
         println!("{}", p.display());
     }
