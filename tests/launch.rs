@@ -72,6 +72,15 @@ print(json.dumps({"names": names, "cases": out}))
     doc["cases"].as_array().unwrap().clone()
 }
 
+/// A command line of the launch file's JSON.
+fn argv_of(v: &Value) -> Vec<String> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a.as_str().unwrap().to_string())
+        .collect()
+}
+
 fn dry_run(argv: &[String]) -> Output {
     Command::new(tlroa_exe())
         .arg("--dry-run")
@@ -117,12 +126,7 @@ fn every_launch_file_command_passes_the_real_parser() {
             .unwrap_or_else(|| panic!("{case}: {got}"));
         assert!(cmds.iter().any(|c| c[0] == "monitor"), "{case}: {got}");
         for c in cmds {
-            let argv: Vec<String> = c[1]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|a| a.as_str().unwrap().to_string())
-                .collect();
+            let argv = argv_of(&c[1]);
             if c[0] == "viewer" {
                 // A script of ours, not tlroa: it exists and is executable.
                 let meta = std::fs::metadata(&argv[0]).unwrap();
@@ -163,12 +167,7 @@ fn every_launch_file_command_passes_the_real_parser() {
         let failed: Vec<String> = cmds
             .iter()
             .filter_map(|c| {
-                let argv: Vec<String> = c[1]
-                    .as_array()
-                    .unwrap()
-                    .iter()
-                    .map(|a| a.as_str().unwrap().to_string())
-                    .collect();
+                let argv = argv_of(&c[1]);
                 let out = dry_run(&argv);
                 (out.status.code() == Some(2)).then(|| text(&out.stderr))
             })
@@ -191,12 +190,7 @@ fn every_launch_file_command_passes_the_real_parser() {
     let farm = dir.join("farm.toml");
     std::fs::write(&farm, "").unwrap();
     let got = launch_commands(&serde_json::json!([{"tlroa": tlroa, "farm": farm}]));
-    let argv: Vec<String> = got[0]["commands"][0][1]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|a| a.as_str().unwrap().to_string())
-        .collect();
+    let argv = argv_of(&got[0]["commands"][0][1]);
     assert!(argv.contains(&"--farm".to_string()));
     let help = Command::new(tlroa)
         .args(["monitor", "--help"])
