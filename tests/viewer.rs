@@ -221,3 +221,74 @@ fn a_fault_recording_shows_both_verdicts() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A feed that sends every sample twice: the replay rows keep each of the
+/// rejections, the event log says how many per second, in a line or two,
+/// instead of a WARN line per sample.
+#[test]
+fn the_event_log_summarises_repeated_rejections() {
+    use std::sync::Arc;
+    use tlroa::bench::{Scenario, Simulation};
+    use tlroa::logging::{RerunLogger, Sinks};
+    use tlroa::model::Settings;
+    use tlroa::monitor::{Monitor, MonitorConfig};
+    use tlroa::table::TlroaTable;
+
+    let dir = scratch("rejections");
+    let rrd = dir.join("twice.rrd");
+    let settings = Settings::preset("paper-eq19").unwrap();
+    let table =
+        Arc::new(TlroaTable::compute(&settings.system(), &settings.scenario(), &|_| {}).unwrap());
+    let cfg = MonitorConfig::default();
+    let mut monitor = Monitor::new(table.clone(), cfg.clone());
+    let sinks = Sinks {
+        save: Some(rrd.clone()),
+        ..Default::default()
+    };
+    let mut logger = RerunLogger::new("twice", &sinks).unwrap();
+    logger.log_settings(&settings, &cfg);
+    logger.log_table(&table);
+    let sc = Scenario::from_toml_str(
+        "converter_id = \"wt-2x\"\nduration_s = 2.4\noutput_rate_hz = 2000\n[system]\npreset = \"paper-eq19\"\n",
+    )
+    .unwrap();
+    let mut sent = 0;
+    for r in Simulation::new(&sc).unwrap() {
+        let m = r.unwrap().sample.to_measurement();
+        for _ in 0..2 {
+            let out = monitor.push(&m);
+            logger.log(&m, &out);
+        }
+        sent += 1;
+    }
+    logger.flush().unwrap();
+    drop(logger);
+    let rec = read_rrd(&rrd).unwrap();
+    let rejected_events = rec
+        .capture
+        .events
+        .iter()
+        .filter(|e| e.1.text.starts_with("rejected input"))
+        .count();
+    assert_eq!(
+        rejected_events, sent,
+        "every duplicate is in the replay rows"
+    );
+    let summaries: Vec<&String> = rec
+        .event_log
+        .iter()
+        .filter(|l| l.contains("rejected"))
+        .collect();
+    // 2.4 s of stream: a summary per second, the rest at the end.
+    assert!((2..=4).contains(&summaries.len()), "{summaries:?}");
+    let counted: usize = summaries
+        .iter()
+        .map(|l| {
+            let n = l.split_whitespace().nth(1).unwrap();
+            assert!(l.ends_with("duplicate"), "{l}");
+            n.parse::<usize>().unwrap()
+        })
+        .sum();
+    assert_eq!(counted, sent, "{summaries:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

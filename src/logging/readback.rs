@@ -44,6 +44,9 @@ pub struct Recording {
     pub monitor_config: Option<String>,
     /// The bench scenario TOML, for recordings made from the bench.
     pub scenario_toml: Option<String>,
+    /// The lines of the viewer's event log (`events/…`), in file order:
+    /// for people, not compared by replay.
+    pub event_log: Vec<String>,
     pub capture: Capture,
 }
 
@@ -111,6 +114,16 @@ fn read_chunk(chunk: &Chunk, rec: &mut Recording) -> Result<(), String> {
         if let Some(t) = chunk.iter_slices::<String>(text_field).flatten().last() {
             *slot = Some(t.as_str().to_string());
         }
+        return Ok(());
+    }
+    if entity.starts_with("events/") {
+        let field = rerun::TextLog::descriptor_text().component;
+        rec.event_log.extend(
+            chunk
+                .iter_slices::<String>(field)
+                .flatten()
+                .map(|t| t.as_str().to_string()),
+        );
         return Ok(());
     }
     let Some((id, kind)) = paths::parse_replay(chunk.entity_path()) else {
