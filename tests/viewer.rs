@@ -8,6 +8,7 @@
 mod common;
 
 use serde_json::Value;
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -48,6 +49,8 @@ fn screenshot(rrd: &Path, dir: &Path) -> PathBuf {
         .env("XDG_CONFIG_HOME", dir)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
+        // A group of its own, ended as a whole below (xvfb-run, Xvfb, the viewer).
+        .process_group(0)
         .spawn()
         .expect("xvfb-run (launch-scripts/setup-python.sh installs it)");
     let deadline = Instant::now() + Duration::from_secs(120);
@@ -57,7 +60,11 @@ fn screenshot(rrd: &Path, dir: &Path) -> PathBuf {
     while child.try_wait().unwrap().is_none() && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(100));
     }
-    let _ = child.kill();
+    if child.try_wait().unwrap().is_none() {
+        let _ = Command::new("kill")
+            .args(["-TERM", &format!("-{}", child.id())])
+            .status();
+    }
     let _ = child.wait();
     assert!(png.exists(), "no screenshot from the viewer");
     // Kept for a look when an assertion on it fails.
