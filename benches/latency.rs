@@ -204,8 +204,8 @@ fn main() {
     println!("  Zenoh's floor, the same stream through a bare echo (two hops, no work): {floor}");
     let r = report.residence;
     println!(
-        "  inside the node, received → margin sent ({} margins): p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; {} waited for a late window prediction",
-        r.count, r.p50_us, r.p99_us, r.max_us, report.windows_waited
+        "  inside the node, received → margin sent ({} margins): p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; {} found their window prediction late",
+        r.count, r.p50_us, r.p99_us, r.max_us, report.windows_late
     );
     println!(
         "  publisher finished {:.1} ms behind schedule; node: {} measurements, {} dropped inbound, {} dropped outbound",

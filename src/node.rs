@@ -1,27 +1,33 @@
 //! The monitor node: transports in, monitor, transports and observer out.
 //!
 //! Each measurement is pushed through the [`Monitor`] on the thread that
-//! received it (a Zenoh callback, the ROS 2 task), under one mutex, and its
-//! margin goes straight back out from there: no queue and no thread
-//! wake-up between the network and the margin. Around that hot path:
+//! received it (a Zenoh callback, the ROS 2 reader task), under one mutex,
+//! and its margin is handed straight to the transports' queues from there.
+//! Nothing on that path waits: not for a window prediction, the logger, the
+//! disk, or a slow subscriber. Around it:
 //! - clearing-window predictions, 100 times the cost of a margin, run on a
-//!   `SCHED_IDLE` pool ([`Monitor::defer_windows`]) and come back before the
-//!   measurement that applies them;
-//! - the observer (the Rerun logger) runs on its own thread, fed in order;
+//!   pool at nice 10 ([`Monitor::defer_windows`]); one that is not back
+//!   when its measurement comes is applied at the first measurement after
+//!   it is (late windows go out late, margins never do);
+//! - the observer (the Rerun logger) runs on its own thread, fed in order
+//!   through a bounded queue; what does not fit is dropped and counted;
 //! - a control thread takes the TLRoA tables (from the on-disk cache, or
-//!   computed in the background while the transports are already up; again
-//!   when the operating point drifts) and swaps them in between two
-//!   measurements, and ends the node on shutdown.
+//!   computed and stored in the background while the transports are already
+//!   up; again when the operating point drifts) and swaps them in between
+//!   two measurements, and ends the node on shutdown.
 
 use std::future::Future;
 use std::path::PathBuf;
 use std::sync::{mpsc, Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use crate::model::Settings;
-use crate::monitor::{Event, Monitor, MonitorConfig, Observer, Output, Stats, WindowsResult};
+use crate::monitor::intake::SourceCounts;
+use crate::monitor::{
+    Event, Monitor, MonitorConfig, Observer, Output, Received, Stats, WindowsResult,
+};
 use crate::table::{cache, TlroaTable};
-use crate::transport::{self, Inbound, InboundQueue, Outbound, Publisher, StatsSnapshot};
+use crate::transport::{self, Inbound, InboundQueue, Outbound, Publisher, Source, StatsSnapshot};
 use crate::wire::ConverterMeasurement;
 
 /// Everything the node needs to run.
@@ -32,8 +38,8 @@ pub struct NodeOptions {
     pub transport: transport::Config,
     /// Where TLRoA tables are cached; `None` computes every time.
     pub cache_dir: Option<PathBuf>,
-    /// Measurements queued for the observer (the logger) at most; a full
-    /// queue makes the node wait for it, so nothing goes unlogged.
+    /// Measurements queued for the observer (the logger) at most; what does
+    /// not fit is not observed (counted: [`NodeReport::observer_dropped`]).
     pub observer_queue: usize,
 }
 
@@ -53,9 +59,24 @@ pub struct NodeReport {
     /// callback (payload decoded) until the margin was handed back to the
     /// transports: the node's own share of the end-to-end latency.
     pub residence: Residence,
-    /// Measurements that had to wait for their window prediction (it was
-    /// late: the machine is short of CPU).
-    pub windows_waited: u64,
+    /// Window predictions not back when their measurement came (the machine
+    /// is short of CPU): they went out late.
+    pub windows_late: u64,
+    /// Measurements the observer (the logger) was too slow to take.
+    pub observer_dropped: u64,
+    /// Per transport: what arrived, and the gaps in its own sequence.
+    pub sources: Vec<(&'static str, SourceCounts)>,
+}
+
+impl NodeReport {
+    /// Accepted measurements per distinct sample offered (accepted +
+    /// missing + late + rejected + before the table was ready), in [0, 1];
+    /// NaN before any.
+    pub fn accepted_share(&self) -> f64 {
+        let m = &self.monitor;
+        let offered = m.accepted + m.missing + m.rejected() + self.before_table;
+        m.accepted as f64 / offered as f64
+    }
 }
 
 /// Percentiles of the node's residence time [µs].
@@ -124,11 +145,11 @@ enum Observed {
 struct ToMonitor(Arc<Mutex<Worker>>);
 
 impl InboundQueue for ToMonitor {
-    fn offer(&self, msg: Inbound) -> bool {
+    fn offer(&self, msg: Inbound, from: Source) -> bool {
         let received = Instant::now();
         match self.0.lock() {
             Ok(mut w) if !w.stopped => {
-                w.inbound(msg, received);
+                w.inbound(msg, from, received);
                 true
             }
             // Stopped, or a panic poisoned the worker: not taken (counted
@@ -166,12 +187,13 @@ pub async fn run(
         monitor: None,
         recomputing: false,
         report: NodeReport::default(),
+        started: Instant::now(),
         residence: ResidenceHistogram::new(),
         windows: mpsc::channel(),
         windows_pool: rayon::ThreadPoolBuilder::new()
             .num_threads(std::thread::available_parallelism().map_or(2, |n| n.get().min(4)))
             .thread_name(|i| format!("tlroa-windows-{i}"))
-            .start_handler(|_| background_priority())
+            .start_handler(|_| set_nice(WINDOWS_NICE))
             .build()?,
     }));
     let transport_cfg = lock(&worker).opts.transport.clone();
@@ -186,8 +208,8 @@ pub async fn run(
             while let Ok(c) = ctl_rx.recv() {
                 match c {
                     Control::Table(t) => {
-                        let (settings, result) = *t;
-                        lock(&control).table(settings, result);
+                        let (_settings, result) = *t;
+                        lock(&control).table(result);
                     }
                     Control::Stop => break,
                 }
@@ -226,22 +248,34 @@ fn observe(mut o: Box<dyn Observer>, rx: &mpsc::Receiver<Observed>) {
     o.flush();
 }
 
-/// Lowest CPU priority for the calling thread (Linux `SCHED_IDLE`): the
-/// window predictions and table computations yield the core to the thread
-/// that receives the next measurement. On two cores, at normal priority,
-/// they held the margins up to 0.9 ms at p99 (measured with the latency
-/// bench); best effort elsewhere.
-fn background_priority() {
+/// The calling thread's `nice` value (Linux; best effort elsewhere).
+///
+/// The node's background work runs below the receive threads: the window
+/// predictions at nice 10, a table recomputed while one is in use at nice
+/// 15. Not `SCHED_IDLE`: that gets no CPU at all while other processes keep
+/// both cores busy (no window published in a whole fault once the node
+/// stopped waiting for them, a first table took 36 s instead of 0.1 s under
+/// a CPU hog). At a positive nice a receive thread that wakes still
+/// preempts them at once, and they still make progress.
+fn set_nice(nice: i32) {
     #[cfg(target_os = "linux")]
     {
-        let param = libc::sched_param { sched_priority: 0 };
-        // SAFETY: plain syscall on the calling thread with a valid param.
-        let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) };
+        // SAFETY: plain syscalls on the calling thread.
+        let rc = unsafe {
+            let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+            libc::setpriority(libc::PRIO_PROCESS, tid, nice)
+        };
         if rc != 0 {
-            log::debug!("SCHED_IDLE: {}", std::io::Error::last_os_error());
+            log::debug!("nice {nice}: {}", std::io::Error::last_os_error());
         }
     }
 }
+
+/// The window predictions' `nice`.
+const WINDOWS_NICE: i32 = 10;
+/// A table recomputed while another is in use (the first table is computed
+/// at normal priority: until it is ready the node has nothing to serve).
+const RECOMPUTE_NICE: i32 = 15;
 
 /// The node's state, behind one mutex.
 struct Worker {
@@ -256,6 +290,8 @@ struct Worker {
     monitor: Option<Monitor>,
     recomputing: bool,
     report: NodeReport,
+    /// The node's clock starts here (arrival times, staleness).
+    started: Instant,
     residence: ResidenceHistogram,
     /// Deferred window predictions come back here.
     windows: (mpsc::Sender<WindowsResult>, mpsc::Receiver<WindowsResult>),
@@ -284,7 +320,7 @@ impl Worker {
                 "computing the TLRoA table for {} ramp rate(s) in the background",
                 self.opts.settings.ramp_ka_per_s.len()
             ));
-            self.spawn_table(self.opts.settings.clone());
+            self.spawn_table(self.opts.settings.clone(), 0);
         }
     }
 
@@ -292,6 +328,10 @@ impl Worker {
         self.stopped = true;
         if let Some(m) = &self.monitor {
             self.report.monitor = m.stats().clone();
+            self.report.sources = Source::ALL
+                .iter()
+                .map(|s| (s.name(), m.stats().sources[s.index()]))
+                .collect();
         }
         // Closing the channel lets the observer flush and end.
         self.observer = None;
@@ -306,21 +346,43 @@ impl Worker {
         }
     }
 
+    /// Hand `x` to the observer if its queue has room (never waits).
     fn observe(&mut self, x: Observed) {
         if let Some(tx) = &self.observer {
-            if tx.send(x).is_err() {
-                self.observer = None;
+            match tx.try_send(x) {
+                Ok(()) => {}
+                Err(mpsc::TrySendError::Full(_)) => self.report.observer_dropped += 1,
+                Err(mpsc::TrySendError::Disconnected(_)) => self.observer = None,
             }
         }
     }
 
-    fn spawn_table(&self, settings: Settings) {
+    /// Compute a table on threads of its own (a pool per table, at `nice`)
+    /// and store it in the cache there (off every lock), then hand it to the
+    /// control thread.
+    fn spawn_table(&self, settings: Settings, nice: i32) {
         let tx = self.to_control.clone();
+        let cache_dir = self.opts.cache_dir.clone();
         let spawned = std::thread::Builder::new()
             .name("tlroa-table".into())
             .spawn(move || {
-                background_priority();
-                let r = TlroaTable::compute(&settings.system(), &settings.scenario(), &|_| {});
+                set_nice(nice);
+                let compute =
+                    || TlroaTable::compute(&settings.system(), &settings.scenario(), &|_| {});
+                let r = match rayon::ThreadPoolBuilder::new()
+                    .num_threads(std::thread::available_parallelism().map_or(2, |n| n.get().min(4)))
+                    .thread_name(|i| format!("tlroa-table-{i}"))
+                    .start_handler(move |_| set_nice(nice))
+                    .build()
+                {
+                    Ok(pool) => pool.install(compute),
+                    Err(_) => compute(),
+                };
+                if let (Ok(table), Some(dir)) = (&r, &cache_dir) {
+                    if let Err(e) = cache::store(dir, &settings, table) {
+                        log::warn!("could not cache the table: {e}");
+                    }
+                }
                 let _ = tx.send(Control::Table(Box::new((settings, r))));
             });
         if let Err(e) = spawned {
@@ -333,7 +395,7 @@ impl Worker {
         }
     }
 
-    fn table(&mut self, settings: Settings, result: Result<TlroaTable, crate::Error>) {
+    fn table(&mut self, result: Result<TlroaTable, crate::Error>) {
         self.recomputing = false;
         let table = match result {
             Ok(t) => t,
@@ -342,11 +404,6 @@ impl Worker {
                 return;
             }
         };
-        if let Some(dir) = &self.opts.cache_dir {
-            if let Err(e) = cache::store(dir, &settings, &table) {
-                self.status.line(&format!("could not cache the table: {e}"));
-            }
-        }
         let samples: Vec<String> = table
             .entries
             .iter()
@@ -386,7 +443,7 @@ impl Worker {
         }
     }
 
-    fn inbound(&mut self, inbound: Inbound, received: Instant) {
+    fn inbound(&mut self, inbound: Inbound, from: Source, received: Instant) {
         let Some(m) = self.monitor.as_mut() else {
             self.report.before_table += 1;
             return;
@@ -400,24 +457,16 @@ impl Worker {
             Inbound::Measurement(meas) => meas,
         };
         self.report.measurements += 1;
+        // Window predictions that came back since (never waited for).
         while let Ok(r) = self.windows.1.try_recv() {
             m.windows_ready(r);
         }
-        // The prediction this measurement applies must be in: wait for it
-        // (it had windows_delay_s; a dead job is given up after a second).
-        let mut waited = false;
-        while let Some(seq) = m.waiting_for(&meas) {
-            waited = true;
-            match self.windows.1.recv_timeout(Duration::from_secs(1)) {
-                Ok(r) => m.windows_ready(r),
-                Err(_) => {
-                    log::warn!("{}: window prediction {seq} lost", meas.converter_id);
-                    m.windows_ready(WindowsResult::abandoned(&meas.converter_id, seq));
-                }
-            }
-        }
-        self.report.windows_waited += u64::from(waited);
-        let mut out = m.push(&meas);
+        let at = Received {
+            at_s: received.duration_since(self.started).as_secs_f64(),
+            source: from.index(),
+        };
+        let mut out = m.receive(&meas, at);
+        self.report.windows_late += u64::from(out.windows_late);
         if let Some(job) = out.windows_job.take() {
             let tx = self.windows.0.clone();
             self.windows_pool.spawn(move || {
@@ -475,7 +524,7 @@ impl Worker {
                 "operating point drifted to i_d = {:.3} pu, i_q = {:.3} pu: recomputing the table",
                 s.pre_id_pu, s.pre_iq_pu
             ));
-            self.spawn_table(s);
+            self.spawn_table(s, RECOMPUTE_NICE);
         }
     }
 }

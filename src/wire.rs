@@ -56,6 +56,11 @@ impl Time {
         self.sec as f64 + self.nanosec as f64 * 1e-9
     }
 
+    /// Nanoseconds since the epoch (exact).
+    pub fn as_nanos(&self) -> i64 {
+        self.sec as i64 * 1_000_000_000 + self.nanosec as i64
+    }
+
     /// The current wall-clock time (Unix epoch), as ROS 2 stamps it.
     pub fn now() -> Time {
         let d = std::time::SystemTime::now()
@@ -126,6 +131,9 @@ pub struct StabilityMargin {
     /// One of the `PHASE_*` constants; see [`Phase`]. Kept as the raw byte so
     /// that a newer peer's unknown phase still decodes.
     pub phase: u8,
+    /// One of the `DATA_*` constants; see [`DataStatus`]. Anything but
+    /// `DATA_OK` is never stable.
+    pub data_status: u8,
     /// [s] since fault inception, 0 when NORMAL.
     pub fault_elapsed: f64,
     /// Estimated PLL angle relative to the grid [rad], in (-π, π].
@@ -142,10 +150,54 @@ impl StabilityMargin {
     pub const PHASE_FAULT: u8 = 1;
     pub const PHASE_RECOVERY: u8 = 2;
     pub const PHASE_LOST_SYNC: u8 = 3;
+    pub const DATA_OK: u8 = 0;
+    pub const DATA_UNTRUSTED: u8 = 1;
+    pub const DATA_STALE: u8 = 2;
+    pub const DATA_NOT_KNOWN: u8 = 3;
 
     /// The phase as an enum; `None` for a value this build does not know.
     pub fn phase(&self) -> Option<Phase> {
         Phase::try_from(self.phase).ok()
+    }
+
+    /// The data status as an enum; `None` for a value this build does not know.
+    pub fn data_status(&self) -> Option<DataStatus> {
+        DataStatus::try_from(self.data_status).ok()
+    }
+}
+
+/// How far the data behind a [`StabilityMargin`] can be trusted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum DataStatus {
+    /// Fresh data the monitor trusts.
+    Ok = StabilityMargin::DATA_OK,
+    /// Data arrives but is not trusted yet (start-up, a gap, bad input, a
+    /// clock step): never stable.
+    Untrusted = StabilityMargin::DATA_UNTRUSTED,
+    /// No usable data for the staleness timeout: the phase is the last
+    /// known one, never stable.
+    Stale = StabilityMargin::DATA_STALE,
+    /// The monitor cannot assess the converter (no table for it): never stable.
+    NotKnown = StabilityMargin::DATA_NOT_KNOWN,
+}
+
+impl From<DataStatus> for u8 {
+    fn from(s: DataStatus) -> u8 {
+        s as u8
+    }
+}
+
+impl TryFrom<u8> for DataStatus {
+    type Error = u8;
+    fn try_from(v: u8) -> Result<DataStatus, u8> {
+        match v {
+            StabilityMargin::DATA_OK => Ok(DataStatus::Ok),
+            StabilityMargin::DATA_UNTRUSTED => Ok(DataStatus::Untrusted),
+            StabilityMargin::DATA_STALE => Ok(DataStatus::Stale),
+            StabilityMargin::DATA_NOT_KNOWN => Ok(DataStatus::NotKnown),
+            other => Err(other),
+        }
     }
 }
 
@@ -269,6 +321,7 @@ impl Message for StabilityMargin {
         ("stamp", "builtin_interfaces/Time"),
         ("converter_id", "string"),
         ("phase", "uint8"),
+        ("data_status", "uint8"),
         ("fault_elapsed", "float64"),
         ("delta", "float64"),
         ("omega", "float64"),
@@ -280,6 +333,10 @@ impl Message for StabilityMargin {
         ("PHASE_FAULT", "uint8", Self::PHASE_FAULT as i64),
         ("PHASE_RECOVERY", "uint8", Self::PHASE_RECOVERY as i64),
         ("PHASE_LOST_SYNC", "uint8", Self::PHASE_LOST_SYNC as i64),
+        ("DATA_OK", "uint8", Self::DATA_OK as i64),
+        ("DATA_UNTRUSTED", "uint8", Self::DATA_UNTRUSTED as i64),
+        ("DATA_STALE", "uint8", Self::DATA_STALE as i64),
+        ("DATA_NOT_KNOWN", "uint8", Self::DATA_NOT_KNOWN as i64),
     ];
 }
 

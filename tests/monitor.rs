@@ -203,11 +203,12 @@ fn bad_input_is_counted_and_never_reported_stable() {
     // Right after bad data the converter is not trusted, even with good samples.
     let o = monitor.push(&next());
     assert!(never_stable(&o), "{o:?}");
-    // Time going backwards, duplicates.
+    // A late sample (older than the newest, never seen), a copy of one
+    // already used (the same sample over a second transport).
     let m = next();
     monitor.push(&m);
     let mut back = m.clone();
-    back.stamp = Time::from_secs_f64(m.stamp.as_secs_f64() - 0.01);
+    back.stamp = Time::from_secs_f64(m.stamp.as_secs_f64() - 0.01 - 37e-9);
     assert!(never_stable(&monitor.push(&back)));
     assert!(never_stable(&monitor.push(&m)));
     assert_eq!(monitor.stats().time_backwards, 1);

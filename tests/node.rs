@@ -450,6 +450,7 @@ fn margin_from_json(v: &Value) -> StabilityMargin {
         stamp: serde_json::from_value(v["stamp"].clone()).expect("stamp"),
         converter_id: v["converter_id"].as_str().unwrap_or_default().into(),
         phase: v["phase"].as_u64().expect("phase") as u8,
+        data_status: v["data_status"].as_u64().expect("data_status") as u8,
         fault_elapsed: f(&v["fault_elapsed"]),
         delta: f(&v["delta"]),
         omega: f(&v["omega"]),
@@ -641,6 +642,10 @@ fn bench_feed_through_the_node_over_zenoh() {
     let until = until_stamp(&seq);
     let client = Config::zenoh_only(vec![], vec![endpoint]);
     let got: Arc<Mutex<Collected>> = Arc::default();
+    // The newest margin's stamp [s, f64 bits], kept by the subscriber so the
+    // pacing loop does not hold its lock (a subscriber slowed by that made
+    // the node drop margins, counted).
+    let newest_bits = Arc::new(std::sync::atomic::AtomicU64::new(0f64.to_bits()));
     let report = runtime().block_on(async {
         let node = RunningNode::start(zenoh_node(port)).await;
         let mut feed = Feed::open(&client).await.expect("feed");
@@ -648,10 +653,13 @@ fn bench_feed_through_the_node_over_zenoh() {
             .await
             .expect("zenoh session");
         let sink = Arc::clone(&got);
+        let newest = Arc::clone(&newest_bits);
         let _margins = session
             .declare_subscriber(transport::zenoh::stability_margin_key(CONVERTER))
             .callback(move |s| {
                 let m = wire::decode::<StabilityMargin>(&s.payload().to_bytes()).expect("margin");
+                let t = m.stamp.as_secs_f64();
+                newest.fetch_max(t.to_bits(), std::sync::atomic::Ordering::Relaxed);
                 sink.lock().unwrap().margins.push(m);
             })
             .await
@@ -679,13 +687,10 @@ fn bench_feed_through_the_node_over_zenoh() {
         drop(probe);
         tokio::time::sleep(Duration::from_millis(300)).await;
 
+        // Stamps are positive: their f64 bits order as the values do.
         let latest = || {
-            got.lock()
-                .unwrap()
-                .margins
-                .iter()
-                .map(|m| m.stamp.as_secs_f64())
-                .fold(seq[0].stamp.as_secs_f64() - 1e-9, f64::max)
+            f64::from_bits(newest_bits.load(std::sync::atomic::Ordering::Relaxed))
+                .max(seq[0].stamp.as_secs_f64() - 1e-9)
         };
         let deadline = tokio::time::Instant::now() + Duration::from_secs(120);
         let mut newest = latest();

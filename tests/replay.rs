@@ -2,6 +2,10 @@
 //! logger → file → readback round trip, that replay notices a changed
 //! output, and that a corrupt file is one error line with exit code 2.
 //! (The viewer's pictures of recordings: `tests/viewer.rs`.)
+//!
+//! A committed recording that today's monitor does not reproduce exactly
+//! fails here: after an intended change to the monitor or the engine,
+//! remake them all with `launch-scripts/remake-recordings.sh`.
 #![cfg(feature = "rerun")]
 
 use std::path::{Path, PathBuf};
@@ -34,6 +38,9 @@ struct Expected {
     /// (ramp kA/s, window index, edge index 0/1, value s since inception)
     /// of the first prediction (the monitor sees the fault a sample late at
     /// 2 kHz and predicts from its own estimate of the first fault samples).
+    /// Regression values: the program's own offline answer (`tlroa windows
+    /// --preset paper-eq19`), copied here; that answer is checked
+    /// independently against brute-force simulation in `tests/engine.rs`.
     edges: &'static [(f64, usize, usize, f64)],
     /// Tolerance of those edges [s].
     edge_tol_s: f64,
@@ -165,7 +172,7 @@ fn recomputed(rec: &tlroa::logging::readback::Recording) -> Capture {
     let table =
         Arc::new(TlroaTable::compute(&settings.system(), &settings.scenario(), &|_| {}).unwrap());
     let mut monitor = Monitor::new(table, cfg);
-    record::recompute(&rec.capture.measurements, &mut monitor)
+    record::recompute(&rec.capture, &mut monitor)
 }
 
 #[test]
@@ -176,24 +183,31 @@ fn every_recording_replays_and_shows_its_verdict() {
         assert!(size <= 5_000_000, "{}: {size} bytes", e.name);
         let rec = read_rrd(&path).expect("readable");
         assert!(rec.settings_json.is_some() && rec.scenario_toml.is_some());
-        // What was recorded, and what today's monitor makes of the same
-        // measurements: both must show the expected outcome. (Equality is
-        // not asserted here: the recordings are golden data of the monitor
-        // that made them, and `tlroa replay` reports how today's differs.)
+        // What was recorded shows the expected outcome, and today's
+        // monitor makes exactly the same of the same measurements.
         check_verdicts(e, &rec.capture);
-        check_verdicts(e, &recomputed(&rec));
-        let out = tlroa().arg("replay").arg(&path).output().expect("runs");
-        let stdout = String::from_utf8_lossy(&out.stdout);
+        let again = recomputed(&rec);
+        let diffs = rec.capture.diff(&again, 10, FLOAT_TOL);
         assert!(
-            matches!(out.status.code(), Some(0 | 1)),
+            diffs.is_empty(),
+            "{}: today's monitor differs from the recording (remake the recordings with launch-scripts/remake-recordings.sh after an intended change): {diffs:#?}",
+            e.name
+        );
+        let out = tlroa()
+            .args(["replay", "--json"])
+            .arg(&path)
+            .output()
+            .expect("runs");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert_eq!(
+            out.status.code(),
+            Some(0),
             "{}: {stdout} {}",
             e.name,
             String::from_utf8_lossy(&out.stderr)
         );
-        assert!(
-            stdout.contains("replay agrees") || stdout.contains("DIFFERS"),
-            "{stdout}"
-        );
+        let doc: serde_json::Value = serde_json::from_str(&stdout).expect("replay --json");
+        assert_eq!(doc["agree"], true, "{stdout}");
     }
 }
 

@@ -38,6 +38,7 @@ fn margin() -> StabilityMargin {
         stamp: Time::from_secs_f64(1000.25),
         converter_id: CONVERTER.into(),
         phase: StabilityMargin::PHASE_FAULT,
+        data_status: StabilityMargin::DATA_UNTRUSTED,
         fault_elapsed: 0.085,
         delta: 1.2,
         omega: -4.5,

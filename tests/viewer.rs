@@ -258,9 +258,11 @@ fn a_fault_recording_shows_both_verdicts() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A feed that sends every sample twice: the replay rows keep each of the
-/// rejections, the event log says how many per second, in a line or two,
-/// instead of a WARN line per sample.
+/// A feed that sends a late sample after every sample (older than the one
+/// before it, never seen: a second transport that lags and lost its
+/// copies): the replay rows keep each of the rejections, the event log says
+/// how many per second, in a line or two, instead of a WARN line per
+/// sample. (A plain copy of a sample is a duplicate, not a rejection.)
 #[test]
 fn the_event_log_summarises_repeated_rejections() {
     use std::sync::Arc;
@@ -291,9 +293,11 @@ fn the_event_log_summarises_repeated_rejections() {
     let mut sent = 0;
     for r in Simulation::new(&sc).unwrap() {
         let m = r.unwrap().sample.to_measurement();
-        for _ in 0..2 {
-            let out = monitor.push(&m);
-            logger.log(&m, &out);
+        let mut late = m.clone();
+        late.stamp = tlroa::wire::Time::from_secs_f64(m.stamp.as_secs_f64() - 0.25e-3);
+        for m in [&m, &late] {
+            let out = monitor.push(m);
+            logger.log(m, &out);
         }
         sent += 1;
     }
@@ -308,7 +312,7 @@ fn the_event_log_summarises_repeated_rejections() {
         .count();
     assert_eq!(
         rejected_events, sent,
-        "every duplicate is in the replay rows"
+        "every late sample is in the replay rows"
     );
     let summaries: Vec<&String> = rec
         .event_log
@@ -321,7 +325,7 @@ fn the_event_log_summarises_repeated_rejections() {
         .iter()
         .map(|l| {
             let n = l.split_whitespace().nth(1).unwrap();
-            assert!(l.ends_with("duplicate"), "{l}");
+            assert!(l.ends_with("time backwards"), "{l}");
             n.parse::<usize>().unwrap()
         })
         .sum();

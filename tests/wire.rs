@@ -297,6 +297,7 @@ fn sample_margin() -> StabilityMargin {
         stamp: wire::Time::from_secs_f64(12.5),
         converter_id: "wt-07".into(),
         phase: StabilityMargin::PHASE_FAULT,
+        data_status: StabilityMargin::DATA_STALE,
         fault_elapsed: 0.08,
         delta: 0.7,
         omega: -3.0,
@@ -371,4 +372,5 @@ fn nan_survives_the_wire() {
     assert!(back.ramps[0].time_to_next_window.is_nan());
     assert_eq!(back.ramps.len(), 3);
     assert_eq!(back.phase(), Some(wire::Phase::Fault));
+    assert_eq!(back.data_status(), Some(wire::DataStatus::Stale));
 }

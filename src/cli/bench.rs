@@ -99,6 +99,15 @@ pub struct RunArgs {
     /// so that subscribers can discover the publisher [s].
     #[arg(long = "start-delay-s", default_value_t = 0.0, conflicts_with = "out")]
     pub start_delay_s: f64,
+    /// Wait at most this long for a subscriber on every transport before
+    /// the first sample [s] (DDS discovery takes a few hundred ms: samples
+    /// sent before it are lost to DDS).
+    #[arg(
+        long = "wait-subscribers-s",
+        default_value_t = 5.0,
+        conflicts_with = "out"
+    )]
+    pub wait_subscribers_s: f64,
     /// Do not publish over Zenoh.
     #[arg(long = "no-zenoh", conflicts_with = "out")]
     pub no_zenoh: bool,
@@ -301,11 +310,25 @@ fn publish(sc: &Scenario, args: &RunArgs) -> Result<(Outcome, u64, bool)> {
         .worker_threads(2)
         .enable_all()
         .build()?;
-    if !(args.start_delay_s.is_finite() && args.start_delay_s >= 0.0) {
-        bail!("--start-delay-s must be ≥ 0, got {}", args.start_delay_s);
+    for (flag, v) in [
+        ("--start-delay-s", args.start_delay_s),
+        ("--wait-subscribers-s", args.wait_subscribers_s),
+    ] {
+        if !(v.is_finite() && (0.0..=3600.0).contains(&v)) {
+            bail!("{flag} must be a number of seconds in [0, 3600], got {v}");
+        }
     }
     rt.block_on(async {
         let mut feed = Feed::open(&config).await?;
+        let wait = Duration::from_secs_f64(args.wait_subscribers_s);
+        let alone = feed.wait_for_subscribers(&sc.converter_id, wait).await?;
+        if !alone.is_empty() {
+            eprintln!(
+                "tlroa: no subscriber on {} after {:.1} s; streaming anyway",
+                alone.join(", "),
+                args.wait_subscribers_s
+            );
+        }
         tokio::time::sleep(Duration::from_secs_f64(args.start_delay_s)).await;
         let mut sim = Simulation::new(sc).map_err(bench_err)?;
         let epoch = SystemTime::now()

@@ -48,6 +48,10 @@ pub struct TransportArgs {
     /// Let DDS use every network interface (default: 127.0.0.1 only).
     #[arg(long = "dds-all-interfaces")]
     pub dds_all_interfaces: bool,
+    /// Subscribe to measurements best effort over DDS (to hear best-effort
+    /// writers such as ROS 2 sensor-data QoS; a lost sample is not repaired).
+    #[arg(long = "dds-best-effort")]
+    pub dds_best_effort: bool,
 }
 
 impl TransportArgs {
@@ -60,6 +64,7 @@ impl TransportArgs {
             ros_namespace: self.ros_namespace.clone(),
             ros_domain_id: self.ros_domain_id,
             dds_loopback_only: !self.dds_all_interfaces,
+            dds_best_effort: self.dds_best_effort,
             ..transport::Config::default()
         }
     }
@@ -230,37 +235,66 @@ async fn stop_signal(duration_s: Option<f64>) {
 }
 
 fn print_report(r: &NodeReport, json: bool) -> Result<()> {
+    let m = &r.monitor;
+    let lost: serde_json::Map<String, serde_json::Value> = transport::Source::ALL
+        .iter()
+        .flat_map(|s| {
+            transport::Outbound::KINDS
+                .iter()
+                .enumerate()
+                .map(move |(k, kind)| {
+                    (
+                        format!("{}/{kind}", s.name()),
+                        r.transport.outbound_lost[s.index()][k].into(),
+                    )
+                })
+        })
+        .collect();
     if json {
-        let m = &r.monitor;
         println!(
             "{}",
             serde_json::json!({
                 "measurements": r.measurements,
                 "margins_published": r.margins_published,
                 "windows_published": r.windows_published,
+                "windows_late": r.windows_late,
                 "before_table": r.before_table,
                 "tables_swapped": r.tables_swapped,
                 "events": r.events,
                 "accepted": m.accepted,
-                "rejected": {"not_finite": m.not_finite, "time_backwards": m.time_backwards, "duplicates": m.duplicates,
+                "accepted_share": r.accepted_share(),
+                "duplicates": m.duplicates,
+                "missing": m.missing,
+                "clock_steps": m.clock_steps,
+                "rejected": {"not_finite": m.not_finite, "time_backwards": m.time_backwards,
                              "gaps": m.gaps, "absurd": m.absurd, "too_many_converters": m.too_many_converters, "undecodable": m.undecodable},
+                "sources": r.sources.iter().map(|(name, c)| (name.to_string(), serde_json::json!({"received": c.received, "missing": c.missing}))).collect::<serde_json::Map<_, _>>(),
                 "transport": {"inbound_dropped": r.transport.inbound_dropped, "inbound_undecodable": r.transport.inbound_undecodable,
-                              "outbound_dropped": r.transport.outbound_dropped, "outbound_failed": r.transport.outbound_failed},
+                              "outbound_dropped": r.transport.outbound_dropped, "outbound_failed": r.transport.outbound_failed,
+                              "outbound_lost": lost},
+                "observer_dropped": r.observer_dropped,
                 "residence_us": {"count": r.residence.count, "p50": r.residence.p50_us, "p99": r.residence.p99_us, "max": r.residence.max_us},
             })
         );
     } else {
-        let m = &r.monitor;
         println!(
-            "monitor stopped: {} measurements ({} accepted, {} rejected), {} margins and {} clearing-window messages published, {} dropped inbound, {} dropped outbound",
+            "monitor stopped: {} measurements ({} accepted, {} duplicates, {} missing, {} rejected), {} margins and {} clearing-window messages published, {} dropped inbound, {} lost outbound",
             r.measurements,
             m.accepted,
+            m.duplicates,
+            m.missing,
             m.rejected(),
             r.margins_published,
             r.windows_published,
             r.transport.inbound_dropped,
             r.transport.outbound_dropped
         );
+        for (name, c) in r.sources.iter().filter(|(_, c)| c.received > 0) {
+            println!(
+                "  {name}: {} received, {} missing in its own sequence",
+                c.received, c.missing
+            );
+        }
         if r.residence.count > 0 {
             println!(
                 "time in the node, received → margin sent: p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs ({} margins)",

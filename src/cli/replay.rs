@@ -61,7 +61,7 @@ pub fn recorded_settings(rec: &Recording) -> Result<(Settings, MonitorConfig)> {
 pub fn recompute(rec: &Recording, settings: &Settings, cfg: &MonitorConfig) -> Result<Capture> {
     let table = Arc::new(compute_table(settings)?);
     let mut monitor = Monitor::new(table, cfg.clone());
-    Ok(record::recompute(&rec.capture.measurements, &mut monitor))
+    Ok(record::recompute(&rec.capture, &mut monitor))
 }
 
 pub fn replay(args: &ReplayArgs) -> Result<()> {

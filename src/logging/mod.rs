@@ -334,6 +334,9 @@ pub fn monitor_config_json(cfg: &MonitorConfig) -> serde_json::Value {
         windows_delay_s,
         horizon_ahead_s,
         max_gap_s,
+        dedup_window_s,
+        dedup_window_samples,
+        clock_resync_samples,
         trust_after_samples,
         max_magnitude_pu,
         max_frequency_deviation_rad_s,
@@ -350,6 +353,9 @@ pub fn monitor_config_json(cfg: &MonitorConfig) -> serde_json::Value {
         "windows_delay_s": windows_delay_s,
         "horizon_ahead_s": horizon_ahead_s,
         "max_gap_s": max_gap_s,
+        "dedup_window_s": dedup_window_s,
+        "dedup_window_samples": dedup_window_samples,
+        "clock_resync_samples": clock_resync_samples,
         "trust_after_samples": trust_after_samples,
         "max_magnitude_pu": max_magnitude_pu,
         "max_frequency_deviation_rad_s": max_frequency_deviation_rad_s,
@@ -390,6 +396,13 @@ pub fn monitor_config_from_json(text: &str) -> Result<MonitorConfig, String> {
             "windows_delay_s" => c.windows_delay_s = f()?,
             "horizon_ahead_s" => c.horizon_ahead_s = f()?,
             "max_gap_s" => c.max_gap_s = f()?,
+            "dedup_window_s" => c.dedup_window_s = f()?,
+            "dedup_window_samples" => {
+                c.dedup_window_samples = n()?.try_into().map_err(|_| k.clone())?
+            }
+            "clock_resync_samples" => {
+                c.clock_resync_samples = n()?.try_into().map_err(|_| k.clone())?
+            }
             "trust_after_samples" => {
                 c.trust_after_samples = n()?.try_into().map_err(|_| k.clone())?
             }

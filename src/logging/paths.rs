@@ -55,6 +55,7 @@ pub mod field {
     pub const PLL_ANGLE: &str = "pll_angle";
     pub const PLL_FREQUENCY: &str = "pll_frequency";
     pub const PHASE: &str = "phase";
+    pub const DATA_STATUS: &str = "data_status";
     pub const FAULT_ELAPSED: &str = "fault_elapsed";
     pub const DELTA: &str = "delta";
     pub const OMEGA: &str = "omega";

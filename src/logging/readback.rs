@@ -168,6 +168,7 @@ fn read_chunk(chunk: &Chunk, rec: &mut Recording) -> Result<(), String> {
         ReplayKind::Margin => {
             let stamp = rows.one_i64(field::STAMP_NS)?;
             let phase = rows.one_i64(field::PHASE)?;
+            let data_status = rows.one_i64(field::DATA_STATUS)?;
             let elapsed = rows.one_f64(field::FAULT_ELAPSED)?;
             let delta = rows.one_f64(field::DELTA)?;
             let omega = rows.one_f64(field::OMEGA)?;
@@ -203,6 +204,8 @@ fn read_chunk(chunk: &Chunk, rec: &mut Recording) -> Result<(), String> {
                         stamp: time_from_ns(stamp[r]),
                         converter_id: id.clone(),
                         phase: u8::try_from(phase[r]).map_err(|_| format!("phase {}", phase[r]))?,
+                        data_status: u8::try_from(data_status[r])
+                            .map_err(|_| format!("data status {}", data_status[r]))?,
                         fault_elapsed: elapsed[r],
                         delta: delta[r],
                         omega: omega[r],

@@ -123,6 +123,12 @@ fn diff_margin(a: &StabilityMargin, b: &StabilityMargin, tol: f64) -> Option<Str
     if a.phase != b.phase {
         p.push(format!("phase {} vs {}", a.phase, b.phase));
     }
+    if a.data_status != b.data_status {
+        p.push(format!(
+            "data status {} vs {}",
+            a.data_status, b.data_status
+        ));
+    }
     for (name, x, y) in [
         ("fault_elapsed", a.fault_elapsed, b.fault_elapsed),
         ("delta", a.delta, b.delta),
@@ -241,6 +247,10 @@ pub fn event_line(e: &Event) -> EventLine {
         Event::LostSync { converter_id, t_s } => {
             (converter_id, format!("lost synchronism: at {t_s} s"))
         }
+        Event::ClockStepped {
+            converter_id,
+            step_s,
+        } => (converter_id, format!("clock stepped: by {step_s} s")),
         Event::Rejected {
             converter_id,
             reason,
@@ -305,6 +315,7 @@ pub fn margin_values(seq: u64, m: &StabilityMargin) -> AnyValues {
         .with_component_from_data(field::SEQ, i64s([seq as i64]))
         .with_component_from_data(field::STAMP_NS, i64s([stamp_ns(m.stamp)]))
         .with_component_from_data(field::PHASE, i64s([m.phase as i64]))
+        .with_component_from_data(field::DATA_STATUS, i64s([m.data_status as i64]))
         .with_component_from_data(field::FAULT_ELAPSED, f64s([m.fault_elapsed]))
         .with_component_from_data(field::DELTA, f64s([m.delta]))
         .with_component_from_data(field::OMEGA, f64s([m.omega]))
@@ -343,13 +354,38 @@ pub fn events_values(seq: u64, lines: &[&EventLine]) -> AnyValues {
 
 /// Run `monitor` on the recorded measurements, in the recorded order, and
 /// capture what it produces (the same `seq` numbers as the recording).
-pub fn recompute(
-    measurements: &[(u64, ConverterMeasurement)],
-    monitor: &mut crate::monitor::Monitor,
-) -> Capture {
+///
+/// Window predictions are applied at the measurement where the recording
+/// shows them applied: a live node applies a prediction that came back late
+/// at the first measurement after it. Each is computed at once and handed
+/// back just before that measurement; one the recording does not show is
+/// handed back at once (applied when due, as in line).
+pub fn recompute(recorded: &Capture, monitor: &mut crate::monitor::Monitor) -> Capture {
+    monitor.defer_windows();
+    // (converter, stamp the prediction starts from) → where it was applied.
+    let mut applied: std::collections::HashMap<(&str, i64), u64> = Default::default();
+    for (seq, w) in &recorded.windows {
+        let at = applied
+            .entry((w.converter_id.as_str(), stamp_ns(w.stamp)))
+            .or_insert(*seq);
+        *at = (*at).min(*seq);
+    }
+    let mut held: Vec<(u64, crate::monitor::WindowsResult)> = Vec::new();
     let mut cap = Capture::default();
-    for (seq, m) in measurements {
-        let out = monitor.push(m);
+    for (seq, m) in &recorded.measurements {
+        let (due, later): (Vec<_>, Vec<_>) = held.drain(..).partition(|(at, _)| at <= seq);
+        held = later;
+        for (_, r) in due {
+            monitor.windows_ready(r);
+        }
+        let mut out = monitor.push(m);
+        if let Some(job) = out.windows_job.take() {
+            let result = job.run();
+            match applied.get(&(m.converter_id.as_str(), stamp_ns(m.stamp))) {
+                Some(&at) if at > *seq => held.push((at, result)),
+                _ => monitor.windows_ready(result),
+            }
+        }
         cap.push(*seq, m, &out);
     }
     cap

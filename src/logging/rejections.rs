@@ -104,7 +104,7 @@ mod tests {
             t.add(BadInput::TimeBackwards);
         }
         for _ in 0..50 {
-            t.add(BadInput::Duplicate);
+            t.add(BadInput::NotFinite);
         }
         t.add(BadInput::TimeBackwards);
         t.saw(2.5);
@@ -112,7 +112,7 @@ mod tests {
         assert_eq!(t.total(), 1201);
         assert_eq!(
             t.summary(),
-            "rejected 1201 inputs in 0.5 s: 1151 time backwards, 50 duplicate"
+            "rejected 1201 inputs in 0.5 s: 1151 time backwards, 50 not finite"
         );
         t.saw(3.0);
         assert!(t.due(t0));

@@ -12,16 +12,27 @@
 //! behind it (the node's p99 residence 0.7 ms instead of 0.1 ms). With
 //! [`Monitor::defer_windows`] the prediction is handed out as a
 //! [`WindowsJob`] for another thread, and the caller gives the result back
-//! ([`Monitor::windows_ready`]) before pushing the measurement that applies
-//! it ([`Monitor::waiting_for`]); in line or deferred, the outputs are the
-//! same, so a recording of the live node replays exactly.
+//! ([`Monitor::windows_ready`]) whenever it is done, never waiting for it: in
+//! before the measurement that applies it, the outputs are the in-line ones;
+//! late ([`Monitor::waiting_for`] says so), it is applied at the first
+//! measurement after it came, and replay applies it at the same measurement
+//! as the recording did (`logging::record::recompute`), so a recording of
+//! the live node replays exactly.
+//!
+//! Before the estimator, each converter's [`intake::Intake`] sorts what
+//! arrives (over one transport or two): copies of a sample already used are
+//! counted as duplicates and cost no trust, late samples are not used,
+//! missing ones are counted from the gaps in the stamps, and a clock that
+//! stepped back re-synchronises the converter ([`Event::ClockStepped`]).
 //!
 //! Bad input never panics: each class is counted ([`Stats`]), reported as an
 //! [`Event::Rejected`], and a converter whose data cannot be trusted is
 //! published as *not* stable (`stable_if_cleared_now = false`, NaN distance
-//! and recommendation) until enough good samples have arrived.
+//! and recommendation, `data_status` UNTRUSTED) until enough good samples
+//! have arrived.
 
 pub mod estimate;
+pub mod intake;
 pub mod phase;
 
 use crate::assessment::{clearing_windows, post_clearing_point, FaultOnPrediction, RampWindows};
@@ -29,9 +40,11 @@ use crate::model::pll::{wrap_angle, Inputs, PllModel};
 use crate::model::OperatingPoint;
 use crate::table::TlroaTable;
 use crate::wire::{
-    ClearingWindows, ConverterMeasurement, Phase, RampMargin, StabilityMargin, Time, TlroaBoundary,
+    ClearingWindows, ConverterMeasurement, DataStatus, Phase, RampMargin, StabilityMargin, Time,
+    TlroaBoundary,
 };
 use estimate::{Estimate, StateEstimator};
+use intake::{Arrival, Intake, IntakeConfig, SourceCounts, MAX_SOURCES};
 use phase::{PhaseConfig, PhaseMachine, Transition};
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -59,6 +72,14 @@ pub struct MonitorConfig {
     pub horizon_ahead_s: f64,
     /// Gap between samples that breaks trust [s].
     pub max_gap_s: f64,
+    /// A copy of a sample (over a second transport) is recognised this far
+    /// behind the newest one [s] …
+    pub dedup_window_s: f64,
+    /// … and among at most this many of a converter's latest samples.
+    pub dedup_window_samples: usize,
+    /// Consistent samples below the newest one that prove the converter's
+    /// clock stepped back: the converter is re-synchronised there.
+    pub clock_resync_samples: u32,
     /// Good samples needed to trust a converter again.
     pub trust_after_samples: u32,
     /// Largest |v|, |i| accepted [pu]; larger is absurd.
@@ -83,6 +104,11 @@ impl Default for MonitorConfig {
             windows_delay_s: 0.0025,
             horizon_ahead_s: 1.0,
             max_gap_s: 0.005,
+            // Half a second of a 10 kHz stream (40 kB per converter): far
+            // more than two transports drift apart on a busy machine.
+            dedup_window_s: 0.5,
+            dedup_window_samples: 8192,
+            clock_resync_samples: 50,
             trust_after_samples: 20,
             // A current step of a few-hundred-Hz loop puts ~7 pu of L di/dt on
             // the PCC voltage for a fraction of a millisecond: real, not absurd.
@@ -100,8 +126,9 @@ impl Default for MonitorConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum BadInput {
     NotFinite,
+    /// Older than the newest sample used and not a copy of one: too late
+    /// (it costs no trust).
     TimeBackwards,
-    Duplicate,
     /// Accepted, but the gap breaks trust.
     Gap,
     AbsurdMagnitude,
@@ -115,12 +142,24 @@ pub enum BadInput {
 pub struct Stats {
     pub accepted: u64,
     pub not_finite: u64,
+    /// Late samples (older than the newest used, not copies).
     pub time_backwards: u64,
+    /// Copies of a sample already used (the same measurement over a second
+    /// transport): not a rejection, they cost no trust.
     pub duplicates: u64,
+    /// Gaps that broke trust.
     pub gaps: u64,
+    /// Samples that never arrived, from the gaps in each converter's stamps
+    /// and its measured interval (after merging the transports).
+    pub missing: u64,
+    /// Clocks that stepped back and were re-synchronised.
+    pub clock_steps: u64,
     pub absurd: u64,
     pub too_many_converters: u64,
     pub undecodable: u64,
+    /// Per source (transport index, see [`Received::source`]): what arrived
+    /// and the gaps in that source's own sequence.
+    pub sources: [SourceCounts; MAX_SOURCES],
 }
 
 impl Stats {
@@ -128,18 +167,16 @@ impl Stats {
         match b {
             BadInput::NotFinite => self.not_finite += 1,
             BadInput::TimeBackwards => self.time_backwards += 1,
-            BadInput::Duplicate => self.duplicates += 1,
             BadInput::Gap => self.gaps += 1,
             BadInput::AbsurdMagnitude => self.absurd += 1,
             BadInput::TooManyConverters => self.too_many_converters += 1,
             BadInput::Undecodable => self.undecodable += 1,
         }
     }
-    /// Everything rejected or suspicious.
+    /// Everything rejected (duplicates are not: the sample was used once).
     pub fn rejected(&self) -> u64 {
         self.not_finite
             + self.time_backwards
-            + self.duplicates
             + self.absurd
             + self.too_many_converters
             + self.undecodable
@@ -166,6 +203,12 @@ pub enum Event {
     LostSync {
         converter_id: String,
         t_s: f64,
+    },
+    /// The converter's clock stepped by `step_s` (< 0: back); its samples
+    /// are used again from the new timeline on, after re-earning trust.
+    ClockStepped {
+        converter_id: String,
+        step_s: f64,
     },
     Rejected {
         converter_id: String,
@@ -212,6 +255,13 @@ impl std::fmt::Display for Event {
             Event::LostSync { converter_id, t_s } => {
                 write!(f, "{converter_id}: LOSS OF SYNCHRONISM at t = {t_s:.4} s")
             }
+            Event::ClockStepped {
+                converter_id,
+                step_s,
+            } => write!(
+                f,
+                "{converter_id}: clock stepped by {step_s:+.3} s; re-synchronised to the new timeline"
+            ),
             Event::Rejected {
                 converter_id,
                 reason,
@@ -219,6 +269,25 @@ impl std::fmt::Display for Event {
             Event::TableRequested { converter_id, .. } => {
                 write!(f, "{converter_id}: operating point drifted")
             }
+        }
+    }
+}
+
+/// Where and when a measurement arrived.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Received {
+    /// On the node's monotonic clock [s]; NaN when not known (in-line use:
+    /// tests, `record`, `replay`).
+    pub at_s: f64,
+    /// Which transport it came over (an index below [`MAX_SOURCES`]).
+    pub source: usize,
+}
+
+impl Default for Received {
+    fn default() -> Self {
+        Received {
+            at_s: f64::NAN,
+            source: 0,
         }
     }
 }
@@ -233,6 +302,9 @@ pub struct Output {
     pub estimate: Option<Estimate>,
     /// The converter was seen for the first time (announce its boundaries).
     pub new_converter: bool,
+    /// A window prediction was due at this measurement and is not back
+    /// (deferred, the machine is short of CPU): it goes out late.
+    pub windows_late: bool,
     /// A window prediction to run elsewhere (only with
     /// [`Monitor::defer_windows`]). Boxed: rare, and an `Output` is made per
     /// measurement (unboxed, NORMAL went from 0.94 to 2.05 µs).
@@ -319,6 +391,8 @@ struct PendingWindows {
     table: Arc<TlroaTable>,
     /// `None` while the deferred job runs.
     result: Option<Option<Vec<RampWindows>>>,
+    /// Its time came before it was back.
+    late: bool,
 }
 
 /// How long after inception the measured currents are still in their step
@@ -353,11 +427,13 @@ struct FaultContext {
     at_clearing: Option<Vec<RampMargin>>,
 }
 
+/// Everything the monitor keeps about one converter.
 #[derive(Debug, Clone)]
 struct Converter {
+    /// Sorts what arrives before the estimator sees it.
+    intake: Intake,
     estimator: StateEstimator,
     phase: PhaseMachine,
-    last_t_s: Option<f64>,
     good_streak: u32,
     last_margin_s: f64,
     fault: Option<FaultContext>,
@@ -368,6 +444,26 @@ struct Converter {
     normal_since_s: Option<f64>,
     /// Window predictions started so far.
     windows_seq: u64,
+}
+
+impl Converter {
+    /// The converter's clock stepped by `step_s`: every time kept in its
+    /// old timeline moves with it (a prediction under way is dropped: it
+    /// was made in the old one).
+    fn shift_clock(&mut self, step_s: f64) {
+        self.phase.shift_clock(step_s);
+        self.last_margin_s += step_s;
+        if let Some(s) = self.normal_since_s.as_mut() {
+            *s += step_s;
+        }
+        if let Some(f) = self.fault.as_mut() {
+            f.inception_s += step_s;
+            f.last_windows_s += step_s;
+            f.pending = None;
+        }
+        self.estimator.reset();
+        self.good_streak = 0;
+    }
 }
 
 /// The monitor of many converters.
@@ -439,8 +535,8 @@ impl Monitor {
     }
 
     /// The deferred prediction that pushing `m` would apply and that has not
-    /// come back yet: wait for it (and give it to
-    /// [`Monitor::windows_ready`]) before [`Monitor::push`].
+    /// come back yet: it is late, and will be applied at the first
+    /// measurement after [`Monitor::windows_ready`] got it.
     pub fn waiting_for(&self, m: &ConverterMeasurement) -> Option<u64> {
         let p = self
             .converters
@@ -501,6 +597,47 @@ impl Monitor {
             .collect()
     }
 
+    /// A known converter, or a new one if there is room; `false` when it
+    /// is rejected.
+    fn admit(&mut self, m: &ConverterMeasurement, out: &mut Output) -> bool {
+        if self.converters.contains_key(&m.converter_id) {
+            return true;
+        }
+        if self.converters.len() >= self.cfg.max_converters {
+            reject(
+                &mut self.stats,
+                out,
+                &m.converter_id,
+                BadInput::TooManyConverters,
+            );
+            return false;
+        }
+        let c = Converter {
+            intake: Intake::new(self.intake_config()),
+            estimator: StateEstimator::new(self.model, self.observable_min_v),
+            phase: PhaseMachine::new(self.phase_cfg),
+            good_streak: 0,
+            last_margin_s: f64::NEG_INFINITY,
+            fault: None,
+            pre_fault: None,
+            table_requested: false,
+            normal_since_s: None,
+            windows_seq: 0,
+        };
+        self.converters.insert(m.converter_id.clone(), c);
+        out.new_converter = true;
+        true
+    }
+
+    fn intake_config(&self) -> IntakeConfig {
+        IntakeConfig {
+            dedup_window_s: self.cfg.dedup_window_s,
+            dedup_window_samples: self.cfg.dedup_window_samples,
+            resync_samples: self.cfg.clock_resync_samples,
+            max_gap_s: self.cfg.max_gap_s,
+        }
+    }
+
     fn check(&self, m: &ConverterMeasurement) -> Result<(), BadInput> {
         let vals = [m.v_d, m.v_q, m.i_d, m.i_q, m.pll_angle, m.pll_frequency];
         if !vals.iter().all(|v| v.is_finite()) {
@@ -517,8 +654,13 @@ impl Monitor {
         Ok(())
     }
 
-    /// Process one measurement.
+    /// Process one measurement (in-line use: no arrival time, one source).
     pub fn push(&mut self, m: &ConverterMeasurement) -> Output {
+        self.receive(m, Received::default())
+    }
+
+    /// Process one measurement that arrived as `at` says.
+    pub fn receive(&mut self, m: &ConverterMeasurement, at: Received) -> Output {
         let mut out = Output::default();
         let t = m.stamp.as_secs_f64();
         if let Err(b) = self.check(m) {
@@ -529,67 +671,60 @@ impl Monitor {
             }
             return out;
         }
-        if !self.converters.contains_key(&m.converter_id) {
-            if self.converters.len() >= self.cfg.max_converters {
-                reject(
-                    &mut self.stats,
-                    &mut out,
-                    &m.converter_id,
-                    BadInput::TooManyConverters,
-                );
-                return out;
-            }
-            let c = Converter {
-                estimator: StateEstimator::new(self.model, self.observable_min_v),
-                phase: PhaseMachine::new(self.phase_cfg),
-                last_t_s: None,
-                good_streak: 0,
-                last_margin_s: f64::NEG_INFINITY,
-                fault: None,
-                pre_fault: None,
-                table_requested: false,
-                normal_since_s: None,
-                windows_seq: 0,
-            };
-            self.converters.insert(m.converter_id.clone(), c);
-            out.new_converter = true;
+        if !self.admit(m, &mut out) {
+            return out;
         }
         let c = self
             .converters
             .get_mut(&m.converter_id)
-            .expect("inserted above");
-        if let Some(last) = c.last_t_s {
-            if t < last {
+            .expect("admitted above");
+        let source = at.source.min(MAX_SOURCES - 1);
+        let (arrival, source_missing) = c.intake.classify(m.stamp.as_nanos(), source);
+        self.stats.sources[source].received += 1;
+        self.stats.sources[source].missing += source_missing;
+        // Time since the previous sample used [s] (0 for the first).
+        let dt = match arrival {
+            Arrival::Duplicate => {
+                self.stats.duplicates += 1;
+                return out;
+            }
+            Arrival::Late => {
                 reject(
                     &mut self.stats,
                     &mut out,
                     &m.converter_id,
                     BadInput::TimeBackwards,
                 );
-                c.good_streak = 0;
                 return out;
             }
-            if t == last {
-                reject(
-                    &mut self.stats,
-                    &mut out,
-                    &m.converter_id,
-                    BadInput::Duplicate,
-                );
-                return out;
+            Arrival::ClockStep { step_s } => {
+                self.stats.clock_steps += 1;
+                c.shift_clock(step_s);
+                out.events.push(Event::ClockStepped {
+                    converter_id: m.converter_id.clone(),
+                    step_s,
+                });
+                0.0
             }
-            if t - last > self.cfg.max_gap_s {
-                reject(&mut self.stats, &mut out, &m.converter_id, BadInput::Gap);
-                c.good_streak = 0;
-                // Across a gap during a dip the grid angle cannot be propagated.
-                if c.fault.is_some() {
-                    c.estimator.reset();
+            Arrival::New { dt_s, missing } => {
+                self.stats.missing += missing;
+                let dt = dt_s.unwrap_or(0.0);
+                if dt > self.cfg.max_gap_s {
+                    reject(&mut self.stats, &mut out, &m.converter_id, BadInput::Gap);
+                    c.good_streak = 0;
+                    // Across a gap during a dip the grid angle cannot be
+                    // propagated, and a verdict at clearing not known yet.
+                    let in_fault = c.phase.phase() == Phase::Fault;
+                    if let Some(f) = c.fault.as_mut() {
+                        c.estimator.reset();
+                        if in_fault {
+                            f.at_clearing = None;
+                        }
+                    }
                 }
+                dt
             }
-        }
-        // Time since the previous accepted sample [s] (0 for the first).
-        let dt = c.last_t_s.map_or(0.0, |last| t - last);
-        c.last_t_s = Some(t);
+        };
         c.good_streak = c.good_streak.saturating_add(1);
         self.stats.accepted += 1;
         let est = c.estimator.update(m, t);
@@ -637,7 +772,11 @@ impl Monitor {
                 });
             }
             Some(Transition::Settled { t_s }) => {
-                c.fault = None;
+                // A prediction of the fault still under way is published
+                // when it comes (late); the context goes with it.
+                if c.fault.as_ref().is_some_and(|f| f.pending.is_none()) {
+                    c.fault = None;
+                }
                 out.events.push(Event::Settled {
                     converter_id: id.clone(),
                     t_s,
@@ -699,10 +838,22 @@ impl Monitor {
                 if est.v_g_v < self.phase_cfg.fault_exit_v {
                     f.at_clearing = Some(ramps.clone());
                 }
-                out.margin = Some(margin_msg(m, Phase::Fault, elapsed, &est, ramps));
+                out.margin = Some(margin_msg(
+                    m,
+                    Phase::Fault,
+                    status(trusted),
+                    elapsed,
+                    &est,
+                    ramps,
+                ));
                 c.last_margin_s = t;
             }
             Phase::Recovery | Phase::LostSync => {
+                // A prediction of the fault that came back after clearing
+                // still goes out (late), for the record.
+                if let Some(f) = c.fault.as_mut() {
+                    apply_windows(f, table, id, t, &mut out);
+                }
                 let (elapsed, ramps) = match &c.fault {
                     Some(f) => (t - f.inception_s, f.at_clearing.clone().unwrap_or_default()),
                     None => (0.0, Vec::new()),
@@ -714,10 +865,16 @@ impl Monitor {
                         ..r
                     })
                     .collect();
-                out.margin = Some(margin_msg(m, phase, elapsed, &est, ramps));
+                out.margin = Some(margin_msg(m, phase, status(trusted), elapsed, &est, ramps));
                 c.last_margin_s = t;
             }
             Phase::Normal => {
+                if let Some(f) = c.fault.as_mut() {
+                    apply_windows(f, table, id, t, &mut out);
+                    if f.pending.is_none() {
+                        c.fault = None;
+                    }
+                }
                 // Track the operating point (a 0.5 s average, from 2 s after
                 // the last settling on) and ask for a new table when it drifts.
                 let since = *c.normal_since_s.get_or_insert(t);
@@ -746,7 +903,14 @@ impl Monitor {
                     // As if a fault with the configured currents began and was cleared now.
                     let fault = Inputs::from(table.scenario.fault);
                     let ramps = ramp_margins(model, &fault, table, &est, &[], 0.0, 0.0, trusted);
-                    out.margin = Some(margin_msg(m, Phase::Normal, 0.0, &est, ramps));
+                    out.margin = Some(margin_msg(
+                        m,
+                        Phase::Normal,
+                        status(trusted),
+                        0.0,
+                        &est,
+                        ramps,
+                    ));
                 }
             }
         }
@@ -795,6 +959,7 @@ fn refresh_windows(f: &mut FaultContext, windows_seq: &mut u64, r: Refresh<'_>, 
             apply_at_s: r.t + r.cfg.windows_delay_s.max(0.0),
             table: Arc::clone(r.table),
             result: None,
+            late: false,
         };
         let result = if r.defer {
             out.windows_job = Some(Box::new(job));
@@ -805,10 +970,32 @@ fn refresh_windows(f: &mut FaultContext, windows_seq: &mut u64, r: Refresh<'_>, 
         f.pending = Some(PendingWindows { result, ..pending });
     }
     // … and apply the one whose time has come.
-    if f.pending.as_ref().is_some_and(|p| r.t >= p.apply_at_s) {
-        let p = f.pending.take().expect("checked");
+    apply_windows(f, r.table, &r.m.converter_id, r.t, out);
+}
+
+/// Apply the pending prediction if its time has come and it is back (a
+/// deferred one that is not back yet stays pending: it is late, and
+/// applied at the first measurement after it came; counted once in
+/// [`Output::windows_late`]).
+fn apply_windows(
+    f: &mut FaultContext,
+    table: &Arc<TlroaTable>,
+    converter_id: &str,
+    t: f64,
+    out: &mut Output,
+) {
+    let Some(p) = f.pending.as_mut().filter(|p| t >= p.apply_at_s) else {
+        return;
+    };
+    if p.result.is_none() {
+        out.windows_late |= !p.late;
+        p.late = true;
+        return;
+    }
+    let p = f.pending.take().expect("checked");
+    {
         match p.result {
-            Some(Some(fresh)) if Arc::ptr_eq(&p.table, r.table) => {
+            Some(Some(fresh)) if Arc::ptr_eq(&p.table, table) => {
                 f.windows = if f.windows.is_empty() {
                     fresh
                 } else {
@@ -818,7 +1005,7 @@ fn refresh_windows(f: &mut FaultContext, windows_seq: &mut u64, r: Refresh<'_>, 
                 for w in &f.windows {
                     out.windows.push(ClearingWindows {
                         stamp: p.stamp,
-                        converter_id: r.m.converter_id.clone(),
+                        converter_id: converter_id.to_string(),
                         fault_inception: Time::from_secs_f64(f.inception_s),
                         horizon: p.horizon_s,
                         ramp_rate: w.ramp_a_per_s,
@@ -827,8 +1014,7 @@ fn refresh_windows(f: &mut FaultContext, windows_seq: &mut u64, r: Refresh<'_>, 
                     });
                 }
             }
-            // No prediction, a table swapped since, or a deferred
-            // result the caller did not wait for.
+            // No prediction (it failed), or a table swapped since.
             _ => {}
         }
     }
@@ -936,13 +1122,29 @@ fn ramp_margins(
         .collect()
 }
 
+/// The status of margins from data that is `trusted` or not.
+fn status(trusted: bool) -> DataStatus {
+    if trusted {
+        DataStatus::Ok
+    } else {
+        DataStatus::Untrusted
+    }
+}
+
+/// The margin message; nothing is stable unless the data is [`DataStatus::Ok`].
 fn margin_msg(
     m: &ConverterMeasurement,
     phase: Phase,
+    status: DataStatus,
     elapsed: f64,
     est: &Estimate,
-    ramps: Vec<RampMargin>,
+    mut ramps: Vec<RampMargin>,
 ) -> StabilityMargin {
+    if status != DataStatus::Ok {
+        for r in &mut ramps {
+            r.stable_if_cleared_now = false;
+        }
+    }
     let recommended = ramps
         .iter()
         .filter(|r| r.stable_if_cleared_now)
@@ -952,6 +1154,7 @@ fn margin_msg(
         stamp: m.stamp,
         converter_id: m.converter_id.clone(),
         phase: phase.into(),
+        data_status: status.into(),
         fault_elapsed: elapsed,
         delta: wrap_angle(est.delta_rad),
         omega: est.omega_rad_s,

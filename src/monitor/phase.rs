@@ -91,6 +91,16 @@ impl PhaseMachine {
         self.clearing_s
     }
 
+    /// The converter's clock stepped by `step_s`: the times kept move with it.
+    pub fn shift_clock(&mut self, step_s: f64) {
+        self.streak_start_s += step_s;
+        self.inception_s += step_s;
+        self.clearing_s += step_s;
+        if let Some(s) = self.settled_since.as_mut() {
+            *s += step_s;
+        }
+    }
+
     /// Feed one estimate; `delta_s` is the post-fault stable equilibrium angle.
     pub fn push(
         &mut self,

@@ -58,30 +58,78 @@ impl Feed {
         })
     }
 
+    /// Wait until every open transport has a subscriber for `converter_id`'s
+    /// measurements, at most `timeout`; returns the transports that still
+    /// have none (samples sent before a subscriber matched are lost to it:
+    /// DDS discovery takes a few hundred milliseconds).
+    pub async fn wait_for_subscribers(
+        &mut self,
+        converter_id: &str,
+        timeout: std::time::Duration,
+    ) -> Result<Vec<&'static str>, TransportError> {
+        let deadline = tokio::time::Instant::now() + timeout;
+        let mut missing = Vec::new();
+        #[cfg(feature = "zenoh")]
+        if self.zenoh.is_some() {
+            let p = self.zenoh_publisher(converter_id).await?;
+            loop {
+                if p.matching_status().await.is_ok_and(|s| s.matching()) {
+                    break;
+                }
+                if tokio::time::Instant::now() >= deadline {
+                    missing.push("zenoh");
+                    break;
+                }
+                tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+            }
+        }
+        #[cfg(feature = "ros2")]
+        if let Some((node, p)) = &self.dds {
+            let matched = tokio::time::timeout_at(deadline, p.wait_for_subscription(node)).await;
+            if matched.is_err() {
+                missing.push("ros2");
+            }
+        }
+        let _ = (converter_id, deadline);
+        Ok(missing)
+    }
+
+    /// The Zenoh publisher of `converter_id`'s measurements, declared on first use.
+    #[cfg(feature = "zenoh")]
+    async fn zenoh_publisher(
+        &mut self,
+        converter_id: &str,
+    ) -> Result<&zenoh::pubsub::Publisher<'static>, TransportError> {
+        let Some((session, pubs)) = &mut self.zenoh else {
+            return Err(TransportError::Config("zenoh is not open".into()));
+        };
+        if !super::zenoh::is_key_chunk(converter_id) {
+            return Err(TransportError::Config(format!(
+                "converter id {converter_id:?} cannot be a Zenoh key chunk"
+            )));
+        }
+        if !pubs.contains_key(converter_id) {
+            // Block, not Drop (the default for puts): a bench streaming
+            // faster than the link drains must wait, not lose samples
+            // silently; a lost run of them is a gap to the monitor.
+            let p = session
+                .declare_publisher(super::zenoh::measurement_key(converter_id))
+                .encoding(zenoh::bytes::Encoding::APPLICATION_CDR)
+                .congestion_control(zenoh::qos::CongestionControl::Block)
+                .await
+                .map_err(|e| TransportError::Zenoh(format!("declare publisher: {e}")))?;
+            pubs.insert(converter_id.to_owned(), p);
+        }
+        Ok(&pubs[converter_id])
+    }
+
     /// Send one measurement on every open transport.
     pub async fn send(&mut self, m: &ConverterMeasurement) -> Result<(), TransportError> {
         let bytes = wire::encode(m).map_err(|e| TransportError::Config(format!("encode: {e}")))?;
         #[cfg(feature = "zenoh")]
-        if let Some((session, pubs)) = &mut self.zenoh {
-            if !super::zenoh::is_key_chunk(&m.converter_id) {
-                return Err(TransportError::Config(format!(
-                    "converter id {:?} cannot be a Zenoh key chunk",
-                    m.converter_id
-                )));
-            }
-            if !pubs.contains_key(&m.converter_id) {
-                // Block, not Drop (the default for puts): a bench streaming
-                // faster than the link drains must wait, not lose samples
-                // silently; a lost run of them is a gap to the monitor.
-                let p = session
-                    .declare_publisher(super::zenoh::measurement_key(&m.converter_id))
-                    .encoding(zenoh::bytes::Encoding::APPLICATION_CDR)
-                    .congestion_control(zenoh::qos::CongestionControl::Block)
-                    .await
-                    .map_err(|e| TransportError::Zenoh(format!("declare publisher: {e}")))?;
-                pubs.insert(m.converter_id.clone(), p);
-            }
-            pubs[&m.converter_id]
+        if self.zenoh.is_some() {
+            self.zenoh_publisher(&m.converter_id)
+                .await?
                 .put(bytes.clone())
                 .await
                 .map_err(|e| TransportError::Zenoh(format!("put: {e}")))?;
@@ -105,6 +153,10 @@ impl Feed {
         }
     }
 }
+
+/// Samples the DDS writer keeps for sending: 0.4 s at 10 kHz.
+#[cfg(feature = "ros2")]
+const DDS_HISTORY: usize = 4096;
 
 #[cfg(feature = "ros2")]
 fn open_dds(
@@ -139,7 +191,11 @@ fn open_dds(
     let ns = super::ros2::topic_namespace(&config.ros_namespace);
     let topic_name =
         Name::new(&ns, "measurement").map_err(|e| TransportError::Config(format!("topic: {e}")))?;
-    let qos = QosProfile::publisher_default();
+    // Reliable, and a history deep enough that a burst of samples is sent
+    // before it is overwritten: with the default depth of 1 a 10 kHz stream
+    // lost most of its samples in the writer (415–4,300 of 35,001 arrived).
+    let qos = QosProfile::publisher_default()
+        .history(ros2_client::qos::History::KeepLast { depth: DDS_HISTORY });
     let topic = node
         .create_topic(
             &topic_name,
@@ -150,5 +206,13 @@ fn open_dds(
     let publisher = node
         .create_publisher(&topic, None)
         .map_err(|e| rerr("publisher", &e))?;
+    // The spinner keeps the node's view of matched subscribers up to date
+    // (for `wait_for_subscribers`) and publishes the ROS graph.
+    let spinner = node.spinner().map_err(|e| rerr("spinner", &e))?;
+    tokio::spawn(async move {
+        if let Err(e) = spinner.spin().await {
+            log::warn!("ros2: spinner: {e}");
+        }
+    });
     Ok((node, publisher))
 }

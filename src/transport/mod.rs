@@ -8,13 +8,13 @@
 //!   as [`Inbound::Undecodable`], never as a panic. An offer not taken (a
 //!   full queue, a stopped node) drops the sample, counted: a stale
 //!   measurement is worth less than the next one.
-//! - Outbound: [`Publisher::publish`] never waits on the network. Zenoh puts
-//!   straight from the caller's thread (a put only queues the sample in
-//!   Zenoh's own transmission pipeline: measured ~1 µs, and it saves the
-//!   wake-up of a forwarding task, which cost milliseconds at the tail);
-//!   ROS 2 takes a bounded queue drained by its own task, because a reliable
-//!   DDS write can wait for acknowledgements. A full queue drops the message
-//!   (counted).
+//! - Outbound: [`Publisher::publish`] never waits on the network: each
+//!   transport takes bounded queues drained by sender threads or tasks of its
+//!   own, which wait for room in the transport (Zenoh `Block`, a reliable DDS
+//!   writer's send window) so that the transport itself loses nothing
+//!   silently. A full queue drops the message, counted per publisher
+//!   ([`Stats::outbound_lost`]); margins have short queues of their own (a
+//!   late margin is worth little), windows and boundaries long ones.
 //!
 //! Defaults keep every byte on loopback: Zenoh in peer mode listening on
 //! `tcp/127.0.0.1:7447` with multicast and gossip scouting off; RustDDS
@@ -35,6 +35,30 @@ pub mod feed;
 pub mod ros2;
 #[cfg(feature = "zenoh")]
 pub mod zenoh;
+
+/// Which transport a message came over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Source {
+    Zenoh = 0,
+    Ros2 = 1,
+}
+
+impl Source {
+    pub const ALL: [Source; 2] = [Source::Zenoh, Source::Ros2];
+
+    /// `"zenoh"` or `"ros2"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Source::Zenoh => "zenoh",
+            Source::Ros2 => "ros2",
+        }
+    }
+
+    /// A small index (0, 1), e.g. for per-transport counters.
+    pub fn index(self) -> usize {
+        self as usize
+    }
+}
 
 /// What the network delivers to the monitor.
 #[derive(Debug, Clone, PartialEq)]
@@ -60,6 +84,18 @@ pub enum Outbound {
 }
 
 impl Outbound {
+    /// The kinds, in the order of [`Outbound::kind`].
+    pub const KINDS: [&'static str; 3] = ["stability_margin", "clearing_windows", "boundary"];
+
+    /// 0 margin, 1 windows, 2 boundary (an index into [`Outbound::KINDS`]).
+    pub fn kind(&self) -> usize {
+        match self {
+            Outbound::Margin(_) => 0,
+            Outbound::Windows(_) => 1,
+            Outbound::Boundary(_) => 2,
+        }
+    }
+
     pub fn converter_id(&self) -> &str {
         match self {
             Outbound::Margin(m) => &m.converter_id,
@@ -89,6 +125,10 @@ pub struct Config {
     /// Restrict RustDDS to the loopback interface (multicast joins, sends and
     /// advertised locators on 127.0.0.1 only).
     pub dds_loopback_only: bool,
+    /// Subscribe to measurements best effort (matches best-effort writers,
+    /// e.g. ROS 2's sensor-data QoS, but a loss is not repaired) instead of
+    /// reliable.
+    pub dds_best_effort: bool,
     /// Outbound queue length per transport before `publish` drops.
     pub queue_len: usize,
 }
@@ -103,6 +143,7 @@ impl Default for Config {
             ros_namespace: "/".into(),
             ros_domain_id: 0,
             dds_loopback_only: true,
+            dds_best_effort: false,
             // 1.6 s of margins at 10 kHz: rides out a slow consumer or a busy
             // machine without dropping (1024 measured too short under load).
             queue_len: 16384,
@@ -139,8 +180,12 @@ pub enum TransportError {
 /// Counters of one running set of transports.
 #[derive(Debug, Default)]
 pub struct Stats {
-    /// Outbound messages dropped because a transport's queue was full.
+    /// Outbound messages lost: a transport's queue was full, or the
+    /// transport refused them (a slow subscriber filled its send window).
     pub outbound_dropped: AtomicU64,
+    /// The same, per publisher: `[transport][kind]` ([`Source::index`],
+    /// [`Outbound::kind`]).
+    pub outbound_lost: [[AtomicU64; 3]; 2],
     /// Outbound messages that failed to encode or send (logged).
     pub outbound_failed: AtomicU64,
     /// Inbound samples dropped because the monitor's queue was full or closed.
@@ -153,15 +198,27 @@ pub struct Stats {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct StatsSnapshot {
     pub outbound_dropped: u64,
+    /// Per publisher: `[transport][kind]` ([`Source::index`], [`Outbound::kind`]).
+    pub outbound_lost: [[u64; 3]; 2],
     pub outbound_failed: u64,
     pub inbound_dropped: u64,
     pub inbound_undecodable: u64,
 }
 
 impl Stats {
+    /// Count `msg` as lost on `transport`.
+    pub fn lost(&self, transport: Source, msg: &Outbound) {
+        self.outbound_dropped.fetch_add(1, Ordering::Relaxed);
+        self.outbound_lost[transport.index()][msg.kind()].fetch_add(1, Ordering::Relaxed);
+    }
+
     pub fn snapshot(&self) -> StatsSnapshot {
         StatsSnapshot {
             outbound_dropped: self.outbound_dropped.load(Ordering::Relaxed),
+            outbound_lost: self
+                .outbound_lost
+                .each_ref()
+                .map(|t| t.each_ref().map(|c| c.load(Ordering::Relaxed))),
             outbound_failed: self.outbound_failed.load(Ordering::Relaxed),
             inbound_dropped: self.inbound_dropped.load(Ordering::Relaxed),
             inbound_undecodable: self.inbound_undecodable.load(Ordering::Relaxed),
@@ -173,12 +230,13 @@ impl Stats {
 /// the node (`node.rs`). `offer` runs on a transport's receive thread: it
 /// must not wait for long.
 pub trait InboundQueue: Send + Sync + 'static {
-    /// Queues `msg`; `false` when it could not be queued (full or closed).
-    fn offer(&self, msg: Inbound) -> bool;
+    /// Queues `msg`, which came over `from`; `false` when it could not be
+    /// queued (full or closed).
+    fn offer(&self, msg: Inbound, from: Source) -> bool;
 }
 
 impl InboundQueue for mpsc::Sender<Inbound> {
-    fn offer(&self, msg: Inbound) -> bool {
+    fn offer(&self, msg: Inbound, _from: Source) -> bool {
         self.try_send(msg).is_ok()
     }
 }
@@ -192,22 +250,19 @@ pub(crate) struct InboundSink {
 
 impl InboundSink {
     /// Non-blocking: callable from a transport's own callback threads.
-    pub(crate) fn deliver(
-        &self,
-        decoded: Result<ConverterMeasurement, String>,
-        transport: &'static str,
-    ) {
+    pub(crate) fn deliver(&self, decoded: Result<ConverterMeasurement, String>, from: Source) {
         let msg = match decoded {
             Ok(m) => Inbound::Measurement(m),
             Err(error) => {
                 self.stats
                     .inbound_undecodable
                     .fetch_add(1, Ordering::Relaxed);
+                let transport = from.name();
                 log::debug!("{transport}: undecodable measurement: {error}");
                 Inbound::Undecodable { transport, error }
             }
         };
-        if !self.queue.offer(msg) {
+        if !self.queue.offer(msg, from) {
             self.stats.inbound_dropped.fetch_add(1, Ordering::Relaxed);
         }
     }
@@ -221,22 +276,21 @@ pub(crate) trait Lane: Send + Sync {
     fn send(&self, msg: &Arc<Outbound>, stats: &Stats);
 }
 
-/// A lane that queues for a task of its transport.
-#[cfg_attr(not(feature = "ros2"), allow(dead_code))]
-pub(crate) struct QueueLane {
-    pub(crate) name: &'static str,
-    pub(crate) tx: mpsc::Sender<Arc<Outbound>>,
+/// A lane that only queues (for the tests of `Publisher`).
+#[cfg(test)]
+struct QueueLane {
+    tx: mpsc::Sender<Arc<Outbound>>,
 }
 
+#[cfg(test)]
 impl Lane for QueueLane {
     fn name(&self) -> &'static str {
-        self.name
+        "test"
     }
 
     fn send(&self, msg: &Arc<Outbound>, stats: &Stats) {
         if self.tx.try_send(Arc::clone(msg)).is_err() {
-            stats.outbound_dropped.fetch_add(1, Ordering::Relaxed);
-            log::trace!("{}: outbound queue full, dropped", self.name);
+            stats.lost(Source::Ros2, msg);
         }
     }
 }
@@ -289,10 +343,6 @@ impl Publisher {
     }
 }
 
-/// The outbound half of a queue lane, handed to a transport's task.
-#[cfg_attr(not(feature = "ros2"), allow(dead_code))]
-pub(crate) type OutboundRx = mpsc::Receiver<Arc<Outbound>>;
-
 /// Starts the transports that `config` enables (must be called inside a
 /// tokio runtime). Inbound traffic goes to `inbound`.
 pub async fn start(
@@ -313,7 +363,7 @@ pub async fn start(
     if config.zenoh {
         #[cfg(feature = "zenoh")]
         {
-            let (lane, task) = zenoh::start(config, sink.clone()).await?;
+            let (lane, task) = zenoh::start(config, sink.clone(), Arc::clone(&stats)).await?;
             tasks.push(task);
             lanes.push(Box::new(lane));
         }
@@ -323,9 +373,9 @@ pub async fn start(
     if config.dds {
         #[cfg(feature = "ros2")]
         {
-            let (tx, rx) = mpsc::channel(config.queue_len);
-            tasks.push(ros2::start(config, sink.clone(), rx, Arc::clone(&stats))?);
-            lanes.push(Box::new(QueueLane { name: "ros2", tx }));
+            let (lane, task) = ros2::start(config, sink.clone(), Arc::clone(&stats))?;
+            tasks.push(task);
+            lanes.push(Box::new(lane));
         }
         #[cfg(not(feature = "ros2"))]
         return Err(TransportError::NotCompiled("ros2"));
@@ -349,7 +399,7 @@ mod tests {
         let (tx, mut rx) = mpsc::channel(2);
         let publisher = Publisher {
             inner: Arc::new(Inner {
-                lanes: vec![Box::new(QueueLane { name: "test", tx })],
+                lanes: vec![Box::new(QueueLane { tx })],
                 stats: Arc::default(),
                 tasks: std::sync::Mutex::new(vec![]),
             }),
@@ -358,6 +408,7 @@ mod tests {
             publisher.publish(Outbound::Boundary(TlroaBoundary::default()));
         }
         assert_eq!(publisher.stats().outbound_dropped, 3);
+        assert_eq!(publisher.stats().outbound_lost[Source::Ros2.index()][2], 3);
         assert!(rx.try_recv().is_ok() && rx.try_recv().is_ok() && rx.try_recv().is_err());
         assert_eq!(publisher.transports(), vec!["test"]);
     }

@@ -2,10 +2,18 @@
 //!
 //! | topic                         | direction | type                                  | QoS                                   |
 //! |-------------------------------|-----------|---------------------------------------|---------------------------------------|
-//! | `<ns>/tlroa/measurement`      | in        | `tlroa_msgs/msg/ConverterMeasurement` | best effort (matches any writer)      |
-//! | `<ns>/tlroa/stability_margin` | out       | `tlroa_msgs/msg/StabilityMargin`      | reliable, volatile, keep last 16      |
-//! | `<ns>/tlroa/clearing_windows` | out       | `tlroa_msgs/msg/ClearingWindows`      | reliable, volatile, keep last 64      |
-//! | `<ns>/tlroa/boundary`         | out       | `tlroa_msgs/msg/TlroaBoundary`        | reliable, transient local, keep last 256 |
+//! | `<ns>/tlroa/measurement`      | in        | `tlroa_msgs/msg/ConverterMeasurement` | reliable (or best effort: `dds_best_effort`), keep last 16384 |
+//! | `<ns>/tlroa/stability_margin` | out       | `tlroa_msgs/msg/StabilityMargin`      | reliable, volatile, keep last 64; a full send window drops (counted) |
+//! | `<ns>/tlroa/clearing_windows` | out       | `tlroa_msgs/msg/ClearingWindows`      | reliable, volatile, keep last 64; waits       |
+//! | `<ns>/tlroa/boundary`         | out       | `tlroa_msgs/msg/TlroaBoundary`        | reliable, transient local, keep last 256; waits |
+//!
+//! Three tasks, so that nothing one waits for holds another up: the reader
+//! does nothing but hand measurements on (a reader that also published
+//! stopped reading whenever a reliable write waited for a slow subscriber,
+//! and its history overflowed); margins go out from a task of their own and
+//! are dropped, counted, when a slow reliable subscriber has filled the send
+//! window (a late margin is worth nothing); windows and boundaries, where a
+//! loss is worse, wait for room on a third.
 //!
 //! DDS type names are rosidl's (`tlroa_msgs::msg::dds_::StabilityMargin_`),
 //! topic names get the `rt` prefix, so ROS 2 tools see the types by name.
@@ -25,10 +33,12 @@ use futures::StreamExt;
 use ros2_client::{
     dds::rustdds::DomainParticipantBuilder,
     qos::{Durability, History, WhenFull},
-    Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile,
+    Context, MessageTypeName, Name, NodeName, NodeOptions, Publisher, QosProfile,
 };
 
-use super::{Config, InboundSink, Outbound, OutboundRx, Stats, TransportError};
+use tokio::sync::mpsc;
+
+use super::{Config, InboundSink, Lane, Outbound, Source, Stats, TransportError};
 use crate::wire::{
     ClearingWindows, ConverterMeasurement, Message, StabilityMargin, TlroaBoundary, PACKAGE,
 };
@@ -52,24 +62,40 @@ pub fn topic_name(ros_namespace: &str, base: &str) -> String {
     format!("{}/{base}", topic_namespace(ros_namespace))
 }
 
-fn qos_reliable(depth: usize) -> QosProfile {
+fn qos_reliable(depth: usize, when_full: WhenFull) -> QosProfile {
     QosProfile::publisher_default()
-        .reliability_reliable(WhenFull::DEFAULT)
+        .reliability_reliable(when_full)
         .history(History::KeepLast { depth })
 }
 
-struct Outputs {
-    margin: Publisher<StabilityMargin>,
-    windows: Publisher<ClearingWindows>,
-    boundary: Publisher<TlroaBoundary>,
+/// The outbound side: a queue per writer task.
+pub(crate) struct Ros2Lane {
+    margins: mpsc::Sender<Arc<Outbound>>,
+    others: mpsc::Sender<Arc<Outbound>>,
+}
+
+impl Lane for Ros2Lane {
+    fn name(&self) -> &'static str {
+        NAME
+    }
+
+    fn send(&self, msg: &Arc<Outbound>, stats: &Stats) {
+        let queue = match **msg {
+            Outbound::Margin(_) => &self.margins,
+            _ => &self.others,
+        };
+        if queue.try_send(Arc::clone(msg)).is_err() {
+            stats.lost(Source::Ros2, msg);
+            log::trace!("ros2: outbound queue full, dropped");
+        }
+    }
 }
 
 pub(crate) fn start(
     config: &Config,
     sink: InboundSink,
-    rx: OutboundRx,
     stats: Arc<Stats>,
-) -> Result<tokio::task::JoinHandle<()>, TransportError> {
+) -> Result<(Ros2Lane, tokio::task::JoinHandle<()>), TransportError> {
     let mut builder = DomainParticipantBuilder::new(config.ros_domain_id);
     if config.dds_loopback_only {
         builder = builder.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]);
@@ -90,12 +116,20 @@ pub(crate) fn start(
         node.create_topic(&name, MessageTypeName::new(PACKAGE, type_name), qos)
             .map_err(|e| rerr(&format!("topic {ns}/{base}"), e))
     };
-    // Best effort matches any writer; a deep history rides out a busy
-    // machine at 10 kHz (64 samples = 6.4 ms lost measurements under load).
-    let sub_qos = QosProfile::subscription_default().history(History::KeepLast { depth: 4096 });
-    let margin_qos = qos_reliable(16);
-    let windows_qos = qos_reliable(64);
-    let boundary_qos = qos_reliable(256).durability(Durability::TransientLocal);
+    // Reliable: a sample lost on the way (a busy machine's full socket
+    // buffer) is sent again; best effort under load lost 2.5 % of a 10 kHz
+    // stream. Best effort on request, to hear best-effort writers. A deep
+    // history rides out a reader task that a busy machine does not schedule
+    // for a while (1.6 s at 10 kHz: under a CPU hog on both cores the
+    // reader fell 0.43 s behind, and a 4096-deep history lost 7 %).
+    let mut sub_qos =
+        QosProfile::subscription_default().history(History::KeepLast { depth: 16384 });
+    if !config.dds_best_effort {
+        sub_qos = sub_qos.reliability_reliable(WhenFull::DEFAULT);
+    }
+    let margin_qos = qos_reliable(64, WhenFull::Fail);
+    let windows_qos = qos_reliable(64, WhenFull::DEFAULT);
+    let boundary_qos = qos_reliable(256, WhenFull::DEFAULT).durability(Durability::TransientLocal);
     let t_in = topic("measurement", ConverterMeasurement::NAME, &sub_qos)?;
     let t_margin = topic("stability_margin", StabilityMargin::NAME, &margin_qos)?;
     let t_windows = topic("clearing_windows", ClearingWindows::NAME, &windows_qos)?;
@@ -104,17 +138,15 @@ pub(crate) fn start(
     let subscription = node
         .create_subscription::<ConverterMeasurement>(&t_in, None)
         .map_err(|e| rerr("subscription", e))?;
-    let outputs = Outputs {
-        margin: node
-            .create_publisher(&t_margin, None)
-            .map_err(|e| rerr("publisher stability_margin", e))?,
-        windows: node
-            .create_publisher(&t_windows, None)
-            .map_err(|e| rerr("publisher clearing_windows", e))?,
-        boundary: node
-            .create_publisher(&t_boundary, None)
-            .map_err(|e| rerr("publisher boundary", e))?,
-    };
+    let margin = node
+        .create_publisher::<StabilityMargin>(&t_margin, None)
+        .map_err(|e| rerr("publisher stability_margin", e))?;
+    let windows = node
+        .create_publisher::<ClearingWindows>(&t_windows, None)
+        .map_err(|e| rerr("publisher clearing_windows", e))?;
+    let boundary = node
+        .create_publisher::<TlroaBoundary>(&t_boundary, None)
+        .map_err(|e| rerr("publisher boundary", e))?;
     // The spinner publishes the ROS graph (ros_discovery_info); it ends when
     // the node is dropped.
     let spinner = node.spinner().map_err(|e| rerr("spinner", e))?;
@@ -124,52 +156,96 @@ pub(crate) fn start(
         }
     });
 
-    Ok(tokio::spawn(run(
-        context,
-        node,
-        subscription,
-        outputs,
-        sink,
-        rx,
-        stats,
-    )))
+    let (margins_tx, margins_rx) = mpsc::channel(config.queue_len);
+    let (others_tx, others_rx) = mpsc::channel(config.queue_len);
+    let (stop_reading, stopped) = tokio::sync::oneshot::channel();
+    let reader = tokio::spawn(read(subscription, sink, stopped));
+    let margin_task = tokio::spawn(write_margins(margin, margins_rx, Arc::clone(&stats)));
+    let others_task = tokio::spawn(write_others(windows, boundary, others_rx, stats));
+    let task = tokio::spawn(async move {
+        // Both queues closed (the lane dropped): the writers have sent
+        // everything; then the reader stops and the node goes, in that order.
+        let _ = margin_task.await;
+        let _ = others_task.await;
+        let _ = stop_reading.send(());
+        let _ = reader.await;
+        drop(node);
+        drop(context);
+    });
+    let lane = Ros2Lane {
+        margins: margins_tx,
+        others: others_tx,
+    };
+    Ok((lane, task))
 }
 
-async fn run(
-    context: Context,
-    node: Node,
+/// Measurements in, and nothing else.
+async fn read(
     subscription: ros2_client::Subscription<ConverterMeasurement>,
-    outputs: Outputs,
     sink: InboundSink,
-    mut rx: OutboundRx,
-    stats: Arc<Stats>,
+    mut stop: tokio::sync::oneshot::Receiver<()>,
 ) {
     let mut inbound = std::pin::pin!(subscription.async_stream());
     loop {
         tokio::select! {
             item = inbound.next() => match item {
-                Some(Ok((m, _info))) => sink.deliver(Ok(m), NAME),
-                Some(Err(e)) => sink.deliver(Err(e.to_string()), NAME),
+                Some(Ok((m, _info))) => sink.deliver(Ok(m), Source::Ros2),
+                Some(Err(e)) => sink.deliver(Err(e.to_string()), Source::Ros2),
                 None => break,
             },
-            out = rx.recv() => match out {
-                Some(msg) => {
-                    // Clones off the hot path; the Arc is shared with Zenoh.
-                    let result = match &*msg {
-                        Outbound::Margin(m) => outputs.margin.async_publish(m.clone()).await.map_err(|e| e.to_string()),
-                        Outbound::Windows(w) => outputs.windows.async_publish(w.clone()).await.map_err(|e| e.to_string()),
-                        Outbound::Boundary(b) => outputs.boundary.async_publish(b.clone()).await.map_err(|e| e.to_string()),
-                    };
-                    if let Err(e) = result {
-                        stats.outbound_failed.fetch_add(1, Ordering::Relaxed);
-                        log::warn!("ros2: publish: {e}");
-                    }
-                }
-                None => break,
-            },
+            _ = &mut stop => break,
         }
     }
-    drop(outputs);
-    drop(node);
-    drop(context);
+}
+
+/// Margins out; a full send window (a slow reliable subscriber) drops one.
+async fn write_margins(
+    publisher: Publisher<StabilityMargin>,
+    mut rx: mpsc::Receiver<Arc<Outbound>>,
+    stats: Arc<Stats>,
+) {
+    while let Some(msg) = rx.recv().await {
+        let Outbound::Margin(m) = &*msg else { continue };
+        match publisher.publish(m.clone()) {
+            Ok(()) => {}
+            Err(ros2_client::WriteError::WouldBlock { .. }) => stats.lost(Source::Ros2, &msg),
+            Err(e) => {
+                stats.outbound_failed.fetch_add(1, Ordering::Relaxed);
+                log::warn!("ros2: publish stability_margin: {e}");
+            }
+        }
+    }
+}
+
+/// `None` for a write that found no room (a loss), else the error.
+fn failure<D>(e: ros2_client::WriteError<D>) -> Option<String> {
+    match e {
+        ros2_client::WriteError::WouldBlock { .. } => None,
+        other => Some(other.to_string()),
+    }
+}
+
+/// Windows and boundaries out; each waits for room in the send window.
+async fn write_others(
+    windows: Publisher<ClearingWindows>,
+    boundary: Publisher<TlroaBoundary>,
+    mut rx: mpsc::Receiver<Arc<Outbound>>,
+    stats: Arc<Stats>,
+) {
+    while let Some(msg) = rx.recv().await {
+        // Clones off the hot path; the Arc is shared with Zenoh.
+        let result = match &*msg {
+            Outbound::Windows(w) => windows.async_publish(w.clone()).await.map_err(failure),
+            Outbound::Boundary(b) => boundary.async_publish(b.clone()).await.map_err(failure),
+            Outbound::Margin(_) => continue,
+        };
+        match result {
+            Ok(()) => {}
+            Err(None) => stats.lost(Source::Ros2, &msg),
+            Err(Some(e)) => {
+                stats.outbound_failed.fetch_add(1, Ordering::Relaxed);
+                log::warn!("ros2: publish: {e}");
+            }
+        }
+    }
 }

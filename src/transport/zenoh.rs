@@ -21,9 +21,15 @@ use std::{
     sync::{atomic::Ordering, Arc, Mutex},
 };
 
-use zenoh::{bytes::Encoding, key_expr::KeyExpr, qos::Priority, query::Query, Wait};
+use zenoh::{
+    bytes::Encoding,
+    key_expr::KeyExpr,
+    qos::{CongestionControl, Priority},
+    query::Query,
+    Wait,
+};
 
-use super::{Config, InboundSink, Lane, Outbound, Stats, TransportError};
+use super::{Config, InboundSink, Lane, Outbound, Source, Stats, TransportError};
 use crate::wire::{self, ConverterMeasurement};
 
 /// The transport's name in [`super::Inbound::Undecodable`].
@@ -79,23 +85,27 @@ pub fn session_config(config: &Config) -> Result<zenoh::Config, TransportError> 
 /// The margins' Zenoh priority: a transmission queue apart from the rest.
 const MARGIN_PRIORITY: Priority = Priority::InteractiveHigh;
 
+/// Margins queued for their sender thread at most: 0.4 s at 10 kHz, to
+/// ride out a subscriber that stalls for a moment. Beyond that a margin is
+/// dropped (counted) rather than sent later still.
+const MARGIN_QUEUE: usize = 4096;
+
 /// Latest boundary payload per (converter, ramp-rate bits).
 type BoundaryStore = Arc<Mutex<BTreeMap<(String, u64), (KeyExpr<'static>, f64, Vec<u8>)>>>;
 
-/// The declared publishers of one converter's three output keys.
-struct Outputs {
-    margin: zenoh::pubsub::Publisher<'static>,
-    windows: zenoh::pubsub::Publisher<'static>,
-    boundary: zenoh::pubsub::Publisher<'static>,
-}
-
-/// The outbound side: puts straight from the caller's thread.
+/// The outbound side: a queue per sender thread, so that the caller (the
+/// thread that received the measurement) never waits on the network.
+///
+/// Every put waits for room in Zenoh's transmission queue (`Block`): with
+/// Zenoh's default `Drop`, a slow subscriber made Zenoh drop outputs that
+/// nothing could count. The waiting happens on the sender threads, and what
+/// cannot be queued for them is dropped here and counted per publisher.
+/// Margins have a thread and a short queue of their own (a late margin is
+/// worth little; margins are express, on a Zenoh priority of their own);
+/// windows and boundaries share the other.
 pub(crate) struct ZenohLane {
-    session: zenoh::Session,
-    /// Publishers per converter, declared on its first output (a declared
-    /// key travels as a number and its routes are resolved once).
-    outputs: Mutex<HashMap<String, Arc<Outputs>>>,
-    store: BoundaryStore,
+    margins: std::sync::mpsc::SyncSender<Arc<Outbound>>,
+    others: std::sync::mpsc::SyncSender<Arc<Outbound>>,
     /// Dropped with the lane: tells the closing task to close the session.
     _closed: tokio::sync::oneshot::Sender<()>,
 }
@@ -103,6 +113,7 @@ pub(crate) struct ZenohLane {
 pub(crate) async fn start(
     config: &Config,
     sink: InboundSink,
+    stats: Arc<Stats>,
 ) -> Result<(ZenohLane, tokio::task::JoinHandle<()>), TransportError> {
     let session = zenoh::open(session_config(config)?)
         .await
@@ -114,7 +125,7 @@ pub(crate) async fn start(
             let bytes = sample.payload().to_bytes();
             let decoded = wire::decode::<ConverterMeasurement>(&bytes)
                 .map_err(|e| format!("{}: {e}", sample.key_expr()));
-            sink.deliver(decoded, NAME);
+            sink.deliver(decoded, Source::Zenoh);
         })
         .await
         .map_err(|e| zerr("declare subscriber", e))?;
@@ -127,10 +138,36 @@ pub(crate) async fn start(
         .await
         .map_err(|e| zerr("declare queryable", e))?;
 
+    let (margins, margins_rx) = std::sync::mpsc::sync_channel(MARGIN_QUEUE);
+    let (others, others_rx) = std::sync::mpsc::sync_channel(config.queue_len);
+    let spawn = |name: &str, rx, store| {
+        let sender = Sender {
+            session: session.clone(),
+            outputs: HashMap::new(),
+            store,
+            stats: Arc::clone(&stats),
+        };
+        std::thread::Builder::new()
+            .name(name.into())
+            .spawn(move || sender.run(&rx))
+            .map_err(|e| zerr("sender thread", e))
+    };
+    let threads = [
+        spawn("tlroa-zenoh-margins", margins_rx, None)?,
+        spawn("tlroa-zenoh-out", others_rx, Some(store))?,
+    ];
+
     let (closed_tx, closed_rx) = tokio::sync::oneshot::channel::<()>();
     let closing = session.clone();
     let task = tokio::spawn(async move {
         let _ = closed_rx.await;
+        // The lane's queues are closed: the senders put what is queued and end.
+        let _ = tokio::task::spawn_blocking(move || {
+            for t in threads {
+                let _ = t.join();
+            }
+        })
+        .await;
         drop(subscriber);
         drop(queryable);
         if let Err(e) = closing.close().await {
@@ -138,75 +175,11 @@ pub(crate) async fn start(
         }
     });
     let lane = ZenohLane {
-        session,
-        outputs: Mutex::default(),
-        store,
+        margins,
+        others,
         _closed: closed_tx,
     };
     Ok((lane, task))
-}
-
-impl ZenohLane {
-    fn outputs(&self, id: &str) -> Result<Arc<Outputs>, String> {
-        let mut map = self.outputs.lock().map_err(|_| "publisher map poisoned")?;
-        if let Some(o) = map.get(id) {
-            return Ok(Arc::clone(o));
-        }
-        // Margins are express, on a queue of their own: a batched put that
-        // finds Zenoh's sender reading its queue makes the sender back off
-        // until its next 1-ms timer tick, and margins come in bursts (one per
-        // queued measurement). Measured with the latency bench: the 2-ms
-        // stalls of whole bursts are gone, p99 ~2.1 → ~1.1 ms. Windows and
-        // boundaries stay batched.
-        let declare = |key: String, priority: Priority| {
-            self.session
-                .declare_publisher(key.clone())
-                .encoding(Encoding::APPLICATION_CDR)
-                .priority(priority)
-                .express(priority == MARGIN_PRIORITY)
-                .wait()
-                .map_err(|e| format!("declare publisher {key}: {e}"))
-        };
-        let o = Arc::new(Outputs {
-            margin: declare(stability_margin_key(id), MARGIN_PRIORITY)?,
-            windows: declare(clearing_windows_key(id), Priority::Data)?,
-            boundary: declare(boundary_key(id), Priority::Data)?,
-        });
-        map.insert(id.to_owned(), Arc::clone(&o));
-        Ok(o)
-    }
-
-    fn put(&self, msg: &Outbound) -> Result<(), String> {
-        let id = msg.converter_id();
-        if !is_key_chunk(id) {
-            return Err(format!(
-                "converter id {id:?} cannot be a key chunk; not sent"
-            ));
-        }
-        let outputs = self.outputs(id)?;
-        let (publisher, bytes) = match msg {
-            Outbound::Margin(m) => (&outputs.margin, wire::encode(m)),
-            Outbound::Windows(w) => (&outputs.windows, wire::encode(w)),
-            Outbound::Boundary(b) => (&outputs.boundary, wire::encode(b)),
-        };
-        let ke = publisher.key_expr();
-        let bytes = bytes.map_err(|e| format!("{ke}: {e}"))?;
-        if let Outbound::Boundary(b) = msg {
-            if let Ok(mut map) = self.store.lock() {
-                map.insert(
-                    (b.converter_id.clone(), b.ramp_rate.to_bits()),
-                    (ke.clone().into_owned(), b.ramp_rate, bytes.clone()),
-                );
-            }
-        }
-        // Not express: batching keeps up with a margin per measurement at
-        // 10 kHz when a bench streams as fast as it can (express puts
-        // measured no better latency and dropped under that load).
-        publisher
-            .put(bytes)
-            .wait()
-            .map_err(|e| format!("put {ke}: {e}"))
-    }
 }
 
 impl Lane for ZenohLane {
@@ -215,10 +188,98 @@ impl Lane for ZenohLane {
     }
 
     fn send(&self, msg: &Arc<Outbound>, stats: &Stats) {
-        if let Err(e) = self.put(msg) {
-            stats.outbound_failed.fetch_add(1, Ordering::Relaxed);
-            log::warn!("zenoh: {e}");
+        let queue = match **msg {
+            Outbound::Margin(_) => &self.margins,
+            _ => &self.others,
+        };
+        match queue.try_send(Arc::clone(msg)) {
+            Ok(()) => {}
+            Err(std::sync::mpsc::TrySendError::Full(_)) => stats.lost(Source::Zenoh, msg),
+            Err(std::sync::mpsc::TrySendError::Disconnected(_)) => {
+                stats.outbound_failed.fetch_add(1, Ordering::Relaxed);
+            }
         }
+    }
+}
+
+/// One sender thread: declares the publishers of the converters it sees
+/// (a declared key travels as a number and its routes are resolved once)
+/// and puts, waiting for room in Zenoh's queue.
+struct Sender {
+    session: zenoh::Session,
+    outputs: HashMap<(String, usize), zenoh::pubsub::Publisher<'static>>,
+    /// The boundaries for the queryable (the thread that puts them).
+    store: Option<BoundaryStore>,
+    stats: Arc<Stats>,
+}
+
+impl Sender {
+    fn run(mut self, rx: &std::sync::mpsc::Receiver<Arc<Outbound>>) {
+        while let Ok(msg) = rx.recv() {
+            if let Err(e) = self.put(&msg) {
+                self.stats.outbound_failed.fetch_add(1, Ordering::Relaxed);
+                log::warn!("zenoh: {e}");
+            }
+        }
+    }
+
+    fn publisher(&mut self, msg: &Outbound) -> Result<&zenoh::pubsub::Publisher<'static>, String> {
+        let id = msg.converter_id();
+        let key = (id.to_owned(), msg.kind());
+        if !self.outputs.contains_key(&key) {
+            let (ke, priority) = match msg {
+                Outbound::Margin(_) => (stability_margin_key(id), MARGIN_PRIORITY),
+                Outbound::Windows(_) => (clearing_windows_key(id), Priority::Data),
+                Outbound::Boundary(_) => (boundary_key(id), Priority::Data),
+            };
+            // Margins are express, on a queue of their own: a batched put
+            // that finds Zenoh's sender reading its queue makes the sender
+            // back off until its next 1-ms timer tick, and margins come in
+            // bursts (one per queued measurement). Measured with the latency
+            // bench: the 2-ms stalls of whole bursts are gone, p99 ~2.1 →
+            // ~1.1 ms. Windows and boundaries stay batched.
+            let p = self
+                .session
+                .declare_publisher(ke.clone())
+                .encoding(Encoding::APPLICATION_CDR)
+                .priority(priority)
+                .express(priority == MARGIN_PRIORITY)
+                .congestion_control(CongestionControl::Block)
+                .wait()
+                .map_err(|e| format!("declare publisher {ke}: {e}"))?;
+            self.outputs.insert(key.clone(), p);
+        }
+        Ok(&self.outputs[&key])
+    }
+
+    fn put(&mut self, msg: &Outbound) -> Result<(), String> {
+        let id = msg.converter_id();
+        if !is_key_chunk(id) {
+            return Err(format!(
+                "converter id {id:?} cannot be a key chunk; not sent"
+            ));
+        }
+        let bytes = match msg {
+            Outbound::Margin(m) => wire::encode(m),
+            Outbound::Windows(w) => wire::encode(w),
+            Outbound::Boundary(b) => wire::encode(b),
+        }
+        .map_err(|e| format!("{id}: {e}"))?;
+        let store = self.store.clone();
+        let publisher = self.publisher(msg)?;
+        let ke = publisher.key_expr().clone().into_owned();
+        if let (Outbound::Boundary(b), Some(store)) = (msg, store) {
+            if let Ok(mut map) = store.lock() {
+                map.insert(
+                    (b.converter_id.clone(), b.ramp_rate.to_bits()),
+                    (ke.clone(), b.ramp_rate, bytes.clone()),
+                );
+            }
+        }
+        publisher
+            .put(bytes)
+            .wait()
+            .map_err(|e| format!("put {ke}: {e}"))
     }
 }
 

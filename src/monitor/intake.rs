@@ -1,0 +1,419 @@
+//! One converter's stream as it arrives, before the estimator sees it.
+//!
+//! A converter's samples can come over two transports at once (Zenoh and
+//! ROS 2 DDS), each in order but not in step with the other, and either can
+//! lose some. [`Intake::classify`] decides, from the stamps alone, what a
+//! sample is:
+//! - **new**: newer than every sample used so far; the gap to the previous
+//!   one says how many never came (`missing`, from the measured interval);
+//! - a **duplicate**: a copy of a sample already used (the same stamp, from
+//!   the other transport, earlier or later): counted, costs no trust;
+//! - **late**: older than the newest one used and not a copy (lost on the
+//!   faster transport, delivered by the slower one after its successor):
+//!   too late to use, costs no trust;
+//! - a **clock step**: a streak of samples below the newest one, consistent
+//!   among themselves, from sources whose own sequence went back (the
+//!   converter rebooted, or NTP stepped its clock back): after
+//!   `resync_samples` of them the converter's timeline restarts there,
+//!   instead of rejecting it until its clock passes the old maximum. A
+//!   transport that only lags behind the other never goes back in its own
+//!   sequence, so however far behind it is, its samples are late, never a
+//!   clock step (a lagging DDS reader taken for a clock step re-synchronised
+//!   a converter 85 times in one fault under a CPU hog).
+//!
+//! Per source (transport) it also counts what arrived and the gaps in that
+//! source's own sequence, so that a transport that loses samples is seen
+//! even while the other one covers for it.
+
+use std::collections::VecDeque;
+
+/// Sources (transports) told apart in the counts; more share the last one.
+pub const MAX_SOURCES: usize = 4;
+
+/// Settings of the intake.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IntakeConfig {
+    /// Copies are recognised this far behind the newest sample [s] …
+    pub dedup_window_s: f64,
+    /// … and among at most this many of the latest samples.
+    pub dedup_window_samples: usize,
+    /// Consistent samples below the newest one that prove a clock step.
+    pub resync_samples: u32,
+    /// Largest spacing of two samples of one streak [s].
+    pub max_gap_s: f64,
+}
+
+/// What a sample is (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Arrival {
+    /// Newer than every sample so far; `dt_s` since the previous one
+    /// (`None` for the first), `missing` samples between them never came.
+    New {
+        dt_s: Option<f64>,
+        missing: u64,
+    },
+    Duplicate,
+    Late,
+    /// The clock stepped by `step_s` (negative: back); this sample starts
+    /// the new timeline.
+    ClockStep {
+        step_s: f64,
+    },
+}
+
+/// Counts of one source.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SourceCounts {
+    pub received: u64,
+    /// Gaps in this source's own sequence, in samples (from the stamps and
+    /// the converter's interval).
+    pub missing: u64,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct SourceSeq {
+    last_ns: Option<i64>,
+    /// Its own sequence went back since it last delivered a new sample.
+    stepped_back: bool,
+    counts: SourceCounts,
+}
+
+/// Samples below the newest one, consistent among themselves.
+#[derive(Debug, Clone, Copy)]
+struct Streak {
+    first_ns: i64,
+    last_ns: i64,
+    count: u32,
+}
+
+/// Intervals this much longer than the estimate are gaps, not the interval.
+const GAP_FACTOR: f64 = 1.5;
+/// Consecutive longer intervals that mean the rate went down.
+const SLOWER_AFTER: u32 = 8;
+
+/// The intake of one converter.
+#[derive(Debug, Clone)]
+pub struct Intake {
+    cfg: IntakeConfig,
+    /// Stamps [ns] of the samples used recently, ascending.
+    seen: VecDeque<i64>,
+    /// Measured sample interval [s]; NaN until two samples.
+    interval_s: f64,
+    /// Longer intervals in a row (the rate may have gone down).
+    slower: u32,
+    streak: Option<Streak>,
+    sources: [SourceSeq; MAX_SOURCES],
+}
+
+impl Intake {
+    pub fn new(cfg: IntakeConfig) -> Self {
+        Intake {
+            cfg,
+            seen: VecDeque::new(),
+            interval_s: f64::NAN,
+            slower: 0,
+            streak: None,
+            sources: [SourceSeq::default(); MAX_SOURCES],
+        }
+    }
+
+    /// The measured sample interval [s] (NaN until two samples).
+    pub fn interval_s(&self) -> f64 {
+        self.interval_s
+    }
+
+    /// The newest stamp used [ns].
+    pub fn newest_ns(&self) -> Option<i64> {
+        self.seen.back().copied()
+    }
+
+    /// Counts per source.
+    pub fn sources(&self) -> impl Iterator<Item = &SourceCounts> {
+        self.sources.iter().map(|s| &s.counts)
+    }
+
+    /// Samples lost in a gap of `gap_ns` (0 while the interval is unknown).
+    fn lost_in(&self, gap_ns: i64) -> u64 {
+        let iv = self.interval_s * 1e9;
+        let gap = gap_ns as f64;
+        if iv.is_finite() && iv > 0.0 && gap > GAP_FACTOR * iv {
+            // Saturating float → int: a gap of years stays a number.
+            ((gap / iv).round() - 1.0).max(0.0) as u64
+        } else {
+            0
+        }
+    }
+
+    /// Counts the sample for its source; returns the samples that
+    /// source missed before it.
+    fn count_source(&mut self, stamp_ns: i64, source: usize) -> u64 {
+        let k = source.min(MAX_SOURCES - 1);
+        let lost = match self.sources[k].last_ns {
+            Some(last) if stamp_ns > last => self.lost_in(stamp_ns - last),
+            _ => 0,
+        };
+        let s = &mut self.sources[k];
+        s.counts.received += 1;
+        s.counts.missing += lost;
+        match s.last_ns {
+            Some(last) if stamp_ns == last => {}
+            Some(last) if stamp_ns < last => {
+                // Its own sequence went back: it goes on from here.
+                s.stepped_back = true;
+                s.last_ns = Some(stamp_ns);
+            }
+            _ => s.last_ns = Some(stamp_ns),
+        }
+        lost
+    }
+
+    /// Decide what the sample stamped `stamp_ns` [ns] from `source` is, and
+    /// remember it; also returns how many samples that source missed just
+    /// before it.
+    pub fn classify(&mut self, stamp_ns: i64, source: usize) -> (Arrival, u64) {
+        let source_missing = self.count_source(stamp_ns, source);
+        (
+            self.arrival(stamp_ns, source.min(MAX_SOURCES - 1)),
+            source_missing,
+        )
+    }
+
+    fn arrival(&mut self, stamp_ns: i64, source: usize) -> Arrival {
+        let Some(newest) = self.newest_ns() else {
+            self.seen.push_back(stamp_ns);
+            return Arrival::New {
+                dt_s: None,
+                missing: 0,
+            };
+        };
+        if stamp_ns > newest {
+            let gap = stamp_ns - newest;
+            let missing = self.lost_in(gap);
+            self.learn_interval(gap as f64 * 1e-9);
+            self.streak = None;
+            self.sources[source].stepped_back = false;
+            self.remember(stamp_ns);
+            return Arrival::New {
+                dt_s: Some(gap as f64 * 1e-9),
+                missing,
+            };
+        }
+        let in_streak = self
+            .streak
+            .is_some_and(|s| (s.first_ns..=s.last_ns).contains(&stamp_ns));
+        if in_streak || self.seen.binary_search(&stamp_ns).is_ok() {
+            // A copy (over the other transport) of a sample used, or of one
+            // of the streak of a clock that stepped back.
+            return Arrival::Duplicate;
+        }
+        if !self.sources[source].stepped_back {
+            // In order on its own: a source lagging behind another.
+            return Arrival::Late;
+        }
+        self.below(stamp_ns, newest)
+    }
+
+    /// A sample below the newest one that is not a copy of one used.
+    fn below(&mut self, stamp_ns: i64, newest: i64) -> Arrival {
+        let max_gap_ns = (self.cfg.max_gap_s * 1e9) as i64;
+        match &mut self.streak {
+            Some(s) if stamp_ns > s.last_ns && stamp_ns - s.last_ns <= max_gap_ns => {
+                s.last_ns = stamp_ns;
+                s.count += 1;
+            }
+            _ => {
+                self.streak = Some(Streak {
+                    first_ns: stamp_ns,
+                    last_ns: stamp_ns,
+                    count: 1,
+                })
+            }
+        }
+        let count = self.streak.map_or(0, |s| s.count);
+        if count < self.cfg.resync_samples.max(1) {
+            return Arrival::Late;
+        }
+        // The converter's clock is here now.
+        self.streak = None;
+        self.seen.clear();
+        self.seen.push_back(stamp_ns);
+        for s in &mut self.sources {
+            s.stepped_back = false;
+        }
+        Arrival::ClockStep {
+            step_s: (stamp_ns - newest) as f64 * 1e-9,
+        }
+    }
+
+    fn learn_interval(&mut self, dt_s: f64) {
+        if !(self.interval_s > 0.0) {
+            self.interval_s = dt_s;
+        } else if dt_s < 2.0 * self.interval_s {
+            self.slower = 0;
+            self.interval_s += 0.05 * (dt_s - self.interval_s);
+        } else {
+            self.slower += 1;
+            if self.slower >= SLOWER_AFTER {
+                self.slower = 0;
+                self.interval_s = dt_s;
+            }
+        }
+    }
+
+    fn remember(&mut self, stamp_ns: i64) {
+        self.seen.push_back(stamp_ns);
+        let window_ns = (self.cfg.dedup_window_s * 1e9) as i64;
+        let max = self.cfg.dedup_window_samples.max(1);
+        while self.seen.len() > max
+            || self
+                .seen
+                .front()
+                .is_some_and(|&f| stamp_ns - f > window_ns && self.seen.len() > 1)
+        {
+            self.seen.pop_front();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn intake() -> Intake {
+        Intake::new(IntakeConfig {
+            dedup_window_s: 0.5,
+            dedup_window_samples: 8192,
+            resync_samples: 20,
+            max_gap_s: 0.005,
+        })
+    }
+
+    const US100: i64 = 100_000;
+
+    impl Intake {
+        fn classify_(&mut self, stamp_ns: i64, source: usize) -> Arrival {
+            self.classify(stamp_ns, source).0
+        }
+    }
+
+    #[test]
+    fn copies_from_a_second_source_are_duplicates_in_any_order() {
+        let mut a = intake();
+        // The same stream on two sources, source 1 five samples behind, then
+        // ahead by a burst: every copy is a duplicate, whichever comes first.
+        let mut sent: Vec<(usize, i64)> = Vec::new();
+        for k in 0..1000i64 {
+            sent.push((0, k));
+            if k >= 5 {
+                sent.push((1, k - 5));
+            }
+        }
+        sent.extend((995..1000).map(|k| (1, k)));
+        for k in 1000..1100i64 {
+            sent.push((1, k));
+        }
+        for k in 1000..1100i64 {
+            sent.push((0, k));
+        }
+        let (mut new, mut dup) = (0, 0);
+        for (src, k) in sent {
+            match a.classify_(k * US100, src) {
+                Arrival::New { missing, .. } => {
+                    assert_eq!(missing, 0);
+                    new += 1
+                }
+                Arrival::Duplicate => dup += 1,
+                other => panic!("{other:?} at {k} from {src}"),
+            }
+        }
+        assert_eq!((new, dup), (1100, 1100));
+        assert!((a.interval_s() - 1e-4).abs() < 1e-9);
+    }
+
+    #[test]
+    fn gaps_are_counted_per_source_and_in_the_merged_stream() {
+        let mut a = intake();
+        for k in 0..100i64 {
+            // Source 0 loses every tenth sample, source 1 has it.
+            if k % 10 != 5 {
+                a.classify_(k * US100, 0);
+            }
+            a.classify_(k * US100, 1);
+        }
+        let c: Vec<_> = a.sources().take(2).copied().collect();
+        assert_eq!(c[0].missing, 10);
+        assert_eq!(c[1].missing, 0);
+        // A gap in both: 9 missing.
+        assert!(matches!(
+            a.classify_(109 * US100, 0),
+            Arrival::New { missing: 9, .. }
+        ));
+    }
+
+    #[test]
+    fn a_sample_lost_on_one_source_and_late_on_the_other_is_late() {
+        let mut a = intake();
+        for k in 0..50i64 {
+            a.classify_(k * US100, 0);
+        }
+        a.classify_(52 * US100, 0);
+        assert_eq!(a.classify_(51 * US100, 1), Arrival::Late);
+        assert_eq!(a.classify_(52 * US100, 1), Arrival::Duplicate);
+    }
+
+    #[test]
+    fn a_clock_stepped_back_resynchronises_after_the_streak() {
+        let mut a = intake();
+        for k in 0..100i64 {
+            a.classify_(1_000_000 * US100 + k * US100, 0);
+        }
+        // Back by ~100 s: late until the streak is long enough, copies over
+        // the second source do not break it.
+        for k in 0..19i64 {
+            assert_eq!(a.classify_(k * US100, 0), Arrival::Late, "{k}");
+            assert_eq!(a.classify_(k * US100, 1), Arrival::Duplicate, "{k}");
+        }
+        match a.classify_(19 * US100, 0) {
+            Arrival::ClockStep { step_s } => assert!((step_s + 100.0).abs() < 0.01, "{step_s}"),
+            other => panic!("{other:?}"),
+        }
+        assert!(matches!(
+            a.classify_(20 * US100, 0),
+            Arrival::New {
+                missing: 0,
+                dt_s: Some(_)
+            }
+        ));
+        assert_eq!(a.classify_(20 * US100, 1), Arrival::Duplicate);
+    }
+
+    #[test]
+    fn a_source_lagging_far_behind_is_late_never_a_clock_step() {
+        let mut a = intake();
+        // Source 1 delivers the same stream a whole second behind source 0
+        // (twice the dedup window), in bursts.
+        let mut late = 0;
+        for k in 0..30_000i64 {
+            assert!(matches!(a.classify_(k * US100, 0), Arrival::New { .. }));
+            if k >= 10_000 {
+                match a.classify_((k - 10_000) * US100, 1) {
+                    Arrival::Late => late += 1,
+                    Arrival::Duplicate => {}
+                    other => panic!("{other:?} at {k}"),
+                }
+            }
+        }
+        assert_eq!(late, 20_000);
+    }
+
+    #[test]
+    fn the_window_is_bounded() {
+        let mut a = intake();
+        for k in 0..100_000i64 {
+            a.classify_(k * US100, 0);
+        }
+        assert!(a.seen.len() <= 5001, "{}", a.seen.len());
+        // Older than the window: late (not recognised as a copy any more).
+        assert_eq!(a.classify_(10 * US100, 1), Arrival::Late);
+    }
+}
