@@ -19,7 +19,7 @@
 use std::future::Future;
 use std::path::PathBuf;
 use std::sync::{mpsc, Arc, Mutex};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use crate::model::Settings;
 use crate::monitor::intake::SourceCounts;
@@ -64,6 +64,9 @@ pub struct NodeReport {
     pub windows_late: u64,
     /// Measurements the observer (the logger) was too slow to take.
     pub observer_dropped: u64,
+    /// Margins that said a converter's data is stale (not in
+    /// `margins_published`, which counts the margins of measurements).
+    pub stale_margins: u64,
     /// Per transport: what arrived, and the gaps in its own sequence.
     pub sources: Vec<(&'static str, SourceCounts)>,
 }
@@ -139,6 +142,8 @@ enum Control {
 enum Observed {
     Table(Arc<TlroaTable>),
     Measurement(Box<(ConverterMeasurement, Output)>),
+    /// Between measurements: staleness, eviction.
+    Status(Box<Output>),
 }
 
 /// The transports hand each measurement to the worker on their own thread.
@@ -205,14 +210,16 @@ pub async fn run(
     std::thread::Builder::new()
         .name("tlroa-control".into())
         .spawn(move || {
-            while let Ok(c) = ctl_rx.recv() {
-                match c {
-                    Control::Table(t) => {
+            loop {
+                match ctl_rx.recv_timeout(LIVENESS_TICK) {
+                    Ok(Control::Table(t)) => {
                         let (_settings, result) = *t;
                         lock(&control).table(result);
                     }
-                    Control::Stop => break,
+                    Ok(Control::Stop) | Err(mpsc::RecvTimeoutError::Disconnected) => break,
+                    Err(mpsc::RecvTimeoutError::Timeout) => {}
                 }
+                lock(&control).liveness();
             }
             let _ = done_tx.send(lock(&control).finish());
         })?;
@@ -232,6 +239,10 @@ pub async fn run(
     Ok(report)
 }
 
+/// How often the control thread looks for stale converters: a dead feed is
+/// published as stale within this of the staleness timeout.
+const LIVENESS_TICK: Duration = Duration::from_millis(5);
+
 /// The worker even if a panic poisoned its mutex (for the final report).
 fn lock(w: &Mutex<Worker>) -> std::sync::MutexGuard<'_, Worker> {
     w.lock().unwrap_or_else(|p| p.into_inner())
@@ -243,6 +254,7 @@ fn observe(mut o: Box<dyn Observer>, rx: &mpsc::Receiver<Observed>) {
         match x {
             Observed::Table(t) => o.table(&t),
             Observed::Measurement(b) => o.measurement(&b.0, &b.1),
+            Observed::Status(out) => o.status(&out),
         }
     }
     o.flush();
@@ -360,6 +372,39 @@ impl Worker {
     /// Compute a table on threads of its own (a pool per table, at `nice`)
     /// and store it in the cache there (off every lock), then hand it to the
     /// control thread.
+    /// Staleness and eviction, on the node's clock: stale margins out,
+    /// events to the status lines and the observer, evicted converters
+    /// forgotten by the transports.
+    fn liveness(&mut self) {
+        let Some(m) = self.monitor.as_mut() else {
+            return;
+        };
+        let outs = m.liveness(self.started.elapsed().as_secs_f64());
+        for out in outs {
+            self.status_output(out);
+        }
+    }
+
+    /// Publish and announce an output made between measurements.
+    fn status_output(&mut self, out: Output) {
+        if let Some(p) = &self.publisher {
+            if let Some(margin) = &out.margin {
+                self.report.stale_margins += 1;
+                p.publish(Outbound::Margin(margin.clone()));
+            }
+            for e in &out.events {
+                self.report.events += 1;
+                if let Event::Evicted { converter_id, .. } = e {
+                    p.forget(converter_id);
+                }
+            }
+        }
+        for e in &out.events {
+            self.status.line(&e.to_string());
+        }
+        self.observe(Observed::Status(Box::new(out)));
+    }
+
     fn spawn_table(&self, settings: Settings, nice: i32) {
         let tx = self.to_control.clone();
         let cache_dir = self.opts.cache_dir.clone();

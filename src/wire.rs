@@ -61,6 +61,15 @@ impl Time {
         self.sec as i64 * 1_000_000_000 + self.nanosec as i64
     }
 
+    /// From nanoseconds (exact; saturates outside the `i32` range of `sec`).
+    pub fn from_nanos(ns: i64) -> Time {
+        let sec = ns.div_euclid(1_000_000_000);
+        Time {
+            sec: sec.clamp(i32::MIN as i64, i32::MAX as i64) as i32,
+            nanosec: ns.rem_euclid(1_000_000_000) as u32,
+        }
+    }
+
     /// The current wall-clock time (Unix epoch), as ROS 2 stamps it.
     pub fn now() -> Time {
         let d = std::time::SystemTime::now()

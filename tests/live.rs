@@ -23,6 +23,7 @@ use tlroa::assessment::{all_windows, FaultOnPrediction};
 use tlroa::model::Settings;
 use tlroa::monitor::MonitorConfig;
 use tlroa::table::TlroaTable;
+use tlroa::wire::{DataStatus, Phase, StabilityMargin};
 
 fn repo() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -261,4 +262,134 @@ fn dds_alone_carries_a_10khz_stream() {
         "{r}"
     );
     assert_eq!(accepted, received, "{r}");
+}
+
+/// What a Zenoh subscriber in the test got from the monitor, with the
+/// instant each margin arrived.
+struct MarginTap {
+    session: zenoh::Session,
+    _sub: zenoh::pubsub::Subscriber<()>,
+    got: std::sync::Arc<std::sync::Mutex<Vec<(Instant, StabilityMargin)>>>,
+}
+
+impl MarginTap {
+    /// Subscribes to every converter's margins at `endpoint`.
+    async fn connect(endpoint: &str) -> MarginTap {
+        let cfg = tlroa::transport::Config::zenoh_only(vec![], vec![endpoint.to_string()]);
+        let session = zenoh::open(tlroa::transport::zenoh::session_config(&cfg).expect("config"))
+            .await
+            .expect("zenoh session");
+        let got: std::sync::Arc<std::sync::Mutex<Vec<(Instant, StabilityMargin)>>> =
+            Default::default();
+        let sink = std::sync::Arc::clone(&got);
+        let _sub = session
+            .declare_subscriber("tlroa/*/stability_margin")
+            .callback(move |s| {
+                if let Ok(m) = tlroa::wire::decode::<StabilityMargin>(&s.payload().to_bytes()) {
+                    sink.lock().unwrap().push((Instant::now(), m));
+                }
+            })
+            .await
+            .expect("subscriber");
+        MarginTap { session, _sub, got }
+    }
+
+    fn margins(&self) -> Vec<(Instant, StabilityMargin)> {
+        self.got.lock().unwrap().clone()
+    }
+
+    /// Waits (at most `timeout`) for a margin that `pred` accepts; its arrival.
+    async fn wait_for(
+        &self,
+        timeout: Duration,
+        pred: impl Fn(&StabilityMargin) -> bool,
+    ) -> Option<Instant> {
+        let end = Instant::now() + timeout;
+        while Instant::now() < end {
+            if let Some((t, _)) = self.got.lock().unwrap().iter().find(|(_, m)| pred(m)) {
+                return Some(*t);
+            }
+            tokio::time::sleep(Duration::from_millis(2)).await;
+        }
+        None
+    }
+
+    async fn close(self) {
+        drop(self._sub);
+        let _ = self.session.close().await;
+    }
+}
+
+fn kill(child: &mut Child, signal: &str) {
+    let _ = Command::new("kill")
+        .args([signal, &child.id().to_string()])
+        .status();
+    let _ = child.wait();
+}
+
+/// The bench SIGKILLed 0.1 s into the fault: the monitor's margins say the
+/// data is stale within its staleness time (20 ms at 10 kHz; bound here
+/// 1 s for a busy machine), keep saying it at 10 Hz, and nothing after the
+/// bench died is ever stable. Measured: feed death → first stale margin.
+#[test]
+fn a_feed_killed_mid_fault_goes_stale() {
+    let _one = serial();
+    if !in_private_netns("a_feed_killed_mid_fault_goes_stale") {
+        return;
+    }
+    let dir = scratch("feed-killed");
+    let mut monitor = MonitorProc::spawn(&["--preset", "paper-table1"], &dir);
+    monitor.wait_ready();
+    let (killed, margins) = common::runtime().block_on(async {
+        let tap = MarginTap::connect("tcp/127.0.0.1:7447").await;
+        let mut bench = tlroa()
+            .args(["bench", "--scenario", ROM_SCENARIO])
+            .stdout(Stdio::null())
+            .spawn()
+            .expect("bench");
+        let fault = tap
+            .wait_for(Duration::from_secs(60), |m| {
+                m.phase() == Some(Phase::Fault) && m.data_status() == Some(DataStatus::Ok)
+            })
+            .await
+            .expect("a FAULT margin");
+        tokio::time::sleep_until((fault + Duration::from_millis(100)).into()).await;
+        kill(&mut bench, "-KILL");
+        let killed = Instant::now();
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        let margins = tap.margins();
+        tap.close().await;
+        (killed, margins)
+    });
+    let (_, lines) = monitor.stop();
+    let live = margins
+        .iter()
+        .rposition(|(_, m)| m.data_status() != Some(DataStatus::Stale))
+        .expect("live margins");
+    let (last_live_at, last_live) = &margins[live];
+    assert_eq!(last_live.phase(), Some(Phase::Fault), "killed mid-fault");
+    let after = &margins[live + 1..];
+    assert!(!after.is_empty(), "no stale margin");
+    for (_, m) in after {
+        assert_eq!(m.data_status(), Some(DataStatus::Stale));
+        assert_eq!(m.phase(), Some(Phase::Fault), "the phase as last known");
+        assert!(m.ramps.iter().all(|r| !r.stable_if_cleared_now), "{m:?}");
+    }
+    let first_stale = after[0].0;
+    let death_to_stale = first_stale.saturating_duration_since(killed);
+    let silence_to_stale = first_stale.saturating_duration_since(*last_live_at);
+    eprintln!(
+        "feed death → first stale margin: {:.1} ms (last live margin → first stale: {:.1} ms); {} stale margins in {:.1} s",
+        death_to_stale.as_secs_f64() * 1e3,
+        silence_to_stale.as_secs_f64() * 1e3,
+        after.len(),
+        after.last().unwrap().0.duration_since(first_stale).as_secs_f64()
+    );
+    assert!(
+        death_to_stale < Duration::from_secs(1),
+        "{death_to_stale:?}"
+    );
+    // Repeated at the normal margin rate (10 Hz) over the ~1.4 s that follow.
+    assert!(after.len() >= 8, "{} stale margins", after.len());
+    assert!(lines.iter().any(|l| l.contains("STALE")), "{lines:#?}");
 }

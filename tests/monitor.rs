@@ -385,3 +385,77 @@ fn deferred_windows_give_the_in_line_outputs() {
         format!("{:?}", events(&reference))
     );
 }
+
+/// A converter whose samples stop is stale after 200 of its intervals (20
+/// ms at 10 kHz, on the node's clock): a margin that says so (never
+/// stable, the phase as last known), repeated at the normal margin rate,
+/// events when it goes stale and when data resumes, and forgotten after a
+/// long silence. Without arrival times (in-line use) nothing is ever stale.
+#[test]
+fn silence_is_stale_never_stable() {
+    use tlroa::monitor::Received;
+    use tlroa::wire::DataStatus;
+    let t = table();
+    let cfg = MonitorConfig::default();
+    let mut monitor = Monitor::new(t.clone(), cfg.clone());
+    let samples: Vec<_> = Simulation::new(&scenario(0.3, 28.4, ""))
+        .unwrap()
+        .map(|r| measurement(&r.unwrap().sample))
+        .collect();
+    // Arrival on the node's clock: the stamps plus 1000 s.
+    let at = |m: &ConverterMeasurement| Received {
+        at_s: 1000.0 + m.stamp.as_secs_f64(),
+        source: 0,
+    };
+    // Into the fault (inception at 0.1 s), then silence.
+    let k_stop = 1500;
+    for m in &samples[..k_stop] {
+        monitor.receive(m, at(m));
+    }
+    let last = at(&samples[k_stop - 1]).at_s;
+    assert!(monitor.liveness(last + 0.015).is_empty(), "not yet");
+    let outs = monitor.liveness(last + 0.025);
+    assert_eq!(outs.len(), 1, "{outs:?}");
+    let stale = outs[0].margin.as_ref().expect("a stale margin");
+    assert_eq!(stale.data_status(), Some(DataStatus::Stale));
+    assert_eq!(stale.phase(), Some(Phase::Fault));
+    assert!(stale.stamp > samples[k_stop - 1].stamp);
+    assert!(stale.ramps.iter().all(|r| !r.stable_if_cleared_now));
+    assert!(stale.recommended_ramp_rate.is_nan());
+    assert!(matches!(outs[0].events[..], [Event::Stale { .. }]));
+    // Repeated at the normal margin rate (10 Hz) while the silence lasts.
+    let repeats = (1..=10)
+        .map(|k| monitor.liveness(last + 0.025 + 0.1001 * k as f64))
+        .filter(|o| o.iter().any(|o| o.margin.is_some()))
+        .count();
+    assert_eq!(repeats, 10);
+    // Data again (4 s later on both clocks): a resumption event, and the
+    // margins are not trusted until enough good samples have come.
+    let mut resumed = samples[k_stop].clone();
+    resumed.stamp = Time::from_secs_f64(resumed.stamp.as_secs_f64() + 4.0);
+    let o = monitor.receive(&resumed, at(&resumed));
+    let m = o.margin.expect("margin");
+    assert_eq!(m.data_status(), Some(DataStatus::Untrusted));
+    assert!(m.ramps.iter().all(|r| !r.stable_if_cleared_now));
+    let outs = monitor.liveness(at(&resumed).at_s + 1e-3);
+    assert!(
+        matches!(outs[..], [Output { ref events, .. }] if matches!(events[..], [Event::Resumed { .. }])),
+        "{outs:?}"
+    );
+    assert_eq!(monitor.stats().stale, 1);
+    // Nothing at all for evict_after_s: forgotten.
+    let outs = monitor.liveness(at(&resumed).at_s + cfg.evict_after_s + 1.0);
+    assert!(
+        matches!(outs[..], [Output { ref events, .. }] if matches!(events[..], [Event::Evicted { .. }])),
+        "{outs:?}"
+    );
+    assert_eq!(monitor.converter_ids().count(), 0);
+    assert_eq!(monitor.stats().evicted, 1);
+
+    // In line (no arrival times), never stale.
+    let mut inline = Monitor::new(t, cfg);
+    for m in &samples[..k_stop] {
+        inline.push(m);
+    }
+    assert!(inline.liveness(1e12).is_empty());
+}

@@ -41,8 +41,8 @@ use tlroa::node::{self, NodeOptions, NodeReport};
 use tlroa::table::TlroaTable;
 use tlroa::transport::{self, feed::Feed, Config};
 use tlroa::wire::{
-    self, ClearingWindows, ConverterMeasurement, Message, Phase, RampMargin, StabilityMargin,
-    TlroaBoundary,
+    self, ClearingWindows, ConverterMeasurement, DataStatus, Message, Phase, RampMargin,
+    StabilityMargin, TlroaBoundary,
 };
 use tokio::sync::{mpsc, oneshot};
 
@@ -239,6 +239,14 @@ fn check_run(
     every_fault_margin: bool,
 ) {
     let (table, offline) = offline();
+    // A feed that pauses (the peers pace themselves by the margins that
+    // come back; a busy machine) can make the converter stale for a while:
+    // those margins say so and are never stable; the rest is checked below.
+    got.margins.retain(|m| {
+        let stale = m.data_status() == Some(DataStatus::Stale);
+        assert!(!stale || m.ramps.iter().all(|r| !r.stable_if_cleared_now));
+        !stale
+    });
     let margins = &mut got.margins;
     margins.sort_by_key(|m| m.stamp);
     let n = margins.len();

@@ -93,6 +93,16 @@ pub struct MonitorArgs {
     /// Converters tracked at most.
     #[arg(long = "max-converters", default_value_t = MonitorConfig::default().max_converters)]
     pub max_converters: usize,
+    /// A converter is stale after this many of its intervals between arrivals
+    /// without a usable sample (its margins then say DATA_STALE) …
+    #[arg(long = "stale-after-intervals", default_value_t = MonitorConfig::default().stale_after_intervals)]
+    pub stale_after_intervals: f64,
+    /// … and never sooner than this [s].
+    #[arg(long = "stale-min-s", default_value_t = MonitorConfig::default().stale_min_s)]
+    pub stale_min_s: f64,
+    /// Forget a converter after this long without any sample [s].
+    #[arg(long = "evict-after-s", default_value_t = MonitorConfig::default().evict_after_s)]
+    pub evict_after_s: f64,
     /// Directory of the TLRoA table cache.
     #[arg(long = "cache-dir", value_name = "DIR")]
     pub cache_dir: Option<PathBuf>,
@@ -110,6 +120,9 @@ impl MonitorArgs {
             windows_period_s: self.windows_period_s,
             windows_delay_s: self.windows_delay_s,
             max_converters: self.max_converters,
+            stale_after_intervals: self.stale_after_intervals,
+            stale_min_s: self.stale_min_s,
+            evict_after_s: self.evict_after_s,
             ..MonitorConfig::default()
         };
         let ok = c.fault_enter_pu > 0.0
@@ -117,9 +130,13 @@ impl MonitorArgs {
             && c.normal_margin_rate_hz > 0.0
             && c.windows_period_s >= 0.0
             && (0.0..=c.windows_period_s.max(0.0)).contains(&c.windows_delay_s)
-            && c.max_converters > 0;
+            && c.max_converters > 0
+            && c.stale_after_intervals > 0.0
+            && c.stale_min_s.is_finite()
+            && c.stale_min_s > 0.0
+            && c.evict_after_s > c.stale_min_s;
         if !ok {
-            anyhow::bail!("monitor thresholds: need 0 < fault-enter-pu ≤ fault-exit-pu, normal-margin-hz > 0, windows-period-s ≥ 0, 0 ≤ windows-delay-s ≤ windows-period-s, max-converters > 0");
+            anyhow::bail!("monitor thresholds: need 0 < fault-enter-pu ≤ fault-exit-pu, normal-margin-hz > 0, windows-period-s ≥ 0, 0 ≤ windows-delay-s ≤ windows-period-s, max-converters > 0, stale-after-intervals > 0, 0 < stale-min-s < evict-after-s (finite)");
         }
         Ok(c)
     }
@@ -177,6 +194,9 @@ mod rerun_observer {
         fn measurement(&mut self, m: &ConverterMeasurement, out: &Output) {
             self.0.log(m, out);
         }
+        fn status(&mut self, out: &Output) {
+            self.0.log_status(out);
+        }
         fn flush(&mut self) {
             if let Err(e) = self.0.flush() {
                 eprintln!("tlroa: rerun: {e}");
@@ -208,7 +228,21 @@ fn runtime() -> Result<tokio::runtime::Runtime> {
         .context("tokio runtime")
 }
 
-async fn stop_signal(duration_s: Option<f64>) {
+/// `--duration-s`: a number of seconds ≥ 0; infinity (or more than a
+/// timer can hold) runs until a signal.
+fn run_for(duration_s: Option<f64>) -> Result<Option<Duration>> {
+    match duration_s {
+        None => Ok(None),
+        Some(d) if d.is_nan() || d < 0.0 => {
+            anyhow::bail!("--duration-s must be a number of seconds ≥ 0, got {d}")
+        }
+        Some(d) => Ok(Duration::try_from_secs_f64(d)
+            .ok()
+            .filter(|d| *d < Duration::from_secs(100 * 365 * 86_400))),
+    }
+}
+
+async fn stop_signal(duration: Option<Duration>) {
     let term = async {
         #[cfg(unix)]
         {
@@ -222,8 +256,8 @@ async fn stop_signal(duration_s: Option<f64>) {
         std::future::pending::<()>().await
     };
     let timeout = async {
-        match duration_s {
-            Some(d) => tokio::time::sleep(Duration::from_secs_f64(d.max(0.0))).await,
+        match duration {
+            Some(d) => tokio::time::sleep(d).await,
             None => std::future::pending().await,
         }
     };
@@ -258,6 +292,9 @@ fn print_report(r: &NodeReport, json: bool) -> Result<()> {
                 "margins_published": r.margins_published,
                 "windows_published": r.windows_published,
                 "windows_late": r.windows_late,
+                "stale_margins": r.stale_margins,
+                "stale": m.stale,
+                "evicted": m.evicted,
                 "before_table": r.before_table,
                 "tables_swapped": r.tables_swapped,
                 "events": r.events,
@@ -308,6 +345,7 @@ fn print_report(r: &NodeReport, json: bool) -> Result<()> {
 pub fn monitor(cmd: &MonitorCmd) -> Result<()> {
     let settings = cmd.params.resolve()?;
     let cfg = cmd.monitor.config()?;
+    let duration = run_for(cmd.duration_s)?;
     let opts = NodeOptions {
         settings: settings.clone(),
         monitor: cfg.clone(),
@@ -324,7 +362,7 @@ pub fn monitor(cmd: &MonitorCmd) -> Result<()> {
         opts,
         obs,
         |l: &str| eprintln!("{l}"),
-        stop_signal(cmd.duration_s),
+        stop_signal(duration),
     ))?;
     print_report(&report, cmd.json)
 }

@@ -177,6 +177,15 @@ impl ConverterView {
         }
     }
 
+    /// What the node decided between measurements (a stale margin: grey,
+    /// the distance NaN).
+    pub fn status(&mut self, s: &Scene, out: &Output) {
+        if let Some(margin) = &out.margin {
+            self.name(s, &margin.converter_id);
+            self.margin(s, margin, out);
+        }
+    }
+
     /// Series names and the phase lane's colours, once (static).
     fn name(&mut self, s: &Scene, id: &str) {
         if self.named {

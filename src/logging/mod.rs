@@ -263,6 +263,39 @@ impl RerunLogger {
         self.log_events(m.stamp.as_secs_f64(), &out.events, &lines);
     }
 
+    /// What the node decided between measurements (a converter went stale,
+    /// resumed, was forgotten) and its stale margins: for the eye only, not
+    /// in the replay rows (it comes from the node's clock, which a replay
+    /// does not have).
+    pub fn log_status(&mut self, out: &Output) {
+        let stamp_s = out.margin.as_ref().map_or(0.0, |m| m.stamp.as_secs_f64());
+        if let Some(margin) = &out.margin {
+            let ns = stamp_ns(margin.stamp);
+            let epoch = *self
+                .epoch_stamps
+                .get_or_insert(margin.stamp.sec as i64 >= paths::EPOCH_STAMP_MIN_S);
+            self.scene.rec.set_time(
+                paths::TIMELINE_MEASUREMENT,
+                if epoch {
+                    TimeCell::from_timestamp_nanos_since_epoch(ns)
+                } else {
+                    TimeCell::from_duration_nanos(ns)
+                },
+            );
+            self.converters
+                .entry(margin.converter_id.clone())
+                .or_default()
+                .status(&self.scene, out);
+        }
+        let lines: Vec<EventLine> = out.events.iter().map(record::event_line).collect();
+        self.log_events(stamp_s, &out.events, &lines);
+        for e in &out.events {
+            if let Event::Evicted { converter_id, .. } = e {
+                self.converters.remove(converter_id);
+            }
+        }
+    }
+
     /// The event log: a line per event, rejections counted and summarised
     /// per converter per [`rejections::SUMMARY_PERIOD_S`].
     fn log_events(&mut self, stamp_s: f64, events: &[Event], lines: &[EventLine]) {
@@ -281,6 +314,7 @@ impl RerunLogger {
                     continue;
                 }
                 Event::LostSync { .. } => rerun::TextLogLevel::ERROR,
+                Event::Stale { .. } => rerun::TextLogLevel::WARN,
                 Event::TableRequested { .. } => rerun::TextLogLevel::WARN,
                 _ => rerun::TextLogLevel::INFO,
             };
@@ -337,6 +371,9 @@ pub fn monitor_config_json(cfg: &MonitorConfig) -> serde_json::Value {
         dedup_window_s,
         dedup_window_samples,
         clock_resync_samples,
+        stale_after_intervals,
+        stale_min_s,
+        evict_after_s,
         trust_after_samples,
         max_magnitude_pu,
         max_frequency_deviation_rad_s,
@@ -356,6 +393,9 @@ pub fn monitor_config_json(cfg: &MonitorConfig) -> serde_json::Value {
         "dedup_window_s": dedup_window_s,
         "dedup_window_samples": dedup_window_samples,
         "clock_resync_samples": clock_resync_samples,
+        "stale_after_intervals": stale_after_intervals,
+        "stale_min_s": stale_min_s,
+        "evict_after_s": evict_after_s,
         "trust_after_samples": trust_after_samples,
         "max_magnitude_pu": max_magnitude_pu,
         "max_frequency_deviation_rad_s": max_frequency_deviation_rad_s,
@@ -400,6 +440,9 @@ pub fn monitor_config_from_json(text: &str) -> Result<MonitorConfig, String> {
             "dedup_window_samples" => {
                 c.dedup_window_samples = n()?.try_into().map_err(|_| k.clone())?
             }
+            "stale_after_intervals" => c.stale_after_intervals = f()?,
+            "stale_min_s" => c.stale_min_s = f()?,
+            "evict_after_s" => c.evict_after_s = f()?,
             "clock_resync_samples" => {
                 c.clock_resync_samples = n()?.try_into().map_err(|_| k.clone())?
             }

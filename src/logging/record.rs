@@ -251,6 +251,22 @@ pub fn event_line(e: &Event) -> EventLine {
             converter_id,
             step_s,
         } => (converter_id, format!("clock stepped: by {step_s} s")),
+        Event::Stale {
+            converter_id,
+            cause,
+            silent_s,
+        } => (
+            converter_id,
+            format!("stale: {} for {silent_s} s", cause.words()),
+        ),
+        Event::Resumed {
+            converter_id,
+            stale_s,
+        } => (converter_id, format!("resumed: after {stale_s} s stale")),
+        Event::Evicted {
+            converter_id,
+            idle_s,
+        } => (converter_id, format!("evicted: after {idle_s} s idle")),
         Event::Rejected {
             converter_id,
             reason,

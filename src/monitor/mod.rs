@@ -33,6 +33,7 @@
 
 pub mod estimate;
 pub mod intake;
+pub mod liveness;
 pub mod phase;
 
 use crate::assessment::{clearing_windows, post_clearing_point, FaultOnPrediction, RampWindows};
@@ -45,6 +46,7 @@ use crate::wire::{
 };
 use estimate::{Estimate, StateEstimator};
 use intake::{Arrival, Intake, IntakeConfig, SourceCounts, MAX_SOURCES};
+use liveness::{Change, Liveness, StaleCause};
 use phase::{PhaseConfig, PhaseMachine, Transition};
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -80,6 +82,14 @@ pub struct MonitorConfig {
     /// Consistent samples below the newest one that prove the converter's
     /// clock stepped back: the converter is re-synchronised there.
     pub clock_resync_samples: u32,
+    /// A converter is stale after this many of its measured intervals
+    /// between arrivals without a usable sample …
+    pub stale_after_intervals: f64,
+    /// … and never sooner than this [s] (on the node's clock).
+    pub stale_min_s: f64,
+    /// A converter from which nothing at all arrived for this long is
+    /// forgotten [s].
+    pub evict_after_s: f64,
     /// Good samples needed to trust a converter again.
     pub trust_after_samples: u32,
     /// Largest |v|, |i| accepted [pu]; larger is absurd.
@@ -109,6 +119,11 @@ impl Default for MonitorConfig {
             dedup_window_s: 0.5,
             dedup_window_samples: 8192,
             clock_resync_samples: 50,
+            // 20 ms at 10 kHz: a busy machine's scheduling hiccups are
+            // shorter, a dead feed is seen well within 50 ms.
+            stale_after_intervals: 200.0,
+            stale_min_s: 0.02,
+            evict_after_s: 120.0,
             trust_after_samples: 20,
             // A current step of a few-hundred-Hz loop puts ~7 pu of L di/dt on
             // the PCC voltage for a fraction of a millisecond: real, not absurd.
@@ -154,6 +169,10 @@ pub struct Stats {
     pub missing: u64,
     /// Clocks that stepped back and were re-synchronised.
     pub clock_steps: u64,
+    /// Converters that went stale.
+    pub stale: u64,
+    /// Converters forgotten after a silence.
+    pub evicted: u64,
     pub absurd: u64,
     pub too_many_converters: u64,
     pub undecodable: u64,
@@ -210,6 +229,22 @@ pub enum Event {
         converter_id: String,
         step_s: f64,
     },
+    /// No usable data for `silent_s`: margins say DATA_STALE from now on.
+    Stale {
+        converter_id: String,
+        cause: StaleCause,
+        silent_s: f64,
+    },
+    /// Usable data again after `stale_s` of staleness.
+    Resumed {
+        converter_id: String,
+        stale_s: f64,
+    },
+    /// Nothing arrived for `idle_s`: the converter is forgotten.
+    Evicted {
+        converter_id: String,
+        idle_s: f64,
+    },
     Rejected {
         converter_id: String,
         reason: BadInput,
@@ -261,6 +296,32 @@ impl std::fmt::Display for Event {
             } => write!(
                 f,
                 "{converter_id}: clock stepped by {step_s:+.3} s; re-synchronised to the new timeline"
+            ),
+            Event::Stale {
+                converter_id,
+                cause,
+                silent_s,
+            } => write!(
+                f,
+                "{converter_id}: STALE: {} for {:.0} ms; not assessed until data resumes",
+                cause.words(),
+                silent_s * 1e3
+            ),
+            Event::Resumed {
+                converter_id,
+                stale_s,
+            } => write!(
+                f,
+                "{converter_id}: data resumed after {:.3} s stale",
+                stale_s
+            ),
+            Event::Evicted {
+                converter_id,
+                idle_s,
+            } => write!(
+                f,
+                "{converter_id}: forgotten after {:.0} s without data",
+                idle_s
             ),
             Event::Rejected {
                 converter_id,
@@ -407,6 +468,9 @@ pub trait Observer: Send {
     fn table(&mut self, _table: &TlroaTable) {}
     /// One measurement and what the monitor made of it.
     fn measurement(&mut self, _m: &ConverterMeasurement, _out: &Output) {}
+    /// What the node decided between measurements ([`Monitor::liveness`]:
+    /// stale margins, a converter stale, resumed, forgotten).
+    fn status(&mut self, _out: &Output) {}
     /// Make everything observed so far durable (called at shutdown).
     fn flush(&mut self) {}
 }
@@ -444,6 +508,10 @@ struct Converter {
     normal_since_s: Option<f64>,
     /// Window predictions started so far.
     windows_seq: u64,
+    /// When its samples arrive, on the node's clock.
+    liveness: Liveness,
+    /// The last estimate (for stale margins).
+    last_estimate: Option<Estimate>,
 }
 
 impl Converter {
@@ -623,10 +691,89 @@ impl Monitor {
             table_requested: false,
             normal_since_s: None,
             windows_seq: 0,
+            liveness: Liveness::default(),
+            last_estimate: None,
         };
         self.converters.insert(m.converter_id.clone(), c);
         out.new_converter = true;
         true
+    }
+
+    /// Staleness and eviction at `now_s` on the node's clock (the clock of
+    /// [`Received::at_s`]): the stale margins and events due, for every
+    /// converter. Call it on a timer (the node: every few ms).
+    pub fn liveness(&mut self, now_s: f64) -> Vec<Output> {
+        let period = 1.0 / self.cfg.normal_margin_rate_hz;
+        let mut outs = Vec::new();
+        let mut evict = Vec::new();
+        for (id, c) in &mut self.converters {
+            // NaN (interval not known yet) gives the floor.
+            let stale_after = (self.cfg.stale_after_intervals * c.liveness.interval_s())
+                .max(self.cfg.stale_min_s);
+            match c
+                .liveness
+                .check(now_s, stale_after, period, self.cfg.evict_after_s)
+            {
+                Change::Nothing => {}
+                Change::BecameStale { cause, silent_s } => {
+                    self.stats.stale += 1;
+                    outs.push(Output {
+                        margin: Some(stale_margin(&self.table, id, c, now_s)),
+                        events: vec![Event::Stale {
+                            converter_id: id.clone(),
+                            cause,
+                            silent_s,
+                        }],
+                        ..Output::default()
+                    });
+                }
+                Change::StillStale => outs.push(Output {
+                    margin: Some(stale_margin(&self.table, id, c, now_s)),
+                    ..Output::default()
+                }),
+                Change::Resumed { stale_s } => outs.push(Output {
+                    events: vec![Event::Resumed {
+                        converter_id: id.clone(),
+                        stale_s,
+                    }],
+                    ..Output::default()
+                }),
+                Change::Evict { idle_s } => evict.push((id.clone(), idle_s)),
+            }
+        }
+        for (id, idle_s) in evict {
+            self.converters.remove(&id);
+            self.stats.evicted += 1;
+            outs.push(Output {
+                events: vec![Event::Evicted {
+                    converter_id: id,
+                    idle_s,
+                }],
+                ..Output::default()
+            });
+        }
+        outs
+    }
+
+    /// Mark `converter_id` stale at once (its feed said it is gone, e.g. a
+    /// vanished liveliness token); `None` if unknown or already stale.
+    pub fn mark_stale(&mut self, converter_id: &str, now_s: f64) -> Option<Output> {
+        let c = self.converters.get_mut(converter_id)?;
+        if !c.liveness.mark(now_s) {
+            return None;
+        }
+        self.stats.stale += 1;
+        let silent_s = now_s - c.liveness.last_used_s();
+        let c = &self.converters[converter_id];
+        Some(Output {
+            margin: Some(stale_margin(&self.table, converter_id, c, now_s)),
+            events: vec![Event::Stale {
+                converter_id: converter_id.to_string(),
+                cause: StaleCause::FeedGone,
+                silent_s,
+            }],
+            ..Output::default()
+        })
     }
 
     fn intake_config(&self) -> IntakeConfig {
@@ -668,6 +815,7 @@ impl Monitor {
             // A converter sending garbage is not trusted for a while.
             if let Some(c) = self.converters.get_mut(&m.converter_id) {
                 c.good_streak = 0;
+                c.liveness.arrived(at.at_s);
             }
             return out;
         }
@@ -678,6 +826,7 @@ impl Monitor {
             .converters
             .get_mut(&m.converter_id)
             .expect("admitted above");
+        c.liveness.arrived(at.at_s);
         let source = at.source.min(MAX_SOURCES - 1);
         let (arrival, source_missing) = c.intake.classify(m.stamp.as_nanos(), source);
         self.stats.sources[source].received += 1;
@@ -726,8 +875,10 @@ impl Monitor {
             }
         };
         c.good_streak = c.good_streak.saturating_add(1);
+        c.liveness.used(at.at_s);
         self.stats.accepted += 1;
         let est = c.estimator.update(m, t);
+        c.last_estimate = Some(est);
         out.estimate = Some(est);
         let trusted = c.good_streak >= self.cfg.trust_after_samples && est.delta_observed;
         let delta_s = self.table.entries[0].system.stable_delta_rad();
@@ -1120,6 +1271,50 @@ fn ramp_margins(
             }
         })
         .collect()
+}
+
+/// The margin of a converter whose data is stale: the phase as last known,
+/// nothing stable, stamped on the converter's clock as if it had gone on
+/// (its newest stamp plus the silence since, so stamps keep increasing).
+fn stale_margin(table: &TlroaTable, id: &str, c: &Converter, now_s: f64) -> StabilityMargin {
+    let silent_s = now_s - c.liveness.last_used_s();
+    let silent_ns = if silent_s.is_finite() {
+        (silent_s.clamp(0.0, 1e9) * 1e9) as i64
+    } else {
+        0
+    };
+    let stamp = Time::from_nanos(c.intake.newest_ns().unwrap_or(0).saturating_add(silent_ns));
+    let phase = c.phase.phase();
+    let fault_elapsed = match (&c.fault, phase) {
+        (Some(f), Phase::Fault | Phase::Recovery | Phase::LostSync) => {
+            stamp.as_secs_f64() - f.inception_s
+        }
+        _ => 0.0,
+    };
+    let (delta, omega) = c.last_estimate.map_or((f64::NAN, f64::NAN), |e| {
+        (wrap_angle(e.delta_rad), e.omega_rad_s)
+    });
+    StabilityMargin {
+        stamp,
+        converter_id: id.to_string(),
+        phase: phase.into(),
+        data_status: DataStatus::Stale.into(),
+        fault_elapsed,
+        delta,
+        omega,
+        recommended_ramp_rate: f64::NAN,
+        ramps: table
+            .entries
+            .iter()
+            .map(|e| RampMargin {
+                ramp_rate: e.ramp_a_per_s,
+                stable_if_cleared_now: false,
+                boundary_distance: f64::NAN,
+                time_to_window_close: f64::NAN,
+                time_to_next_window: f64::NAN,
+            })
+            .collect(),
+    }
 }
 
 /// The status of margins from data that is `trusted` or not.

@@ -274,6 +274,8 @@ pub(crate) trait Lane: Send + Sync {
     /// Hands `msg` to the transport without waiting on the network; counts
     /// in `stats` what it drops or fails to send.
     fn send(&self, msg: &Arc<Outbound>, stats: &Stats);
+    /// Forget what is kept for `converter_id` (its publishers, boundaries).
+    fn forget(&self, _converter_id: &str) {}
 }
 
 /// A lane that only queues (for the tests of `Publisher`).
@@ -316,6 +318,14 @@ impl Publisher {
         let msg = Arc::new(msg);
         for lane in &self.inner.lanes {
             lane.send(&msg, &self.inner.stats);
+        }
+    }
+
+    /// Forget what the transports keep for `converter_id` (it was evicted:
+    /// its declared publishers, its boundaries for queries).
+    pub fn forget(&self, converter_id: &str) {
+        for lane in &self.inner.lanes {
+            lane.forget(converter_id);
         }
     }
 

@@ -104,8 +104,8 @@ type BoundaryStore = Arc<Mutex<BTreeMap<(String, u64), (KeyExpr<'static>, f64, V
 /// worth little; margins are express, on a Zenoh priority of their own);
 /// windows and boundaries share the other.
 pub(crate) struct ZenohLane {
-    margins: std::sync::mpsc::SyncSender<Arc<Outbound>>,
-    others: std::sync::mpsc::SyncSender<Arc<Outbound>>,
+    margins: std::sync::mpsc::SyncSender<Job>,
+    others: std::sync::mpsc::SyncSender<Job>,
     /// Dropped with the lane: tells the closing task to close the session.
     _closed: tokio::sync::oneshot::Sender<()>,
 }
@@ -182,6 +182,13 @@ pub(crate) async fn start(
     Ok((lane, task))
 }
 
+/// What a sender thread is given.
+enum Job {
+    Put(Arc<Outbound>),
+    /// Drop what is kept for this converter (publishers, boundaries).
+    Forget(String),
+}
+
 impl Lane for ZenohLane {
     fn name(&self) -> &'static str {
         NAME
@@ -192,12 +199,19 @@ impl Lane for ZenohLane {
             Outbound::Margin(_) => &self.margins,
             _ => &self.others,
         };
-        match queue.try_send(Arc::clone(msg)) {
+        match queue.try_send(Job::Put(Arc::clone(msg))) {
             Ok(()) => {}
             Err(std::sync::mpsc::TrySendError::Full(_)) => stats.lost(Source::Zenoh, msg),
             Err(std::sync::mpsc::TrySendError::Disconnected(_)) => {
                 stats.outbound_failed.fetch_add(1, Ordering::Relaxed);
             }
+        }
+    }
+
+    fn forget(&self, converter_id: &str) {
+        // Waits for room: rare, and the thread must not keep it for ever.
+        for q in [&self.margins, &self.others] {
+            let _ = q.send(Job::Forget(converter_id.to_owned()));
         }
     }
 }
@@ -214,11 +228,21 @@ struct Sender {
 }
 
 impl Sender {
-    fn run(mut self, rx: &std::sync::mpsc::Receiver<Arc<Outbound>>) {
-        while let Ok(msg) = rx.recv() {
-            if let Err(e) = self.put(&msg) {
-                self.stats.outbound_failed.fetch_add(1, Ordering::Relaxed);
-                log::warn!("zenoh: {e}");
+    fn run(mut self, rx: &std::sync::mpsc::Receiver<Job>) {
+        while let Ok(job) = rx.recv() {
+            match job {
+                Job::Put(msg) => {
+                    if let Err(e) = self.put(&msg) {
+                        self.stats.outbound_failed.fetch_add(1, Ordering::Relaxed);
+                        log::warn!("zenoh: {e}");
+                    }
+                }
+                Job::Forget(id) => {
+                    self.outputs.retain(|(c, _), _| *c != id);
+                    if let Some(Ok(mut map)) = self.store.as_ref().map(|s| s.lock()) {
+                        map.retain(|(c, _), _| *c != id);
+                    }
+                }
             }
         }
     }
