@@ -228,7 +228,7 @@ pub async fn run(
     let mut report = done_rx
         .await
         .map_err(|_| anyhow::anyhow!("the node's control thread panicked"))?;
-    report.transport = publisher.stats();
+    report.transport = publisher.stats_with_transports().await;
     // The worker (and its publisher clone) goes with the transports' last
     // callbacks; ours closes them.
     drop(worker);

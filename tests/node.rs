@@ -61,6 +61,13 @@ fn settings() -> Settings {
     Settings::preset(PRESET).expect("preset")
 }
 
+/// The CPU-hog test runs alone; the others may run side by side.
+static MACHINE: std::sync::RwLock<()> = std::sync::RwLock::new(());
+
+fn shared_machine() -> std::sync::RwLockReadGuard<'static, ()> {
+    MACHINE.read().unwrap_or_else(|p| p.into_inner())
+}
+
 /// The bench's plant model.
 #[derive(Debug, Clone, Copy)]
 enum Plant {
@@ -145,12 +152,21 @@ impl RunningNode {
     /// Starts `node::run` and returns once its table is in use (computed in
     /// the background, as at a first start without a cache).
     async fn start(transport: Config) -> RunningNode {
+        Self::start_with(transport, None, 1 << 16).await
+    }
+
+    /// With an observer and its queue length.
+    async fn start_with(
+        transport: Config,
+        observer: Option<Box<dyn tlroa::monitor::Observer>>,
+        observer_queue: usize,
+    ) -> RunningNode {
         let opts = NodeOptions {
             settings: settings(),
             monitor: MonitorConfig::default(),
             transport,
             cache_dir: None,
-            observer_queue: 1 << 16,
+            observer_queue,
         };
         let (line_tx, mut lines) = mpsc::unbounded_channel::<String>();
         let status = move |l: &str| {
@@ -158,7 +174,7 @@ impl RunningNode {
             let _ = line_tx.send(l.to_string());
         };
         let (stop, stopped) = oneshot::channel::<()>();
-        let task = tokio::spawn(node::run(opts, None, status, async move {
+        let task = tokio::spawn(node::run(opts, observer, status, async move {
             let _ = stopped.await;
         }));
         let ready = tokio::time::timeout(Duration::from_secs(180), async {
@@ -425,6 +441,7 @@ fn check_report(r: &NodeReport, sent: usize, absurd: u64) {
 /// transport test fails, the transport path is at fault.
 #[test]
 fn in_process_reference() {
+    let _machine = shared_machine();
     let (table, _) = offline();
     for (plant, settles) in [(Plant::ReducedOrder, true), (Plant::Averaged, true)] {
         let run = with_truth(plant);
@@ -534,6 +551,7 @@ fn peer_stream_args<'a>(file: &'a str, rate: &'a str, until: &'a str) -> Vec<&'a
 /// the real node over Zenoh and decodes its margins and windows.
 #[test]
 fn zenoh_python_peer_through_the_node() {
+    let _machine = shared_machine();
     let run = with_truth(Plant::ReducedOrder);
     let seq: Vec<ConverterMeasurement> = run.iter().map(|(m, _)| m.clone()).collect();
     let file = write_jsonl(&seq, "zenoh");
@@ -598,6 +616,7 @@ fn dds_stream_through_the_node(peer: &[&str], ns: &str, domains: [u16; 2], name:
 /// PyPI cyclonedds does the same over DDS, inside the private namespace.
 #[test]
 fn dds_cyclonedds_peer_through_the_node() {
+    let _machine = shared_machine();
     if !in_private_netns("dds_cyclonedds_peer_through_the_node") {
         return;
     }
@@ -610,6 +629,7 @@ fn dds_cyclonedds_peer_through_the_node() {
 /// decoding its margins, windows and boundaries with them.
 #[test]
 fn colcon_built_msgs_through_the_node_with_rclpy() {
+    let _machine = shared_machine();
     let overlay = msgs_overlay().display().to_string();
     if !in_private_netns("colcon_built_msgs_through_the_node_with_rclpy") {
         return;
@@ -626,6 +646,7 @@ fn colcon_built_msgs_through_the_node_with_rclpy() {
 /// `tlroa_msgs/msg/...` types in the ROS graph.
 #[test]
 fn rclpy_sees_the_running_node() {
+    let _machine = shared_machine();
     if !in_private_netns("rclpy_sees_the_running_node") {
         return;
     }
@@ -643,6 +664,7 @@ fn rclpy_sees_the_running_node() {
 /// it, a Rust Zenoh subscriber decodes what it publishes.
 #[test]
 fn bench_feed_through_the_node_over_zenoh() {
+    let _machine = shared_machine();
     let run = with_truth(Plant::Averaged);
     let seq: Vec<ConverterMeasurement> = run.iter().map(|(m, _)| m.clone()).collect();
     let port = free_port();
@@ -736,4 +758,176 @@ fn bench_feed_through_the_node_over_zenoh() {
     );
     check_run(&seq, &mut got, true, false);
     check_windows(Plant::Averaged, &run, &got.windows);
+}
+
+/// CPU-hog processes (a busy loop each), ended when dropped.
+struct CpuHog(Vec<std::process::Child>);
+
+impl CpuHog {
+    fn on_every_core() -> CpuHog {
+        let n = std::thread::available_parallelism().map_or(2, |n| n.get());
+        CpuHog(
+            (0..n)
+                .map(|_| {
+                    std::process::Command::new("sh")
+                        .args(["-c", "while :; do :; done"])
+                        .spawn()
+                        .expect("sh")
+                })
+                .collect(),
+        )
+    }
+}
+
+impl Drop for CpuHog {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// A logger that takes 1 ms per measurement (a tenth of the stream's rate).
+struct SlowObserver;
+
+impl tlroa::monitor::Observer for SlowObserver {
+    fn measurement(&mut self, _m: &ConverterMeasurement, _out: &tlroa::monitor::Output) {
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+/// Nothing on the margin path waits: with a busy loop on every core
+/// (processes started and ended here), a logger that takes 1 ms per
+/// measurement and a Zenoh subscriber that sleeps 1 ms in its callback,
+/// the node still keeps up with the 10 kHz stream in real time and a
+/// normal subscriber gets every margin of the fault; what the slow ones
+/// could not take is dropped for them only, and counted. The residence
+/// percentiles are printed (a loaded machine: no bound but a generous one).
+#[test]
+fn the_margin_path_never_waits() {
+    let _machine = MACHINE.write().unwrap_or_else(|p| p.into_inner());
+    let run = with_truth(Plant::ReducedOrder);
+    let seq: Vec<ConverterMeasurement> = run.iter().map(|(m, _)| m.clone()).collect();
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let client = Config::zenoh_only(vec![], vec![endpoint]);
+    let fast: Arc<Mutex<Vec<StabilityMargin>>> = Arc::default();
+    let slow_got = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let (report, wall) = runtime().block_on(async {
+        let node =
+            RunningNode::start_with(zenoh_node(port), Some(Box::new(SlowObserver)), 1024).await;
+        let open = || async {
+            zenoh::open(transport::zenoh::session_config(&client).expect("config"))
+                .await
+                .expect("zenoh session")
+        };
+        let (fast_session, slow_session) = (open().await, open().await);
+        let sink = Arc::clone(&fast);
+        let _fast = fast_session
+            .declare_subscriber(transport::zenoh::stability_margin_key(CONVERTER))
+            .callback(move |s| {
+                let m = wire::decode::<StabilityMargin>(&s.payload().to_bytes()).expect("margin");
+                sink.lock().unwrap().push(m);
+            })
+            .await
+            .expect("subscriber");
+        let counter = Arc::clone(&slow_got);
+        let _slow = slow_session
+            .declare_subscriber(transport::zenoh::stability_margin_key(CONVERTER))
+            .callback(move |_| {
+                std::thread::sleep(Duration::from_millis(1));
+                counter.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            })
+            .await
+            .expect("subscriber");
+        let mut feed = Feed::open(&client).await.expect("feed");
+        let alone = feed
+            .wait_for_subscribers(CONVERTER, Duration::from_secs(30))
+            .await
+            .expect("wait");
+        assert!(alone.is_empty(), "no match on {alone:?}");
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let hog = CpuHog::on_every_core();
+        // In real time, ten samples per millisecond.
+        let t0 = tokio::time::Instant::now();
+        let s0 = seq[0].stamp.as_secs_f64();
+        for (k, m) in seq.iter().enumerate() {
+            if k % 10 == 0 {
+                let at = Duration::from_secs_f64(m.stamp.as_secs_f64() - s0);
+                tokio::time::sleep_until(t0 + at).await;
+            }
+            feed.send(m).await.expect("feed send");
+        }
+        let sent_in = t0.elapsed();
+        // Every margin of the fault at the fast subscriber, soon.
+        let last_fault = seq
+            .iter()
+            .rev()
+            .find(|m| (INCEPTION_S..CLEARING_S).contains(&m.stamp.as_secs_f64()))
+            .unwrap()
+            .stamp;
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+        while !fast.lock().unwrap().iter().any(|m| m.stamp >= last_fault) {
+            assert!(tokio::time::Instant::now() < deadline, "fault margins late");
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+        let caught_up = t0.elapsed();
+        drop(hog);
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        feed.close().await;
+        let report = node.stop().await;
+        let _ = fast_session.close().await;
+        let _ = slow_session.close().await;
+        (report, (sent_in, caught_up))
+    });
+    let r = &report;
+    eprintln!("node report: {r:?}");
+    let stream_s = seq.last().unwrap().stamp.as_secs_f64() - seq[0].stamp.as_secs_f64();
+    eprintln!(
+        "under a CPU hog on every core, a 1-ms logger and a 1-ms subscriber: stream of {stream_s:.2} s sent in {:.2} s, the fault's last margin at the fast subscriber {:.2} s after the start; residence p50 {} µs, p99 {} µs, max {} µs; observer dropped {}, the slow subscriber got {} and lost {} margins (Zenoh counted), the fast one got {}",
+        wall.0.as_secs_f64(),
+        wall.1.as_secs_f64(),
+        r.residence.p50_us,
+        r.residence.p99_us,
+        r.residence.max_us,
+        r.observer_dropped,
+        slow_got.load(std::sync::atomic::Ordering::Relaxed),
+        r.transport.outbound_lost[0][0],
+        fast.lock().unwrap().len()
+    );
+    assert_eq!(r.measurements, seq.len() as u64);
+    assert_eq!(r.monitor.accepted, seq.len() as u64);
+    // The node kept up: the stream went out in (about) real time, and the
+    // fault's margins were all out well before the stream ended (a node
+    // that waited for the 1-ms logger would take ten times the stream).
+    assert!(wall.0.as_secs_f64() < stream_s + 5.0, "{wall:?}");
+    assert!(wall.1.as_secs_f64() < stream_s + 5.0, "{wall:?}");
+    // The fast subscriber has every margin of the fault phase.
+    let fast = fast.lock().unwrap();
+    let fault_margins = fast
+        .iter()
+        .filter(|m| m.phase() == Some(Phase::Fault))
+        .count();
+    let in_fault = seq
+        .iter()
+        .filter(|m| (INCEPTION_S + 0.003..CLEARING_S).contains(&m.stamp.as_secs_f64()))
+        .count();
+    assert!(fault_margins >= in_fault, "{fault_margins} of {in_fault}");
+    // The slow ones lost what they could not take, counted.
+    assert!(r.observer_dropped > 0, "{r:?}");
+    // The fast subscriber lost nothing of what the node published (what
+    // Zenoh or the node's queue dropped, for the slow one, is counted).
+    let published = r.margins_published + r.stale_margins;
+    assert!(
+        fast.len() as u64 + r.transport.outbound_lost[0][0] >= published,
+        "fast {} + lost {} of {published}",
+        fast.len(),
+        r.transport.outbound_lost[0][0]
+    );
+    assert_eq!(
+        r.transport.outbound_lost[0][1], 0,
+        "windows are never dropped"
+    );
+    assert!(r.residence.p99_us < 100_000.0, "{r:?}");
 }

@@ -10,11 +10,13 @@
 //!   measurement is worth less than the next one.
 //! - Outbound: [`Publisher::publish`] never waits on the network: each
 //!   transport takes bounded queues drained by sender threads or tasks of its
-//!   own, which wait for room in the transport (Zenoh `Block`, a reliable DDS
-//!   writer's send window) so that the transport itself loses nothing
-//!   silently. A full queue drops the message, counted per publisher
-//!   ([`Stats::outbound_lost`]); margins have short queues of their own (a
-//!   late margin is worth little), windows and boundaries long ones.
+//!   own; a full queue drops the message, counted per publisher
+//!   ([`Stats::outbound_lost`]). Margins (short queues: a late margin is worth
+//!   little) are dropped for a subscriber too slow for them, and counted: by
+//!   Zenoh's session (`Drop`, per link; [`Publisher::stats_with_transports`]
+//!   reads its counters) or as the reliable DDS writer refuses them.
+//!   Windows and boundaries, where a loss is worse, wait for room in the
+//!   transport (Zenoh `Block`, a waiting DDS write) on their own sender.
 //!
 //! Defaults keep every byte on loopback: Zenoh in peer mode listening on
 //! `tcp/127.0.0.1:7447` with multicast and gossip scouting off; RustDDS
@@ -301,6 +303,9 @@ struct Inner {
     lanes: Vec<Box<dyn Lane>>,
     stats: Arc<Stats>,
     tasks: std::sync::Mutex<Vec<tokio::task::JoinHandle<()>>>,
+    /// The Zenoh session, for its own counters.
+    #[cfg(feature = "zenoh")]
+    zenoh: Option<::zenoh::Session>,
 }
 
 /// The monitor's handle on the running transports. Cheap to clone; the
@@ -338,6 +343,23 @@ impl Publisher {
         self.inner.stats.snapshot()
     }
 
+    /// [`Publisher::stats`] with what the transports themselves dropped
+    /// added in: Zenoh's margins for subscribers slower than the stream
+    /// (its session's counters; a reliable DDS writer refuses instead, and
+    /// that is counted as it happens).
+    pub async fn stats_with_transports(&self) -> StatsSnapshot {
+        #[allow(unused_mut)]
+        let mut s = self.stats();
+        #[cfg(feature = "zenoh")]
+        if let Some(session) = &self.inner.zenoh {
+            if let Some(n) = zenoh::dropped_by_session(session).await {
+                s.outbound_lost[Source::Zenoh.index()][0] += n;
+                s.outbound_dropped += n;
+            }
+        }
+        s
+    }
+
     /// Flushes the queues and closes the transports, if this is the last
     /// clone; otherwise just drops this one.
     pub async fn close(self) {
@@ -369,11 +391,14 @@ pub async fn start(
     };
     let mut lanes: Vec<Box<dyn Lane>> = Vec::new();
     let mut tasks = Vec::new();
+    #[cfg(feature = "zenoh")]
+    let mut zenoh_session = None;
 
     if config.zenoh {
         #[cfg(feature = "zenoh")]
         {
             let (lane, task) = zenoh::start(config, sink.clone(), Arc::clone(&stats)).await?;
+            zenoh_session = Some(lane.session.clone());
             tasks.push(task);
             lanes.push(Box::new(lane));
         }
@@ -395,6 +420,8 @@ pub async fn start(
             lanes,
             stats,
             tasks: std::sync::Mutex::new(tasks),
+            #[cfg(feature = "zenoh")]
+            zenoh: zenoh_session,
         }),
     })
 }
@@ -412,6 +439,8 @@ mod tests {
                 lanes: vec![Box::new(QueueLane { tx })],
                 stats: Arc::default(),
                 tasks: std::sync::Mutex::new(vec![]),
+                #[cfg(feature = "zenoh")]
+                zenoh: None,
             }),
         };
         for _ in 0..5 {

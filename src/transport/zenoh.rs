@@ -76,10 +76,41 @@ pub fn session_config(config: &Config) -> Result<zenoh::Config, TransportError> 
     set("connect/endpoints", &json(&config.zenoh_connect)?)?;
     set("scouting/multicast/enabled", "false")?;
     set("scouting/gossip/enabled", "false")?;
-    // Express margins take a batch each: room for a burst of them (16 is
-    // Zenoh's maximum; batches are allocated lazily).
+    // Room for a burst of margins (16 batches is Zenoh's maximum; they are
+    // allocated lazily).
     set("transport/link/tx/queue/size/interactive_high", "16")?;
+    // A margin for a link whose queue is full waits at most 100 µs before it
+    // is dropped (Zenoh's default, 1 ms, let a subscriber that takes 1 ms
+    // per margin throttle the margin sender to its pace, every link's).
+    set(
+        "transport/link/tx/queue/congestion_control/drop/wait_before_drop",
+        "100",
+    )?;
+    // The admin space, read only: the session's own counters (what it
+    // dropped for a slow subscriber) are read back from it for the report.
+    set("adminspace/enabled", "true")?;
+    set("adminspace/permissions/read", "true")?;
+    set("adminspace/permissions/write", "false")?;
     Ok(c)
+}
+
+/// Messages this session dropped because a link's transmission queue was
+/// full (a subscriber slower than the stream), from its own counters
+/// (Zenoh's `stats`, in the admin space). The node's only droppable puts
+/// are its margins. `None` if it cannot be read.
+pub async fn dropped_by_session(session: &zenoh::Session) -> Option<u64> {
+    let selector = format!("@/{}/peer?_stats=true", session.zid());
+    let replies = session
+        .get(selector)
+        .timeout(std::time::Duration::from_secs(2))
+        .await
+        .ok()?;
+    while let Ok(reply) = replies.recv_async().await {
+        let Ok(sample) = reply.result() else { continue };
+        let json: serde_json::Value = serde_json::from_slice(&sample.payload().to_bytes()).ok()?;
+        return json["stats"]["tx_n_dropped"].as_u64();
+    }
+    None
 }
 
 /// The margins' Zenoh priority: a transmission queue apart from the rest.
@@ -94,16 +125,18 @@ const MARGIN_QUEUE: usize = 4096;
 type BoundaryStore = Arc<Mutex<BTreeMap<(String, u64), (KeyExpr<'static>, f64, Vec<u8>)>>>;
 
 /// The outbound side: a queue per sender thread, so that the caller (the
-/// thread that received the measurement) never waits on the network.
-///
-/// Every put waits for room in Zenoh's transmission queue (`Block`): with
-/// Zenoh's default `Drop`, a slow subscriber made Zenoh drop outputs that
-/// nothing could count. The waiting happens on the sender threads, and what
+/// thread that received the measurement) never waits on the network; what
 /// cannot be queued for them is dropped here and counted per publisher.
-/// Margins have a thread and a short queue of their own (a late margin is
-/// worth little; margins are express, on a Zenoh priority of their own);
-/// windows and boundaries share the other.
+///
+/// Margins (on a Zenoh priority of their own) are `Drop`: when a
+/// subscriber is slower than the stream, Zenoh drops the margins of that
+/// subscriber's link only, and counts them (read back by
+/// [`dropped_by_session`]); `Block` let one sleeping subscriber hold every
+/// other subscriber's margins up. Windows and boundaries, where a loss is
+/// worse, wait for room (`Block`) on a thread of their own.
 pub(crate) struct ZenohLane {
+    /// For the session's own counters.
+    pub(crate) session: zenoh::Session,
     margins: std::sync::mpsc::SyncSender<Job>,
     others: std::sync::mpsc::SyncSender<Job>,
     /// Dropped with the lane: tells the closing task to close the session.
@@ -175,6 +208,7 @@ pub(crate) async fn start(
         }
     });
     let lane = ZenohLane {
+        session: session.clone(),
         margins,
         others,
         _closed: closed_tx,
@@ -256,19 +290,24 @@ impl Sender {
                 Outbound::Windows(_) => (clearing_windows_key(id), Priority::Data),
                 Outbound::Boundary(_) => (boundary_key(id), Priority::Data),
             };
-            // Margins are express, on a queue of their own: a batched put
-            // that finds Zenoh's sender reading its queue makes the sender
-            // back off until its next 1-ms timer tick, and margins come in
-            // bursts (one per queued measurement). Measured with the latency
-            // bench: the 2-ms stalls of whole bursts are gone, p99 ~2.1 →
-            // ~1.1 ms. Windows and boundaries stay batched.
+            // Margins on a Zenoh priority of their own, batched: from their
+            // sender thread, batched margins measured p50 99–115 µs, p99
+            // 0.87–1.0 ms end to end (express: 135–148 µs, 1.0–1.2 ms), and
+            // under a CPU hog a batch takes many margins where an express
+            // margin takes a batch each: with express margins, a tx task
+            // starved for 2 ms dropped margins of a normal subscriber.
+            let margin = priority == MARGIN_PRIORITY;
             let p = self
                 .session
                 .declare_publisher(ke.clone())
                 .encoding(Encoding::APPLICATION_CDR)
                 .priority(priority)
-                .express(priority == MARGIN_PRIORITY)
-                .congestion_control(CongestionControl::Block)
+                .express(false)
+                .congestion_control(if margin {
+                    CongestionControl::Drop
+                } else {
+                    CongestionControl::Block
+                })
                 .wait()
                 .map_err(|e| format!("declare publisher {ke}: {e}"))?;
             self.outputs.insert(key.clone(), p);
