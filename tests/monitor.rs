@@ -459,3 +459,207 @@ fn silence_is_stale_never_stable() {
     }
     assert!(inline.liveness(1e12).is_empty());
 }
+
+/// The events and margins of the paper's fault (paper-eq19, 28.4 kA/s,
+/// inception at 0.1 s) cleared `clearing_after_s` later on `plant` (a
+/// `[plant]` table plus anything else of the scenario).
+fn slip_run(clearing_after_s: f64, rate_hz: u32, plant: &str) -> (Vec<Event>, Vec<Output>) {
+    let toml = format!(
+        "converter_id = \"wt-slip\"\nduration_s = 4.0\noutput_rate_hz = {rate_hz}\n[system]\npreset = \"paper-eq19\"\n\
+         [[fault]]\ninception_s = 0.1\nclearing_s = {}\nramp_ka_per_s = 28.4\n{plant}\n",
+        0.1 + clearing_after_s
+    );
+    let sc = BenchScenario::from_toml_str(&toml).unwrap();
+    let mut sim = Simulation::new(&sc).unwrap();
+    let mut monitor = Monitor::new(table(), MonitorConfig::default());
+    let outs: Vec<Output> = sim
+        .by_ref()
+        .map(|r| monitor.push(&measurement(&r.unwrap().sample)))
+        .collect();
+    // What the bench says happened: the checks below follow it.
+    eprintln!("bench truth: {:?}", sim.outcome().faults[0].verdict);
+    let events = outs.iter().flat_map(|o| o.events.clone()).collect();
+    (events, outs)
+}
+
+/// One pole slip after clearing, then re-synchronisation one 2π image
+/// over (the bench's truth: `pole_slips: 1`, δ settles at −5.16 rad): the
+/// monitor says LOST_SYNC with an event at the slip, then
+/// RE-SYNCHRONISED after 1 pole slip, never "settled"; nothing is stable
+/// while synchronism is lost.
+fn check_slip_and_resync(events: &[Event], outs: &[Output]) {
+    let lost = events
+        .iter()
+        .position(|e| matches!(e, Event::LostSync { .. }))
+        .unwrap_or_else(|| panic!("no LOST_SYNC: {events:?}"));
+    let resync = events
+        .iter()
+        .position(|e| matches!(e, Event::Resynchronised { pole_slips: 1, .. }))
+        .unwrap_or_else(|| panic!("no re-synchronisation after 1 slip: {events:?}"));
+    assert!(lost < resync, "{events:?}");
+    assert!(
+        !events.iter().any(|e| matches!(e, Event::Settled { .. })),
+        "{events:?}"
+    );
+    let mut phases: Vec<u8> = outs
+        .iter()
+        .filter_map(|o| o.margin.as_ref().map(|m| m.phase))
+        .collect();
+    phases.dedup();
+    assert_eq!(
+        phases,
+        [
+            Phase::Normal,
+            Phase::Fault,
+            Phase::Recovery,
+            Phase::LostSync,
+            Phase::Normal
+        ]
+        .map(|p| p as u8),
+    );
+    for m in outs.iter().filter_map(|o| o.margin.as_ref()) {
+        if m.phase() == Some(Phase::LostSync) {
+            assert!(m.ramps.iter().all(|r| !r.stable_if_cleared_now), "{m:?}");
+        }
+    }
+}
+
+/// The engine's own model, cleared in the gap between the first two
+/// 28.4 kA/s windows (0.46 s): one slip, then re-synchronised.
+#[test]
+fn a_pole_slip_on_the_reduced_order_plant() {
+    let (events, outs) = slip_run(0.46, 2000, "[plant]\nkind = \"reduced-order\"");
+    check_slip_and_resync(&events, &outs);
+}
+
+/// The issue's case: the averaged plant (300 Hz current loops, no limiter,
+/// no noise) cleared 0.476 s after inception (its windows are ~10 ms later
+/// than the reduced-order ones): one slip, δ settles at −5.16 rad.
+#[test]
+fn a_pole_slip_on_the_averaged_plant() {
+    let (events, outs) = slip_run(0.476, 10_000, "[plant]\nkind = \"averaged\"");
+    check_slip_and_resync(&events, &outs);
+}
+
+/// A lab's averaged plant: PLL frequency limiter, sensor noise and
+/// sampling jitter, at 10 kHz: the same slip, seen through the noise.
+#[test]
+fn a_pole_slip_on_the_limited_noisy_averaged_plant() {
+    let (events, outs) = slip_run(
+        0.476,
+        10_000,
+        "[plant]\nkind = \"averaged\"\npll_frequency_limit_hz = 10\n\
+         [noise]\nseed = 42\nvoltage_std_pu = 0.002\ncurrent_std_pu = 0.002\njitter_std_us = 2",
+    );
+    check_slip_and_resync(&events, &outs);
+}
+
+/// Slipping for good (cleared at 0.42 s: the PLL runs away, 109 slips on
+/// the reduced-order plant, 28 with the limiter): LOST_SYNC at the first
+/// slip, and never settled or re-synchronised.
+#[test]
+fn slipping_for_good_is_lost_sync_and_stays_so() {
+    for plant in [
+        "[plant]\nkind = \"reduced-order\"",
+        "[plant]\nkind = \"averaged\"\npll_frequency_limit_hz = 10",
+    ] {
+        let (events, _) = slip_run(0.42, 2000, plant);
+        let lost = events.iter().find_map(|e| match e {
+            Event::LostSync { t_s, .. } => Some(*t_s),
+            _ => None,
+        });
+        // The bench's first slip is at 0.57–0.60 s; the monitor's within 50 ms.
+        let t = lost.unwrap_or_else(|| panic!("{plant}: no LOST_SYNC: {events:?}"));
+        assert!((0.55..0.65).contains(&t), "{plant}: LOST_SYNC at {t} s");
+        assert!(
+            !events
+                .iter()
+                .any(|e| matches!(e, Event::Settled { .. } | Event::Resynchronised { .. })),
+            "{plant}: {events:?}"
+        );
+    }
+}
+
+/// A converter whose clock steps back (a reboot, an NTP step) in normal
+/// operation and again during the fault: after 50 consistent samples on the
+/// new timeline it is re-synchronised (an event; trust re-earned), never
+/// locked out until its clock passes the old maximum; the times kept move
+/// with the clock (the fault's duration is the undisturbed one). Across a
+/// step in a deep dip the grid angle cannot be carried over: the converter
+/// stays untrusted until the voltage is back, so nothing more than the
+/// undisturbed run is ever claimed stable.
+#[test]
+fn a_clock_stepped_back_is_resynchronised() {
+    let t = table();
+    let samples: Vec<ConverterMeasurement> = Simulation::new(&scenario(0.3, 28.4, ""))
+        .unwrap()
+        .map(|r| measurement(&r.unwrap().sample))
+        .collect();
+    let cleared = |outs: &[Output]| {
+        outs.iter()
+            .flat_map(|o| &o.events)
+            .find_map(|e| match e {
+                Event::FaultCleared {
+                    predicted_stable_ramps_a_per_s,
+                    fault_duration_s,
+                    ..
+                } => Some((predicted_stable_ramps_a_per_s.clone(), *fault_duration_s)),
+                _ => None,
+            })
+            .expect("cleared")
+    };
+    let mut reference = Monitor::new(t.clone(), MonitorConfig::default());
+    let ref_outs: Vec<Output> = samples.iter().map(|m| reference.push(m)).collect();
+    let (want, want_s) = cleared(&ref_outs);
+    // Back by 100 s from sample 500 (NORMAL) on; by 30 s more from sample
+    // 2000 (inside the fault, 0.1–0.4 s) in the second run.
+    for in_fault in [false, true] {
+        let shift = |k: usize| -> f64 {
+            (if k >= 500 { -100.0 } else { 0.0 })
+                + (if in_fault && k >= 2000 { -30.0 } else { 0.0 })
+        };
+        let mut monitor = Monitor::new(t.clone(), MonitorConfig::default());
+        let outs: Vec<Output> = samples
+            .iter()
+            .enumerate()
+            .map(|(k, m)| {
+                let mut m = m.clone();
+                m.stamp = Time::from_secs_f64(m.stamp.as_secs_f64() + 1000.0 + shift(k));
+                monitor.push(&m)
+            })
+            .collect();
+        let steps: Vec<f64> = outs
+            .iter()
+            .flat_map(|o| &o.events)
+            .filter_map(|e| match e {
+                Event::ClockStepped { step_s, .. } => Some(*step_s),
+                _ => None,
+            })
+            .collect();
+        let want_steps: &[f64] = if in_fault {
+            &[-100.0, -30.0]
+        } else {
+            &[-100.0]
+        };
+        assert_eq!(steps.len(), want_steps.len(), "{steps:?}");
+        for (s, w) in steps.iter().zip(want_steps) {
+            assert!((s - w).abs() < 1e-4, "step {s} vs {w}");
+        }
+        // 49 samples late before each re-synchronisation, no more.
+        assert_eq!(monitor.stats().time_backwards, 49 * want_steps.len() as u64);
+        let (got, got_s) = cleared(&outs);
+        assert!((got_s - want_s).abs() < 1e-3, "{got_s} vs {want_s}");
+        if in_fault {
+            assert!(got.iter().all(|r| want.contains(r)), "{got:?} vs {want:?}");
+        } else {
+            assert_eq!(got, want);
+        }
+        // Trusted again by the end, and settled.
+        assert!(outs
+            .iter()
+            .flat_map(|o| &o.events)
+            .any(|e| matches!(e, Event::Settled { .. })));
+        let last = outs.iter().rev().find_map(|o| o.margin.as_ref()).unwrap();
+        assert_eq!(last.data_status(), Some(tlroa::wire::DataStatus::Ok));
+    }
+}

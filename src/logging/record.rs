@@ -247,6 +247,14 @@ pub fn event_line(e: &Event) -> EventLine {
         Event::LostSync { converter_id, t_s } => {
             (converter_id, format!("lost synchronism: at {t_s} s"))
         }
+        Event::Resynchronised {
+            converter_id,
+            t_s,
+            pole_slips,
+        } => (
+            converter_id,
+            format!("re-synchronised: at {t_s} s after {pole_slips} pole slips"),
+        ),
         Event::ClockStepped {
             converter_id,
             step_s,

@@ -229,11 +229,21 @@ impl Intake {
                 })
             }
         }
-        let count = self.streak.map_or(0, |s| s.count);
-        if count < self.cfg.resync_samples.max(1) {
+        let Some(streak) = self
+            .streak
+            .filter(|s| s.count >= self.cfg.resync_samples.max(1))
+        else {
             return Arrival::Late;
-        }
-        // The converter's clock is here now.
+        };
+        // The converter's clock is here now. Its first sample on the new
+        // timeline came one interval after the newest on the old one: that
+        // is the step by which the old timeline's times move.
+        let interval_ns = if self.interval_s > 0.0 {
+            (self.interval_s * 1e9) as i64
+        } else {
+            0
+        };
+        let step_ns = streak.first_ns - newest - interval_ns;
         self.streak = None;
         self.seen.clear();
         self.seen.push_back(stamp_ns);
@@ -241,7 +251,7 @@ impl Intake {
             s.stepped_back = false;
         }
         Arrival::ClockStep {
-            step_s: (stamp_ns - newest) as f64 * 1e-9,
+            step_s: step_ns as f64 * 1e-9,
         }
     }
 
@@ -374,7 +384,8 @@ mod tests {
             assert_eq!(a.classify_(k * US100, 1), Arrival::Duplicate, "{k}");
         }
         match a.classify_(19 * US100, 0) {
-            Arrival::ClockStep { step_s } => assert!((step_s + 100.0).abs() < 0.01, "{step_s}"),
+            // The first sample of the new timeline follows the last of the old one.
+            Arrival::ClockStep { step_s } => assert!((step_s + 100.01).abs() < 1e-6, "{step_s}"),
             other => panic!("{other:?}"),
         }
         assert!(matches!(

@@ -223,6 +223,13 @@ pub enum Event {
         converter_id: String,
         t_s: f64,
     },
+    /// Settled again after a loss of synchronism, `pole_slips` 2π images
+    /// from where it was at clearing.
+    Resynchronised {
+        converter_id: String,
+        t_s: f64,
+        pole_slips: u32,
+    },
     /// The converter's clock stepped by `step_s` (< 0: back); its samples
     /// are used again from the new timeline on, after re-earning trust.
     ClockStepped {
@@ -290,6 +297,15 @@ impl std::fmt::Display for Event {
             Event::LostSync { converter_id, t_s } => {
                 write!(f, "{converter_id}: LOSS OF SYNCHRONISM at t = {t_s:.4} s")
             }
+            Event::Resynchronised {
+                converter_id,
+                t_s,
+                pole_slips,
+            } => write!(
+                f,
+                "{converter_id}: RE-SYNCHRONISED at t = {t_s:.4} s after {pole_slips} pole slip{}",
+                if *pole_slips == 1 { "" } else { "s" }
+            ),
             Event::ClockStepped {
                 converter_id,
                 step_s,
@@ -568,6 +584,7 @@ impl Monitor {
             settle_omega_rad_s: 1.0,
             settle_hold_s: 0.05,
             recovery_timeout_s: ramp_s + table.scenario.settle_s + 2.0,
+            saddle_delta_rad: std::f64::consts::PI - table.entries[0].system.stable_delta_rad(),
         };
         Monitor {
             model: PllModel::new(&table.params),
@@ -937,6 +954,16 @@ impl Monitor {
                 converter_id: id.clone(),
                 t_s,
             }),
+            Some(Transition::Resynchronised { t_s, pole_slips }) => {
+                if c.fault.as_ref().is_some_and(|f| f.pending.is_none()) {
+                    c.fault = None;
+                }
+                out.events.push(Event::Resynchronised {
+                    converter_id: id.clone(),
+                    t_s,
+                    pole_slips,
+                });
+            }
             None => {}
         }
         let phase = c.phase.phase();

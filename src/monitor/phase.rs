@@ -4,6 +4,13 @@
 //! can rise during a fault on a weak grid). Entering and leaving are
 //! debounced by a number of consecutive samples, so the one-sample spikes
 //! of a current step do not toggle the phase.
+//!
+//! A pole slip is what the bench's truth calls one: after clearing, δ
+//! leaves the cell it was in, the cells of the δ axis being cut by the
+//! post-fault saddles `δ_u + 2πn` (δ_u = π − δ_s). The first one is LOST_SYNC
+//! at once; settling later near any 2π image of δ_s is a
+//! re-synchronisation (with the number of cells crossed), not a plain
+//! "settled".
 
 use crate::model::pll::wrap_angle;
 use crate::wire::Phase;
@@ -26,6 +33,9 @@ pub struct PhaseConfig {
     pub settle_hold_s: f64,
     /// Not settled this long after clearing is a loss of synchronism [s].
     pub recovery_timeout_s: f64,
+    /// The post-fault saddle's principal image π − δ_s [rad]: its 2π
+    /// images bound the cells of a pole slip.
+    pub saddle_delta_rad: f64,
 }
 
 /// What a sample changed.
@@ -46,6 +56,12 @@ pub enum Transition {
     LostSync {
         t_s: f64,
     },
+    /// Settled again after a loss of synchronism, `pole_slips` cells from
+    /// where it was at clearing.
+    Resynchronised {
+        t_s: f64,
+        pole_slips: u32,
+    },
 }
 
 #[derive(Debug, Clone)]
@@ -59,7 +75,8 @@ pub struct PhaseMachine {
     /// Unwrapped δ since clearing, for pole slips.
     delta_unwrapped: f64,
     delta_prev: f64,
-    delta_at_clearing: f64,
+    /// The saddle-bounded cell δ was in at clearing.
+    cell_at_clearing: i64,
     settled_since: Option<f64>,
 }
 
@@ -74,7 +91,7 @@ impl PhaseMachine {
             clearing_s: 0.0,
             delta_unwrapped: 0.0,
             delta_prev: 0.0,
-            delta_at_clearing: 0.0,
+            cell_at_clearing: 0,
             settled_since: None,
         }
     }
@@ -89,6 +106,16 @@ impl PhaseMachine {
     /// End of the last fault [s].
     pub fn clearing_s(&self) -> f64 {
         self.clearing_s
+    }
+
+    /// The cell of (unwrapped) `delta`: bounded by the saddles' images.
+    fn cell(&self, delta: f64) -> i64 {
+        ((delta - self.cfg.saddle_delta_rad) / TAU).floor() as i64 + 1
+    }
+
+    /// Cells crossed since clearing (net).
+    pub fn pole_slips(&self) -> u32 {
+        (self.cell(self.delta_unwrapped) - self.cell_at_clearing).unsigned_abs() as u32
     }
 
     /// The converter's clock stepped by `step_s`: the times kept move with it.
@@ -142,7 +169,7 @@ impl PhaseMachine {
                         self.clearing_s = self.streak_start_s;
                         self.delta_unwrapped = delta;
                         self.delta_prev = delta;
-                        self.delta_at_clearing = delta;
+                        self.cell_at_clearing = self.cell(delta);
                         return Some(Transition::Cleared {
                             clearing_s: self.clearing_s,
                         });
@@ -164,14 +191,22 @@ impl PhaseMachine {
                 if near {
                     let since = *self.settled_since.get_or_insert(t_s);
                     if t_s - since >= cfg.settle_hold_s {
+                        let lost = self.phase == Phase::LostSync;
                         self.phase = Phase::Normal;
                         self.settled_since = None;
-                        return Some(Transition::Settled { t_s });
+                        return Some(if lost {
+                            Transition::Resynchronised {
+                                t_s,
+                                pole_slips: self.pole_slips(),
+                            }
+                        } else {
+                            Transition::Settled { t_s }
+                        });
                     }
                 } else {
                     self.settled_since = None;
                 }
-                let slipped = (self.delta_unwrapped - self.delta_at_clearing).abs() >= TAU;
+                let slipped = self.cell(self.delta_unwrapped) != self.cell_at_clearing;
                 let late = t_s - self.clearing_s > cfg.recovery_timeout_s;
                 if self.phase == Phase::Recovery && (slipped || late) {
                     self.phase = Phase::LostSync;
