@@ -319,11 +319,21 @@ impl Worker {
             publisher.transports().join(", ")
         ));
         self.publisher = Some(publisher);
-        let cached = self
+        let cached = match self
             .opts
             .cache_dir
             .as_deref()
-            .and_then(|d| cache::load(d, &self.opts.settings));
+            .map(|d| cache::load(d, &self.opts.settings))
+        {
+            Some(cache::Lookup::Hit(t)) => Some(*t),
+            Some(cache::Lookup::Unusable(why)) => {
+                self.status.line(&format!(
+                    "the cached TLRoA table cannot be used ({why}): computing it again"
+                ));
+                None
+            }
+            _ => None,
+        };
         if let Some(t) = cached {
             self.status.line("TLRoA table loaded from the cache");
             self.use_table(Arc::new(t));

@@ -139,28 +139,128 @@ pub mod cache {
         dir.join(format!("tlroa-table-{key}.json"))
     }
 
-    /// A cached table for these settings, if one is stored and readable.
-    pub fn load(dir: &Path, settings: &Settings) -> Option<TlroaTable> {
-        let key = key(settings);
-        let text = std::fs::read_to_string(path(dir, &key)).ok()?;
-        let stored: Stored = serde_json::from_str(&text).ok()?;
-        if stored.key != key || stored.entries.len() != settings.ramp_ka_per_s.len() {
-            return None;
+    /// What the cache has for some settings.
+    #[derive(Debug)]
+    pub enum Lookup {
+        Hit(Box<TlroaTable>),
+        /// No file for them (or no cache directory).
+        Miss,
+        /// A file is there but cannot be used (truncated, corrupt, written
+        /// for other settings, a polygon that is not one): recompute, and
+        /// say why.
+        Unusable(String),
+    }
+
+    impl Lookup {
+        pub fn hit(self) -> Option<TlroaTable> {
+            match self {
+                Lookup::Hit(t) => Some(*t),
+                _ => None,
+            }
         }
-        let (shell, systems) =
-            TlroaTable::prepare(&settings.system(), &settings.scenario()).ok()?;
-        let entries = systems
-            .into_iter()
-            .zip(stored.entries)
-            .map(|(system, (ramp, t))| {
-                (ramp == system.ramp_a_per_s).then(|| RampEntry {
-                    ramp_a_per_s: ramp,
-                    system,
-                    tlroa: Tlroa::from_stored(t),
-                })
+    }
+
+    /// A stored polygon the index can be built from: at least three
+    /// vertices, as many δ as ω, every number finite.
+    fn check_stored(t: &StoredTlroa) -> Result<(), String> {
+        let n = t.delta_rad.len();
+        if n < 3 || t.omega_rad_s.len() != n {
+            return Err(format!(
+                "a polygon of {n} δ and {} ω values",
+                t.omega_rad_s.len()
+            ));
+        }
+        let finite = t
+            .delta_rad
+            .iter()
+            .chain(&t.omega_rad_s)
+            .chain([&t.duration_s, &t.level, &t.settle_s, &t.boundary_tol])
+            .all(|x| x.is_finite());
+        if !finite {
+            return Err("a number that is not finite".into());
+        }
+        Ok(())
+    }
+
+    /// The cached table for these settings, if one is stored and usable.
+    /// Never panics on what it reads: anything wrong is [`Lookup::Unusable`].
+    pub fn load(dir: &Path, settings: &Settings) -> Lookup {
+        let key = key(settings);
+        let file = path(dir, &key);
+        let text = match std::fs::read_to_string(&file) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Lookup::Miss,
+            Err(e) => return Lookup::Unusable(format!("{}: {e}", file.display())),
+        };
+        let bad = |why: String| Lookup::Unusable(format!("{}: {why}", file.display()));
+        let stored: Stored = match serde_json::from_str(&text) {
+            Ok(s) => s,
+            Err(e) => return bad(format!("not a table ({e})")),
+        };
+        if stored.key != key {
+            return bad(format!("written for other settings (key {})", stored.key));
+        }
+        if stored.entries.len() != settings.ramp_ka_per_s.len() {
+            return bad(format!(
+                "{} ramp rates, the settings have {}",
+                stored.entries.len(),
+                settings.ramp_ka_per_s.len()
+            ));
+        }
+        let (shell, systems) = match TlroaTable::prepare(&settings.system(), &settings.scenario()) {
+            Ok(x) => x,
+            Err(e) => return bad(e.to_string()),
+        };
+        let mut entries = Vec::with_capacity(systems.len());
+        for (system, (ramp, t)) in systems.into_iter().zip(stored.entries) {
+            if ramp != system.ramp_a_per_s {
+                return bad(format!(
+                    "ramp rate {ramp} A/s, the settings' is {}",
+                    system.ramp_a_per_s
+                ));
+            }
+            if let Err(why) = check_stored(&t) {
+                return bad(format!("{ramp} A/s: {why}"));
+            }
+            entries.push(RampEntry {
+                ramp_a_per_s: ramp,
+                system,
+                tlroa: Tlroa::from_stored(t),
+            });
+        }
+        // Used: the newest in the pruning order.
+        let _ = std::fs::File::options()
+            .append(true)
+            .open(&file)
+            .and_then(|f| f.set_modified(std::time::SystemTime::now()));
+        Lookup::Hit(Box::new(TlroaTable { entries, ..shell }))
+    }
+
+    /// Tables kept in a cache directory: each operating point the monitor
+    /// drifted to leaves one, so the least recently used go.
+    pub const KEEP: usize = 8;
+
+    /// Remove all but the `keep` most recently used tables (stored or
+    /// loaded) of `dir`; returns how many went.
+    pub fn prune(dir: &Path, keep: usize) -> std::io::Result<usize> {
+        let mut files: Vec<(std::time::SystemTime, PathBuf)> = std::fs::read_dir(dir)?
+            .filter_map(|e| e.ok())
+            .map(|e| e.path())
+            .filter(|p| {
+                p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.starts_with("tlroa-table-") && n.ends_with(".json"))
             })
-            .collect::<Option<Vec<_>>>()?;
-        Some(TlroaTable { entries, ..shell })
+            .filter_map(|p| Some((std::fs::metadata(&p).ok()?.modified().ok()?, p)))
+            .collect();
+        files.sort_by_key(|f| std::cmp::Reverse(f.0));
+        let mut removed = 0;
+        for (_, p) in files.into_iter().skip(keep) {
+            if std::fs::remove_file(&p).is_ok() {
+                removed += 1;
+            }
+        }
+        Ok(removed)
     }
 
     /// Store a table (atomically: write, then rename).
@@ -176,12 +276,14 @@ pub mod cache {
                 .collect(),
         };
         let final_path = path(dir, &key);
-        let tmp = final_path.with_extension("json.tmp");
+        // A file of this process's own: two processes may store at once.
+        let tmp = final_path.with_extension(format!("{}.tmp", std::process::id()));
         std::fs::write(
             &tmp,
             serde_json::to_vec(&stored).map_err(std::io::Error::other)?,
         )?;
         std::fs::rename(&tmp, &final_path)?;
+        let _ = prune(dir, KEEP);
         Ok(final_path)
     }
 }
@@ -197,7 +299,7 @@ mod tests {
         let t = TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}).unwrap();
         let dir = std::env::temp_dir().join(format!("tlroa-cache-test-{}", std::process::id()));
         cache::store(&dir, &s, &t).unwrap();
-        let back = cache::load(&dir, &s).unwrap();
+        let back = cache::load(&dir, &s).hit().unwrap();
         for (a, b) in t.entries.iter().zip(&back.entries) {
             assert_eq!(a.tlroa.vertices(), b.tlroa.vertices());
             for p in [
@@ -209,8 +311,78 @@ mod tests {
         }
         let mut other = s.clone();
         other.scr = 1.3;
-        assert!(cache::load(&dir, &other).is_none());
+        assert!(matches!(cache::load(&dir, &other), cache::Lookup::Miss));
         assert_ne!(cache::key(&s), cache::key(&other));
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    /// A truncated, corrupt, foreign or hand-edited file is unusable, with
+    /// a reason, never a panic; storing again replaces it.
+    #[test]
+    fn bad_cache_files_are_unusable_and_say_why() {
+        let s = Settings::preset("paper-eq19").unwrap();
+        let t = TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}).unwrap();
+        let dir = std::env::temp_dir().join(format!("tlroa-cache-bad-{}", std::process::id()));
+        let file = cache::store(&dir, &s, &t).unwrap();
+        let good = std::fs::read_to_string(&file).unwrap();
+        let mut other = s.clone();
+        other.scr = 1.3;
+        let foreign_file = cache::store(&dir, &other, &t).unwrap();
+        let foreign = std::fs::read_to_string(&foreign_file).unwrap();
+        let mut doc: serde_json::Value = serde_json::from_str(&good).unwrap();
+        doc["entries"][0][1]["delta_rad"] = serde_json::json!([0.1, 0.2]);
+        doc["entries"][0][1]["omega_rad_s"] = serde_json::json!([1.0, 2.0]);
+        let two_vertices = doc.to_string();
+        let mut doc: serde_json::Value = serde_json::from_str(&good).unwrap();
+        doc["entries"][1][1]["omega_rad_s"][3] = serde_json::json!(null);
+        let a_null = doc.to_string();
+        let mut doc: serde_json::Value = serde_json::from_str(&good).unwrap();
+        doc["entries"][1][1]["delta_rad"][0] = serde_json::json!(123456.5);
+        let infinite = doc.to_string().replace("123456.5", "1e400");
+        let cases = [
+            ("truncated", good[..good.len() / 2].to_string()),
+            ("empty", String::new()),
+            ("not JSON", "\u{0}\u{1} garbage".to_string()),
+            ("foreign", foreign),
+            ("two vertices", two_vertices),
+            ("a null", a_null),
+            ("infinite", infinite),
+        ];
+        for (what, text) in cases {
+            std::fs::write(&file, text).unwrap();
+            match cache::load(&dir, &s) {
+                cache::Lookup::Unusable(why) => eprintln!("{what}: {why}"),
+                other => panic!("{what}: {other:?}"),
+            }
+        }
+        cache::store(&dir, &s, &t).unwrap();
+        assert!(cache::load(&dir, &s).hit().is_some());
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    /// Only the most recently used tables stay (each drift recompute
+    /// stores one).
+    #[test]
+    fn the_cache_keeps_the_most_recently_used_tables() {
+        let s = Settings::preset("paper-eq19").unwrap();
+        let t = TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}).unwrap();
+        let dir = std::env::temp_dir().join(format!("tlroa-cache-prune-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let count = || std::fs::read_dir(&dir).unwrap().count();
+        for k in 0..cache::KEEP + 5 {
+            let mut drifted = s.clone();
+            drifted.pre_iq_pu = 0.01 * k as f64;
+            cache::store(&dir, &drifted, &t).unwrap();
+            // The newest is kept; a moment apart, so the order is clear.
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        assert_eq!(count(), cache::KEEP);
+        let mut newest = s.clone();
+        newest.pre_iq_pu = 0.01 * (cache::KEEP + 4) as f64;
+        assert!(cache::load(&dir, &newest).hit().is_some());
+        let mut oldest = s.clone();
+        oldest.pre_iq_pu = 0.0;
+        assert!(matches!(cache::load(&dir, &oldest), cache::Lookup::Miss));
         let _ = std::fs::remove_dir_all(dir);
     }
 

@@ -304,7 +304,7 @@ fn print_report(r: &NodeReport, json: bool) -> Result<()> {
                 "missing": m.missing,
                 "clock_steps": m.clock_steps,
                 "rejected": {"not_finite": m.not_finite, "time_backwards": m.time_backwards,
-                             "gaps": m.gaps, "absurd": m.absurd, "too_many_converters": m.too_many_converters, "undecodable": m.undecodable},
+                             "gaps": m.gaps, "angle_jumps": m.angle_jumps, "absurd": m.absurd, "too_many_converters": m.too_many_converters, "undecodable": m.undecodable},
                 "sources": r.sources.iter().map(|(name, c)| (name.to_string(), serde_json::json!({"received": c.received, "missing": c.missing}))).collect::<serde_json::Map<_, _>>(),
                 "transport": {"inbound_dropped": r.transport.inbound_dropped, "inbound_undecodable": r.transport.inbound_undecodable,
                               "outbound_dropped": r.transport.outbound_dropped, "outbound_failed": r.transport.outbound_failed,
@@ -429,7 +429,15 @@ pub fn demo(cmd: &DemoCmd) -> Result<()> {
     let cfg = MonitorConfig::default();
     let cache_dir = default_cache_dir();
     // The table first (cached), so the node is ready before the bench starts.
-    let table = match cache_dir.as_deref().and_then(|d| cache::load(d, &settings)) {
+    let cached = match cache_dir.as_deref().map(|d| cache::load(d, &settings)) {
+        Some(cache::Lookup::Hit(t)) => Some(*t),
+        Some(cache::Lookup::Unusable(why)) => {
+            eprintln!("tlroa: the cached TLRoA table cannot be used ({why}): computing it again");
+            None
+        }
+        _ => None,
+    };
+    let table = match cached {
         Some(t) => t,
         None => {
             let t = compute_table(&settings)?;

@@ -102,6 +102,10 @@ pub struct Intake {
     /// Longer intervals in a row (the rate may have gone down).
     slower: u32,
     streak: Option<Streak>,
+    /// The newest stamp before the newest one, when the newest came after a
+    /// gap (it may be a lone stamp far ahead: a glitch, or a clock stepped
+    /// forward and back).
+    jumped_from_ns: Option<i64>,
     sources: [SourceSeq; MAX_SOURCES],
 }
 
@@ -113,6 +117,7 @@ impl Intake {
             interval_s: f64::NAN,
             slower: 0,
             streak: None,
+            jumped_from_ns: None,
             sources: [SourceSeq::default(); MAX_SOURCES],
         }
     }
@@ -191,6 +196,7 @@ impl Intake {
             let missing = self.lost_in(gap);
             self.learn_interval(gap as f64 * 1e-9);
             self.streak = None;
+            self.jumped_from_ns = (gap as f64 * 1e-9 > self.cfg.max_gap_s).then_some(newest);
             self.sources[source].stepped_back = false;
             self.remember(stamp_ns);
             return Arrival::New {
@@ -206,7 +212,10 @@ impl Intake {
             // of the streak of a clock that stepped back.
             return Arrival::Duplicate;
         }
-        if !self.sources[source].stepped_back {
+        // A sample that goes on from before a jump ahead: the jump may have
+        // been a lone stamp, or a step forward and back.
+        let goes_on = self.jumped_from_ns.is_some_and(|j| stamp_ns > j);
+        if !self.sources[source].stepped_back && !goes_on {
             // In order on its own: a source lagging behind another.
             return Arrival::Late;
         }
@@ -245,6 +254,7 @@ impl Intake {
         };
         let step_ns = streak.first_ns - newest - interval_ns;
         self.streak = None;
+        self.jumped_from_ns = None;
         self.seen.clear();
         self.seen.push_back(stamp_ns);
         for s in &mut self.sources {
@@ -415,6 +425,28 @@ mod tests {
             }
         }
         assert_eq!(late, 20_000);
+    }
+
+    #[test]
+    fn a_lone_stamp_far_ahead_does_not_lock_the_converter_out() {
+        let mut a = intake();
+        for k in 0..100i64 {
+            a.classify_(k * US100, 0);
+        }
+        // One stamp a day ahead (a flipped bit), then the stream goes on.
+        a.classify_(864_000_000 * US100, 0);
+        let mut arrivals = Vec::new();
+        for k in 100..200i64 {
+            arrivals.push(a.classify_(k * US100, 1));
+        }
+        let step = arrivals
+            .iter()
+            .position(|x| matches!(x, Arrival::ClockStep { .. }))
+            .expect("re-synchronised");
+        assert_eq!(step, 19, "{arrivals:?}");
+        assert!(arrivals[20..]
+            .iter()
+            .all(|x| matches!(x, Arrival::New { .. })));
     }
 
     #[test]

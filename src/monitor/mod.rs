@@ -146,6 +146,9 @@ pub enum BadInput {
     TimeBackwards,
     /// Accepted, but the gap breaks trust.
     Gap,
+    /// The PLL angle moved by more than its frequency allows since the
+    /// previous sample (a glitch: δ would be read from it).
+    AngleJump,
     AbsurdMagnitude,
     TooManyConverters,
     /// A payload that did not decode (counted by the transport adapter).
@@ -164,6 +167,8 @@ pub struct Stats {
     pub duplicates: u64,
     /// Gaps that broke trust.
     pub gaps: u64,
+    /// PLL angles inconsistent with the PLL frequency.
+    pub angle_jumps: u64,
     /// Samples that never arrived, from the gaps in each converter's stamps
     /// and its measured interval (after merging the transports).
     pub missing: u64,
@@ -187,6 +192,7 @@ impl Stats {
             BadInput::NotFinite => self.not_finite += 1,
             BadInput::TimeBackwards => self.time_backwards += 1,
             BadInput::Gap => self.gaps += 1,
+            BadInput::AngleJump => self.angle_jumps += 1,
             BadInput::AbsurdMagnitude => self.absurd += 1,
             BadInput::TooManyConverters => self.too_many_converters += 1,
             BadInput::Undecodable => self.undecodable += 1,
@@ -196,6 +202,7 @@ impl Stats {
     pub fn rejected(&self) -> u64 {
         self.not_finite
             + self.time_backwards
+            + self.angle_jumps
             + self.absurd
             + self.too_many_converters
             + self.undecodable
@@ -472,6 +479,11 @@ struct PendingWindows {
     late: bool,
 }
 
+/// Largest difference between a PLL angle step and its frequency's
+/// integral over one sample interval [rad] (the trapezoid rule's error is
+/// micro-radians at 10 kHz, even in a pole slip).
+const MAX_ANGLE_ERROR_RAD: f64 = 0.5;
+
 /// How long after inception the measured currents are still in their step
 /// transient [s] (a current loop of a few hundred Hz settles in ~2 ms).
 const FAULT_TRANSIENT_S: f64 = 0.002;
@@ -528,6 +540,8 @@ struct Converter {
     liveness: Liveness,
     /// The last estimate (for stale margins).
     last_estimate: Option<Estimate>,
+    /// PLL angle [rad] and frequency [rad/s] of the last sample used.
+    last_pll: Option<(f64, f64)>,
 }
 
 impl Converter {
@@ -710,6 +724,7 @@ impl Monitor {
             windows_seq: 0,
             liveness: Liveness::default(),
             last_estimate: None,
+            last_pll: None,
         };
         self.converters.insert(m.converter_id.clone(), c);
         out.new_converter = true;
@@ -866,6 +881,7 @@ impl Monitor {
             Arrival::ClockStep { step_s } => {
                 self.stats.clock_steps += 1;
                 c.shift_clock(step_s);
+                c.last_pll = Some((m.pll_angle, m.pll_frequency));
                 out.events.push(Event::ClockStepped {
                     converter_id: m.converter_id.clone(),
                     step_s,
@@ -875,6 +891,25 @@ impl Monitor {
             Arrival::New { dt_s, missing } => {
                 self.stats.missing += missing;
                 let dt = dt_s.unwrap_or(0.0);
+                // The PLL integrates its frequency into its angle: an angle
+                // that moved otherwise is a glitch (the next sample, measured
+                // from it, is not used either).
+                let jump = c.last_pll.is_some_and(|(a0, f0)| {
+                    dt <= self.cfg.max_gap_s
+                        && wrap_angle(m.pll_angle - a0 - 0.5 * (f0 + m.pll_frequency) * dt).abs()
+                            > MAX_ANGLE_ERROR_RAD
+                });
+                c.last_pll = Some((m.pll_angle, m.pll_frequency));
+                if jump {
+                    reject(
+                        &mut self.stats,
+                        &mut out,
+                        &m.converter_id,
+                        BadInput::AngleJump,
+                    );
+                    c.good_streak = 0;
+                    return out;
+                }
                 if dt > self.cfg.max_gap_s {
                     reject(&mut self.stats, &mut out, &m.converter_id, BadInput::Gap);
                     c.good_streak = 0;
