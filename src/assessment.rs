@@ -135,6 +135,42 @@ pub fn post_clearing_point(model: &PllModel, fault: &Inputs, entry: &RampEntry, 
     sys.to_plane(0.0, &xj)
 }
 
+/// Step of the scan that bounds the clearing band [s].
+const BAND_SCAN_STEP_S: f64 = 5e-4;
+/// The band is widened by this share of its span each side, at least
+/// [`BAND_MIN_WIDENING_RAD_S`]: measured fault-on states differ from the
+/// configured fault's (depth, noise, estimator lag).
+const BAND_WIDENING: f64 = 0.5;
+const BAND_MIN_WIDENING_RAD_S: f64 = 20.0;
+
+/// The band of ω [rad/s] that `post`'s post-clearing point reaches when the
+/// configured fault is cleared anywhere in `[0, horizon]`, widened (it
+/// always holds ω = 0, the equilibria's). Only there does a TLRoA need to
+/// be resolved and indexed; the monitor claims nothing beyond it.
+pub fn clearing_band(
+    params: &SystemParams,
+    scenario: &Scenario,
+    post: &crate::model::pll::PostFault,
+) -> Result<(f64, f64), Error> {
+    use crate::model::PlanarSystem;
+    let pred = FaultOnPrediction::from_pre_fault(params, scenario, scenario.horizon_s)?;
+    let (mut lo, mut hi) = (0.0f64, 0.0f64);
+    let n = (scenario.horizon_s / BAND_SCAN_STEP_S).ceil() as usize;
+    for k in 0..=n {
+        let t = (k as f64 * BAND_SCAN_STEP_S).min(scenario.horizon_s);
+        let x = pred.state_at(t);
+        let xj = pred.model.jump(&x, (pred.fault.i_d, pred.fault.i_q), (post.i_d_start, post.i_q));
+        let w = post.to_plane(0.0, &xj)[1];
+        if !w.is_finite() {
+            return Err(Error::Config(format!("post-clearing ω not finite at {t} s")));
+        }
+        lo = lo.min(w);
+        hi = hi.max(w);
+    }
+    let widen = (BAND_WIDENING * (hi - lo)).max(BAND_MIN_WIDENING_RAD_S);
+    Ok((lo - widen, hi + widen))
+}
+
 /// Stable clearing intervals of one ramp rate.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct RampWindows {

@@ -223,7 +223,9 @@ where
     O: FnMut(&DenseStep<N>),
 {
     let span = (t1 - t0).abs();
-    if span == 0.0 {
+    // A segment shorter than the rounding of its ends (a breakpoint met by
+    // a start time that was shifted onto it) has nothing to integrate.
+    if span <= 4.0 * f64::EPSILON * t0.abs().max(t1.abs()) {
         return Ok((x0, h_hint.unwrap_or(0.0)));
     }
     // Evaluate f only strictly inside the segment: at a breakpoint the

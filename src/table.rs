@@ -43,12 +43,18 @@ impl TlroaTable {
         on_done: &(dyn Fn(f64) + Sync),
     ) -> Result<TlroaTable, Error> {
         let (shell, systems) = Self::prepare(params, scenario)?;
-        let opts = TlroaOptions::new(
+        let mut opts = TlroaOptions::new(
             shell.level,
             scenario.settle_s,
             scenario.boundary_tol,
             scenario.omega_scale_rad_s,
         );
+        // Resolve and index only the ω band the fault's post-clearing
+        // states reach; without a pre-fault equilibrium there is no fault
+        // trajectory to bound it, and the whole plane is traced.
+        opts.band_x2 = systems
+            .first()
+            .and_then(|post| crate::assessment::clearing_band(params, scenario, post).ok());
         let lyapunov = shell.lyapunov;
         let entries = systems
             .into_par_iter()
@@ -117,7 +123,9 @@ pub mod cache {
     /// Bump when the engine changes what it computes.
     // 2: tables cached before 2026-12-13 differ from what the engine computes
     // now (found by replaying a live recording made with a cached table).
-    const ENGINE_VERSION: u32 = 2;
+    // 3: front tracking on the current front, the covered ω band (which
+    // depends on the horizon).
+    const ENGINE_VERSION: u32 = 3;
 
     #[derive(serde::Serialize, serde::Deserialize)]
     struct Stored {
@@ -125,12 +133,10 @@ pub mod cache {
         entries: Vec<(f64, StoredTlroa)>,
     }
 
-    /// The hash of everything that goes into a table: all settings except the
-    /// assessment horizon, and the engine version.
+    /// The hash of everything that goes into a table: all settings (the
+    /// horizon too: it bounds the covered ω band) and the engine version.
     pub fn key(settings: &Settings) -> String {
-        let mut s = settings.clone();
-        s.horizon_s = 0.0;
-        let text = serde_json::to_string(&(ENGINE_VERSION, &s)).expect("settings serialise");
+        let text = serde_json::to_string(&(ENGINE_VERSION, settings)).expect("settings serialise");
         let digest = Sha256::digest(text.as_bytes());
         digest.iter().take(16).map(|b| format!("{b:02x}")).collect()
     }
@@ -222,10 +228,14 @@ pub mod cache {
             if let Err(why) = check_stored(&t) {
                 return bad(format!("{ramp} A/s: {why}"));
             }
+            let tlroa = match Tlroa::from_stored(t) {
+                Ok(t) => t,
+                Err(e) => return bad(format!("{ramp} A/s: {e}")),
+            };
             entries.push(RampEntry {
                 ramp_a_per_s: ramp,
                 system,
-                tlroa: Tlroa::from_stored(t),
+                tlroa,
             });
         }
         // Used: the newest in the pruning order.

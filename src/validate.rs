@@ -98,8 +98,8 @@ pub fn validate(
             "grid step must be positive, got {step_s}"
         )));
     }
-    let n = ((pred.horizon_s - pred.start_s) / step_s).floor() as usize + 1;
-    let grid: Vec<f64> = (0..n).map(|k| pred.start_s + k as f64 * step_s).collect();
+    let grid = clearing_grid(pred.start_s, pred.horizon_s, step_s);
+    let n = grid.len();
     table
         .entries
         .iter()
@@ -166,6 +166,17 @@ pub fn validate(
         .collect()
 }
 
+/// `start + k·step` for every k that stays within the horizon (to one part
+/// in 10⁹ of a step), the last point exactly `horizon` when it is one:
+/// a grid whose last point overshoots the horizon by rounding compares a
+/// window that ends there with a point beyond it.
+pub fn clearing_grid(start: f64, horizon: f64, step: f64) -> Vec<f64> {
+    let n = ((horizon - start) / step + 1e-9).floor() as usize;
+    (0..=n)
+        .map(|k| (start + k as f64 * step).min(horizon))
+        .collect()
+}
+
 /// Maximal runs of `true` on the grid, as `[first, last]` grid times.
 fn runs(grid: &[f64], flags: impl Iterator<Item = bool>) -> Vec<[f64; 2]> {
     let mut out = Vec::new();
@@ -191,6 +202,16 @@ fn runs(grid: &[f64], flags: impl Iterator<Item = bool>) -> Vec<[f64; 2]> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_grid_ends_exactly_at_the_horizon() {
+        let g = clearing_grid(0.0, 0.42, 0.0002);
+        assert_eq!(g.len(), 2101);
+        assert_eq!(*g.last().unwrap(), 0.42);
+        assert!(g.windows(2).all(|w| w[1] > w[0]));
+        let g = clearing_grid(0.1, 0.35, 0.1);
+        assert_eq!(g, vec![0.1, 0.2, 0.30000000000000004]);
+    }
 
     #[test]
     fn runs_of_flags() {

@@ -73,8 +73,8 @@ pub fn windows(args: &EngineArgs) -> Result<()> {
                     "critical_clearing_times_s": w.critical_clearing_times_s,
                     "boundary_samples": e.tlroa.samples(),
                     "tlroa_area_rad2_per_s": e.tlroa.area(),
-                    "integrations_per_tier": e.tlroa.integrations_per_tier,
-                    "unresolved_segments": e.tlroa.unresolved.len(),
+                    "covered_omega_rad_s": e.tlroa.covered_x2,
+                    "tracking": e.tlroa.stats,
                     "compute_ms": e.tlroa.compute_ms,
                 })
             })
@@ -144,7 +144,8 @@ pub fn boundary(args: &EngineArgs) -> Result<()> {
                     "delta_rad": v.iter().map(|p| p[0]).collect::<Vec<_>>(),
                     "omega_rad_s": v.iter().map(|p| p[1]).collect::<Vec<_>>(),
                     "samples": e.tlroa.samples(),
-                    "unresolved_segments": e.tlroa.unresolved,
+                    "covered_omega_rad_s": e.tlroa.covered_x2,
+                    "tracking": e.tlroa.stats,
                     "level": e.tlroa.level,
                     "settle_s": e.tlroa.settle_s,
                     "compute_ms": e.tlroa.compute_ms,
@@ -164,13 +165,17 @@ pub fn boundary(args: &EngineArgs) -> Result<()> {
             .fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p[1]), a.1.max(p[1])));
         writeln!(
             out,
-            "ramp {:.1} kA/s: {} samples (segments ≤ {} in the metric with ω/{} rad/s), δ ∈ [{dmin:.3}, {dmax:.3}] rad, ω ∈ [{wmin:.2}, {wmax:.2}] rad/s, area {:.1} rad²/s, {:.0} ms",
+            "ramp {:.1} kA/s: {} boundary points (segments ≤ {} in the metric with ω/{} rad/s inside the covered band ω ∈ [{:.1}, {:.1}] rad/s); in the band δ ∈ [{dmin:.3}, {dmax:.3}] rad, ω ∈ [{wmin:.2}, {wmax:.2}] rad/s, area {:.1} rad²/s; {:.0} ms, settling integrated {:.2} of {} s",
             e.ramp_a_per_s / 1e3,
             e.tlroa.samples(),
             settings.boundary_tol,
             settings.omega_scale_rad_s,
+            e.tlroa.covered_x2.0,
+            e.tlroa.covered_x2.1,
             e.tlroa.area(),
-            e.tlroa.compute_ms
+            e.tlroa.compute_ms,
+            e.tlroa.stats.settle_integrated_s,
+            settings.settle_s,
         )?;
     }
     writeln!(out, "(use --json for the polygons)")?;
@@ -183,8 +188,8 @@ pub fn validate_cmd(args: &ValidateArgs) -> Result<()> {
     let table = compute_table(&settings)?;
     let pred =
         FaultOnPrediction::from_pre_fault(&table.params, &table.scenario, settings.horizon_s)?;
-    let n =
-        ((settings.horizon_s / args.grid_step_s).floor() as u64 + 1) * table.entries.len() as u64;
+    let n = tlroa::validate::clearing_grid(0.0, settings.horizon_s, args.grid_step_s).len() as u64
+        * table.entries.len() as u64;
     let bar = progress::bar(n, "brute-force clearing times");
     let report = validate(&table, &pred, args.grid_step_s, args.edge_margin_s, &|| {
         bar.inc(1)

@@ -9,6 +9,7 @@
 
 pub mod params;
 pub mod pll;
+pub mod space;
 pub mod vanderpol;
 
 pub use params::{

@@ -1,70 +1,134 @@
-//! Signed distance to a closed polygon, fast enough to call per measurement.
+//! Signed distance to a TLRoA's boundary, fast enough to call per measurement.
 //!
-//! A uniform grid over the polygon's bounding box keeps, per cell, the
-//! segments that touch it (CSR arrays) and the exact signed distance at the
-//! cell centre. A query near the boundary is exact: its sign comes from the
-//! centre's sign and the parity of crossings between centre and query with
-//! the cell's own segments, its distance from a ring search of nearby cells.
-//! Far from the boundary (beyond [`EXACT_RINGS`] cells) the distance is the
-//! centre's, within half a cell diagonal; the sign is always exact.
+//! Only the band of ω that post-clearing states can reach is indexed, and
+//! on the cylinder: δ is folded into one period, so a boundary that winds
+//! two dozen times around the cylinder costs the same per query as one
+//! that does not. A uniform grid over [0, period) × band keeps, per cell,
+//! the boundary segments that touch it (each with the multiple of the
+//! period that moves it there) and the signed distance at the cell centre.
+//!
+//! Signs come from the boundary's orientation (inside on the left): a
+//! query's sign is its cell centre's, flipped by each crossing of
+//! [centre, query]; a row's centres get theirs by crossings from an anchor
+//! whose sign the nearest segment gives (a pseudo-normal test at vertices).
+//! Distances are exact near the boundary (within [`EXACT_RINGS`] cells) and
+//! within half a cell diagonal beyond. The backward image of the Lyapunov
+//! ellipse is an embedded disk on the cylinder (the flow is a
+//! diffeomorphism there), so the period copies never overlap and folding
+//! loses nothing.
 //!
 //! Coordinates here are *scaled* plane coordinates (see [`super::Metric`]).
 
 use crate::model::Vec2;
+use crate::Error;
 
 /// Rings of cells searched exactly around a query.
 pub const EXACT_RINGS: usize = 2;
-/// Cells along the longer side of the box.
-const CELLS_LONG_SIDE: usize = 96;
+/// Cells in the grid: about one per segment, within these bounds.
+const MIN_CELLS: f64 = 4096.0;
+const MAX_CELLS: f64 = 65536.0;
+
+/// What a query found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Lookup {
+    /// Signed distance (> 0 inside), scaled units.
+    Known(f64),
+    /// Outside the covered band: nothing is claimed; the value is minus
+    /// the distance to the band.
+    Unknown(f64),
+}
 
 #[derive(Debug, Clone)]
-pub struct PolygonIndex {
+pub struct BandIndex {
+    /// The whole closed boundary, counter-clockwise, scaled, lifted (δ not folded).
     verts: Vec<Vec2>,
+    period: Option<f64>,
+    /// Covered band of scaled x₂.
+    band: (f64, f64),
     lo: Vec2,
     cell: f64,
     nx: usize,
     ny: usize,
     cell_start: Vec<u32>,
-    seg_ids: Vec<u32>,
+    /// Segment `i` (from vertex i to i + 1) shifted by `dx` along x₁.
+    entries: Vec<(u32, f64)>,
     /// Signed distance at each cell centre, > 0 inside.
     center_sd: Vec<f64>,
 }
 
-impl PolygonIndex {
-    /// Index a closed polygon (first vertex not repeated), in scaled coordinates.
-    pub fn new(verts: Vec<Vec2>) -> Self {
-        assert!(verts.len() >= 3, "a polygon needs three vertices");
-        let mut lo = verts[0];
-        let mut hi = verts[0];
-        for v in &verts {
-            lo = lo.inf(v);
-            hi = hi.sup(v);
+impl BandIndex {
+    /// Index a closed boundary (first vertex not repeated) in scaled
+    /// coordinates; `ccw` says which way round it runs; `band` the covered
+    /// scaled x₂ range (infinite ends allowed).
+    pub fn new(
+        mut verts: Vec<Vec2>,
+        ccw: bool,
+        period: Option<f64>,
+        band: (f64, f64),
+    ) -> Result<Self, Error> {
+        if verts.len() < 3 || verts.iter().any(|v| !(v[0].is_finite() && v[1].is_finite())) {
+            return Err(Error::Boundary(
+                "a TLRoA boundary needs three or more finite vertices".into(),
+            ));
         }
-        let ext = hi - lo;
-        let long = ext.max().max(1e-9);
-        let cell = long / CELLS_LONG_SIDE as f64;
-        // One cell of margin each side so the boundary never touches the grid edge.
-        let lo = lo - Vec2::new(cell, cell);
-        let nx = (ext[0] / cell).ceil() as usize + 2;
-        let ny = (ext[1] / cell).ceil() as usize + 2;
+        if !(band.0 < band.1) || period.is_some_and(|p| !(p > 0.0 && p.is_finite())) {
+            return Err(Error::Boundary(format!("empty band {band:?} or bad period")));
+        }
+        if !ccw {
+            verts.reverse();
+        }
+        let (mut blo, mut bhi) = (verts[0], verts[0]);
+        for v in &verts {
+            blo = blo.inf(v);
+            bhi = bhi.sup(v);
+        }
+        // The y range indexed: the band where it is finite, the box where not.
+        let y0 = band.0.max(blo[1] - 1e-9 * (1.0 + blo[1].abs()));
+        let y1 = band.1.min(bhi[1] + 1e-9 * (1.0 + bhi[1].abs()));
+        let (y0, y1) = if y0 < y1 { (y0, y1) } else { (band.0.max(blo[1]), band.0.max(blo[1]) + 1e-6) };
+        let (x0, width) = match period {
+            Some(p) => (0.0, p),
+            None => (blo[0], (bhi[0] - blo[0]).max(1e-9)),
+        };
+        let height = y1 - y0;
+        let target = (verts.len() as f64).clamp(MIN_CELLS, MAX_CELLS);
+        let cell = (width * height / target).sqrt().max(1e-9 * width.max(height));
+        // Beyond the edges, enough cells that a query inside the band finds
+        // every segment within its exact rings (also those beyond the band).
+        let pad = (EXACT_RINGS + 2) as f64 * cell;
+        let lo = Vec2::new(x0 - pad, y0 - pad);
+        let nx = ((width + 2.0 * pad) / cell).ceil() as usize + 1;
+        let ny = ((height + 2.0 * pad) / cell).ceil() as usize + 1;
+        let (gx0, gx1) = (lo[0], lo[0] + nx as f64 * cell);
+        let (gy0, gy1) = (lo[1], lo[1] + ny as f64 * cell);
         let n = verts.len();
-        // Bin segments by the cells their bounding box touches.
-        let cell_of =
-            |p: f64, o: f64, m: usize| (((p - o) / cell).floor().max(0.0) as usize).min(m - 1);
-        let mut counts = vec![0u32; nx * ny + 1];
-        let mut ranges = Vec::with_capacity(n);
+        let cell_of = |p: f64, o: f64, m: usize| (((p - o) / cell).floor().max(0.0) as usize).min(m - 1);
+        let mut entries: Vec<(u32, f64)> = Vec::new();
+        let mut boxes: Vec<(usize, usize, usize, usize)> = Vec::new();
         for i in 0..n {
-            let a = verts[i];
-            let b = verts[(i + 1) % n];
-            let (i0, i1) = (
-                cell_of(a[0].min(b[0]), lo[0], nx),
-                cell_of(a[0].max(b[0]), lo[0], nx),
-            );
-            let (j0, j1) = (
-                cell_of(a[1].min(b[1]), lo[1], ny),
-                cell_of(a[1].max(b[1]), lo[1], ny),
-            );
-            ranges.push((i0, i1, j0, j1));
+            let (a, b) = (verts[i], verts[(i + 1) % n]);
+            let (ylo, yhi) = (a[1].min(b[1]), a[1].max(b[1]));
+            if yhi < gy0 || ylo > gy1 {
+                continue;
+            }
+            let (xlo, xhi) = (a[0].min(b[0]), a[0].max(b[0]));
+            let shifts: Vec<f64> = match period {
+                Some(p) => {
+                    let k0 = ((gx0 - xhi) / p).ceil() as i64;
+                    let k1 = ((gx1 - xlo) / p).floor() as i64;
+                    (k0..=k1).map(|k| k as f64 * p).collect()
+                }
+                None => vec![0.0],
+            };
+            for dx in shifts {
+                let (i0, i1) = (cell_of(xlo + dx, gx0, nx), cell_of(xhi + dx, gx0, nx));
+                let (j0, j1) = (cell_of(ylo, gy0, ny), cell_of(yhi, gy0, ny));
+                entries.push((i as u32, dx));
+                boxes.push((i0, i1, j0, j1));
+            }
+        }
+        let mut counts = vec![0u32; nx * ny + 1];
+        for &(i0, i1, j0, j1) in &boxes {
             for j in j0..=j1 {
                 for ii in i0..=i1 {
                     counts[j * nx + ii + 1] += 1;
@@ -75,82 +139,147 @@ impl PolygonIndex {
             counts[k] += counts[k - 1];
         }
         let mut fill = counts.clone();
-        let mut seg_ids = vec![0u32; counts[nx * ny] as usize];
-        for (s, &(i0, i1, j0, j1)) in ranges.iter().enumerate() {
+        let mut ids = vec![0u32; counts[nx * ny] as usize];
+        for (e, &(i0, i1, j0, j1)) in boxes.iter().enumerate() {
             for j in j0..=j1 {
                 for ii in i0..=i1 {
                     let c = j * nx + ii;
-                    seg_ids[fill[c] as usize] = s as u32;
+                    ids[fill[c] as usize] = e as u32;
                     fill[c] += 1;
                 }
             }
         }
-        let mut idx = PolygonIndex {
+        // Cell lists hold entry ids; resolve them to (segment, shift) now.
+        let mut idx = BandIndex {
             verts,
+            period,
+            band,
             lo,
             cell,
             nx,
             ny,
             cell_start: counts,
-            seg_ids,
+            entries: ids.iter().map(|&e| entries[e as usize]).collect(),
             center_sd: vec![0.0; nx * ny],
         };
         idx.fill_center_distances();
-        idx
+        Ok(idx)
     }
 
-    /// Exact signs by scanline per row. Distances: exact in cells that hold
-    /// segments, then propagated with the nearest segment's id by a forward
-    /// and a backward raster sweep (a vector distance transform): O(cells),
-    /// within half a cell diagonal of the true distance (tested; a second
-    /// pair of sweeps cost 2× and changed nothing the test sees).
-    fn fill_center_distances(&mut self) {
+    #[inline]
+    fn cell_entries(&self, i: usize, j: usize) -> &[(u32, f64)] {
+        let c = j * self.nx + i;
+        &self.entries[self.cell_start[c] as usize..self.cell_start[c + 1] as usize]
+    }
+
+    #[inline]
+    fn seg(&self, (s, dx): (u32, f64)) -> (Vec2, Vec2) {
+        let s = s as usize;
+        let d = Vec2::new(dx, 0.0);
+        (self.verts[s] + d, self.verts[(s + 1) % self.verts.len()] + d)
+    }
+
+    #[inline]
+    fn center(&self, i: usize, j: usize) -> Vec2 {
+        self.lo + Vec2::new((i as f64 + 0.5) * self.cell, (j as f64 + 0.5) * self.cell)
+    }
+
+    /// Whether `q` is inside, judged at its nearest segment `e` (on the
+    /// left of the segment; at a vertex, the pseudo-normal test).
+    fn inside_by_nearest(&self, q: Vec2, e: (u32, f64)) -> bool {
         let n = self.verts.len();
+        let d = Vec2::new(e.1, 0.0);
+        let v = |k: usize| self.verts[k % n] + d;
+        let cross = |u: Vec2, w: Vec2| u[0] * w[1] - u[1] * w[0];
+        let s = e.0 as usize;
+        let (a, b) = (v(s), v(s + 1));
+        let ab = b - a;
+        let len2 = ab.norm_squared();
+        let u = if len2 > 0.0 { (q - a).dot(&ab) / len2 } else { 0.0 };
+        if u > 0.0 && u < 1.0 {
+            return cross(ab, q - a) > 0.0;
+        }
+        let (p, c, nx) = if u <= 0.0 { (v(s + n - 1), a, b) } else { (a, b, v(s + 2)) };
+        let (e1, e2) = (c - p, nx - c);
+        let (l1, l2) = (cross(e1, q - c) > 0.0, cross(e2, q - c) > 0.0);
+        if cross(e1, e2) > 0.0 {
+            l1 && l2
+        } else {
+            l1 || l2
+        }
+    }
+
+    /// Nearest segment to `q` within `max_rings` rings of cell (i, j), its
+    /// distance, and whether no segment outside could be nearer.
+    fn ring_nearest(&self, q: Vec2, i: usize, j: usize, max_rings: usize) -> (f64, Option<(u32, f64)>, bool) {
+        let mut best = (f64::INFINITY, None);
+        let max_r = self.nx.max(self.ny);
+        for r in 0..=max_rings.min(max_r) {
+            let (i0, i1) = (i.saturating_sub(r), (i + r).min(self.nx - 1));
+            let (j0, j1) = (j.saturating_sub(r), (j + r).min(self.ny - 1));
+            for jj in j0..=j1 {
+                for ii in i0..=i1 {
+                    if r > 0 && jj != j0 && jj != j1 && ii != i0 && ii != i1 {
+                        continue;
+                    }
+                    for &e in self.cell_entries(ii, jj) {
+                        let (a, b) = self.seg(e);
+                        let d = point_segment_distance(q, a, b);
+                        if d < best.0 {
+                            best = (d, Some(e));
+                        }
+                    }
+                }
+            }
+            if best.0 <= r as f64 * self.cell {
+                return (best.0, best.1, true);
+            }
+        }
+        (best.0, best.1, max_rings >= max_r)
+    }
+
+    /// Distances at cell centres: exact in cells that hold segments, then
+    /// propagated with the nearest segment by a forward and a backward
+    /// raster sweep (a vector distance transform), walking along the
+    /// boundary while that gets nearer. Signs: per row, an anchor's from its
+    /// nearest segment, then one flip per crossing of the row.
+    fn fill_center_distances(&mut self) {
+        let n = self.verts.len() as u32;
         let (nx, ny) = (self.nx, self.ny);
-        let center = |i: usize, j: usize| {
-            self.lo + Vec2::new((i as f64 + 0.5) * self.cell, (j as f64 + 0.5) * self.cell)
-        };
-        let mut nearest = vec![u32::MAX; nx * ny];
+        const NONE: (u32, f64) = (u32::MAX, 0.0);
+        let mut nearest = vec![NONE; nx * ny];
         let mut dist = vec![f64::INFINITY; nx * ny];
         for j in 0..ny {
             for i in 0..nx {
-                let c = center(i, j);
-                for &s in self.cell_segments(i, j) {
-                    let (a, b) = self.seg(s);
+                let c = self.center(i, j);
+                for &e in self.cell_entries(i, j) {
+                    let (a, b) = self.seg(e);
                     let d = point_segment_distance(c, a, b);
                     if d < dist[j * nx + i] {
                         dist[j * nx + i] = d;
-                        nearest[j * nx + i] = s;
+                        nearest[j * nx + i] = e;
                     }
                 }
             }
         }
-        let relax = |i: usize,
-                     j: usize,
-                     ni: isize,
-                     nj: isize,
-                     nearest: &mut Vec<u32>,
-                     dist: &mut Vec<f64>| {
+        let relax = |me: &Self, i: usize, j: usize, ni: isize, nj: isize, nearest: &mut Vec<(u32, f64)>, dist: &mut Vec<f64>| {
             if ni < 0 || nj < 0 || ni as usize >= nx || nj as usize >= ny {
                 return;
             }
             let s = nearest[nj as usize * nx + ni as usize];
-            // Nothing new to learn from a neighbour with the same nearest segment.
-            if s == u32::MAX || s == nearest[j * nx + i] {
+            if s.0 == u32::MAX || s == nearest[j * nx + i] {
                 return;
             }
-            // The neighbour's nearest segment, then walk along the polygon
-            // while that gets nearer: the nearest point moves continuously.
-            let c = center(i, j);
-            let seg_d = |k: u32| {
-                let (a, b) = self.seg(k);
+            let c = me.center(i, j);
+            let seg_d = |k: (u32, f64)| {
+                let (a, b) = me.seg(k);
                 point_segment_distance(c, a, b)
             };
             let (mut best_s, mut best_d) = (s, seg_d(s));
-            for step in [1, n as u32 - 1] {
+            for step in [1, n - 1] {
                 let mut k = best_s;
                 loop {
-                    let next = (k + step) % n as u32;
+                    let next = ((k.0 + step) % n, k.1);
                     let d = seg_d(next);
                     if d < best_d {
                         best_d = d;
@@ -166,141 +295,144 @@ impl PolygonIndex {
                 nearest[j * nx + i] = best_s;
             }
         };
-        {
-            for j in 0..ny {
-                for i in 0..nx {
-                    let (ii, jj) = (i as isize, j as isize);
-                    for (di, dj) in [(-1, 0), (-1, -1), (0, -1), (1, -1)] {
-                        relax(i, j, ii + di, jj + dj, &mut nearest, &mut dist);
-                    }
-                }
-                for i in (0..nx).rev() {
-                    relax(i, j, i as isize + 1, j as isize, &mut nearest, &mut dist);
+        for j in 0..ny {
+            for i in 0..nx {
+                for (di, dj) in [(-1, 0), (-1, -1), (0, -1), (1, -1)] {
+                    relax(self, i, j, i as isize + di, j as isize + dj, &mut nearest, &mut dist);
                 }
             }
-            for j in (0..ny).rev() {
-                for i in (0..nx).rev() {
-                    let (ii, jj) = (i as isize, j as isize);
-                    for (di, dj) in [(1, 0), (1, 1), (0, 1), (-1, 1)] {
-                        relax(i, j, ii + di, jj + dj, &mut nearest, &mut dist);
-                    }
+            for i in (0..nx).rev() {
+                relax(self, i, j, i as isize + 1, j as isize, &mut nearest, &mut dist);
+            }
+        }
+        for j in (0..ny).rev() {
+            for i in (0..nx).rev() {
+                for (di, dj) in [(1, 0), (1, 1), (0, 1), (-1, 1)] {
+                    relax(self, i, j, i as isize + di, j as isize + dj, &mut nearest, &mut dist);
                 }
-                for i in 0..nx {
-                    relax(i, j, i as isize - 1, j as isize, &mut nearest, &mut dist);
-                }
+            }
+            for i in 0..nx {
+                relax(self, i, j, i as isize - 1, j as isize, &mut nearest, &mut dist);
             }
         }
         let mut xs: Vec<f64> = Vec::new();
+        let mut row: Vec<(u32, f64)> = Vec::new();
         for j in 0..ny {
             let y = self.lo[1] + (j as f64 + 0.5) * self.cell;
+            row.clear();
+            for i in 0..nx {
+                row.extend_from_slice(self.cell_entries(i, j));
+            }
+            row.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
+            row.dedup();
             xs.clear();
-            for i in 0..n {
-                let a = self.verts[i];
-                let b = self.verts[(i + 1) % n];
+            for &e in &row {
+                let (a, b) = self.seg(e);
                 if (a[1] > y) != (b[1] > y) {
                     xs.push(a[0] + (y - a[1]) / (b[1] - a[1]) * (b[0] - a[0]));
                 }
             }
             xs.sort_by(f64::total_cmp);
+            let anchor_x = self.center(0, j)[0];
+            let anchor_inside = match self.period {
+                // Left of the bounding box: outside.
+                None => false,
+                Some(_) => {
+                    let q = self.center(0, j);
+                    match self.ring_nearest(q, 0, j, usize::MAX) {
+                        (_, Some(e), _) => self.inside_by_nearest(q, e),
+                        // No boundary in reach at all: the band lies wholly
+                        // inside or outside; the nearest vertex decides.
+                        _ => self.inside_far(q),
+                    }
+                }
+            };
+            let before = xs.partition_point(|&c| c < anchor_x);
             for i in 0..nx {
-                let x = self.lo[0] + (i as f64 + 0.5) * self.cell;
-                let inside = xs.partition_point(|&c| c < x) % 2 == 1;
+                let x = self.center(i, j)[0];
+                let flips = xs.partition_point(|&c| c < x) - before;
+                let inside = anchor_inside ^ (flips % 2 == 1);
                 let d = dist[j * nx + i];
                 self.center_sd[j * nx + i] = if inside { d } else { -d };
             }
         }
     }
 
-    #[inline]
-    fn cell_segments(&self, i: usize, j: usize) -> &[u32] {
-        let c = j * self.nx + i;
-        &self.seg_ids[self.cell_start[c] as usize..self.cell_start[c + 1] as usize]
-    }
-
-    #[inline]
-    fn seg(&self, s: u32) -> (Vec2, Vec2) {
-        let s = s as usize;
-        (self.verts[s], self.verts[(s + 1) % self.verts.len()])
-    }
-
-    /// Distance to the nearest segment found within `max_rings` rings of
-    /// cell (i, j), and whether it is exact (no segment outside could be nearer).
-    fn ring_distance(&self, q: Vec2, i: usize, j: usize, max_rings: usize) -> (f64, bool) {
-        let mut best = f64::INFINITY;
-        let max_r = self.nx.max(self.ny);
-        for r in 0..=max_rings.min(max_r) {
-            let (i0, i1) = (i.saturating_sub(r), (i + r).min(self.nx - 1));
-            let (j0, j1) = (j.saturating_sub(r), (j + r).min(self.ny - 1));
-            for jj in j0..=j1 {
-                for ii in i0..=i1 {
-                    // Only the ring's border cells are new.
-                    if r > 0 && jj != j0 && jj != j1 && ii != i0 && ii != i1 {
-                        continue;
-                    }
-                    for &s in self.cell_segments(ii, jj) {
-                        let (a, b) = self.seg(s);
-                        best = best.min(point_segment_distance(q, a, b));
-                    }
-                }
-            }
-            if best <= r as f64 * self.cell {
-                return (best, true);
+    /// Inside test for a point with no indexed segment near: by the nearest
+    /// segment of the whole boundary (all period copies), brute force.
+    fn inside_far(&self, q: Vec2) -> bool {
+        let n = self.verts.len();
+        let mut best = (f64::INFINITY, (0u32, 0.0));
+        for s in 0..n {
+            let dx = match self.period {
+                Some(p) => ((q[0] - self.verts[s][0]) / p).round() * p,
+                None => 0.0,
+            };
+            let (a, b) = self.seg((s as u32, dx));
+            let d = point_segment_distance(q, a, b);
+            if d < best.0 {
+                best = (d, (s as u32, dx));
             }
         }
-        (best, false)
+        self.inside_by_nearest(q, best.1)
     }
 
-    /// Signed distance (> 0 inside) in scaled units.
-    pub fn signed_distance(&self, q: Vec2) -> f64 {
+    /// Signed distance (> 0 inside) of a scaled plane point, or
+    /// [`Lookup::Unknown`] outside the covered band.
+    pub fn lookup(&self, q: Vec2) -> Lookup {
+        if !(q[0].is_finite() && q[1].is_finite()) {
+            return Lookup::Unknown(f64::NEG_INFINITY);
+        }
+        if q[1] < self.band.0 || q[1] > self.band.1 {
+            return Lookup::Unknown(-(self.band.0 - q[1]).max(q[1] - self.band.1));
+        }
+        let x = match self.period {
+            Some(p) => q[0].rem_euclid(p),
+            None => q[0],
+        };
+        let q = Vec2::new(x, q[1]);
         let fx = (q[0] - self.lo[0]) / self.cell;
         let fy = (q[1] - self.lo[1]) / self.cell;
-        if fx < 0.0
-            || fy < 0.0
-            || fx >= self.nx as f64
-            || fy >= self.ny as f64
-            || !fx.is_finite()
-            || !fy.is_finite()
-        {
-            return self.outside_distance(q);
+        if fx < 0.0 || fy < 0.0 || fx >= self.nx as f64 || fy >= self.ny as f64 {
+            return Lookup::Known(self.outside_distance(q));
         }
         let (i, j) = (fx as usize, fy as usize);
         let c = j * self.nx + i;
-        let center =
-            self.lo + Vec2::new((i as f64 + 0.5) * self.cell, (j as f64 + 0.5) * self.cell);
-        // Sign: centre's sign flipped by each crossing of [centre, q].
+        let center = self.center(i, j);
         let mut inside = self.center_sd[c] > 0.0;
-        for &s in self.cell_segments(i, j) {
-            let (a, b) = self.seg(s);
+        for &e in self.cell_entries(i, j) {
+            let (a, b) = self.seg(e);
             if segments_cross(center, q, a, b) {
                 inside = !inside;
             }
         }
-        let (d, exact) = self.ring_distance(q, i, j, EXACT_RINGS);
-        let d = if exact {
-            d
-        } else {
-            d.min(self.center_sd[c].abs())
-        };
-        if inside {
-            d
-        } else {
-            -d
-        }
+        let (d, _, exact) = self.ring_nearest(q, i, j, EXACT_RINGS);
+        let d = if exact { d } else { d.min(self.center_sd[c].abs()) };
+        Lookup::Known(if inside { d } else { -d })
     }
 
-    /// Outside the grid (and so outside the polygon): a lower bound on the
-    /// distance from the box, plus the distance at the nearest grid point.
+    /// Beyond the grid (and so outside the boundary): a lower bound on the
+    /// distance (never farther than the truth, so a scan that steps by the
+    /// distance cannot step over the boundary).
     fn outside_distance(&self, q: Vec2) -> f64 {
-        if !q[0].is_finite() || !q[1].is_finite() {
-            return f64::NEG_INFINITY;
-        }
         let hi = self.lo + Vec2::new(self.nx as f64, self.ny as f64) * self.cell;
         let eps = 1e-9 * self.cell;
         let clamped = Vec2::new(
             q[0].clamp(self.lo[0] + eps, hi[0] - eps),
             q[1].clamp(self.lo[1] + eps, hi[1] - eps),
         );
-        -((q - clamped).norm() + self.signed_distance(clamped).abs())
+        let inner = match self.lookup(clamped) {
+            Lookup::Known(d) | Lookup::Unknown(d) => d.abs(),
+        };
+        let gap = (q - clamped).norm();
+        let far_err = self.cell * std::f64::consts::FRAC_1_SQRT_2;
+        -gap.max(inner - far_err - gap)
+    }
+
+    /// The grid's box (lo, hi), scaled units (for tests).
+    #[cfg(test)]
+    fn bounds(&self) -> (Vec2, Vec2) {
+        (self.lo, self.lo + Vec2::new(self.nx as f64, self.ny as f64) * self.cell)
     }
 
     /// Cell size in scaled units: the far-field distance error is ≤ half its diagonal.
@@ -308,12 +440,9 @@ impl PolygonIndex {
         self.cell
     }
 
-    /// Bounding box (lo, hi) of the indexed grid, scaled units.
-    pub fn bounds(&self) -> (Vec2, Vec2) {
-        (
-            self.lo,
-            self.lo + Vec2::new(self.nx as f64, self.ny as f64) * self.cell,
-        )
+    /// Number of indexed segment copies (the cost of the index, not of a query).
+    pub fn indexed_segments(&self) -> usize {
+        self.entries.len()
     }
 }
 
@@ -372,6 +501,33 @@ pub fn signed_distance_brute(verts: &[Vec2], q: Vec2) -> f64 {
     }
 }
 
+
+/// Brute-force signed distance over the period copies (for tests).
+pub fn signed_distance_periodic_brute(verts: &[Vec2], q: Vec2, period: Option<f64>) -> f64 {
+    let Some(p) = period else {
+        return signed_distance_brute(verts, q);
+    };
+    let (lo, hi) = verts
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v[0]), b.max(v[0])));
+    let mut best = f64::NEG_INFINITY;
+    let k0 = ((lo - q[0]) / p).floor() as i64 - 1;
+    let k1 = ((hi - q[0]) / p).ceil() as i64 + 1;
+    let mut inside = false;
+    let mut dmin = f64::INFINITY;
+    for k in k0..=k1 {
+        let s = signed_distance_brute(verts, Vec2::new(q[0] + k as f64 * p, q[1]));
+        inside |= s > 0.0;
+        dmin = dmin.min(s.abs());
+        best = best.max(s);
+    }
+    if inside {
+        best
+    } else {
+        -dmin
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -387,30 +543,85 @@ mod tests {
             .collect()
     }
 
-    #[test]
-    fn index_agrees_with_brute_force() {
-        let v = star(1500);
-        let idx = PolygonIndex::new(v.clone());
-        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+    /// A strip that winds `turns` times around a cylinder of period 2π:
+    /// out along a helix-like band and back just above it.
+    fn winding_strip(turns: f64, n: usize) -> Vec<Vec2> {
+        let len = turns * std::f64::consts::TAU;
+        let mut v: Vec<Vec2> = (0..n)
+            .map(|k| {
+                let x = len * k as f64 / (n - 1) as f64;
+                Vec2::new(x, 0.25 * x + 0.3 * (3.0 * x).sin())
+            })
+            .collect();
+        let back: Vec<Vec2> = v.iter().rev().map(|p| Vec2::new(p[0], p[1] + 0.6)).collect();
+        v.extend(back);
+        v
+    }
+
+    fn check(v: &[Vec2], period: Option<f64>, band: (f64, f64), queries: &[Vec2]) {
+        let idx = BandIndex::new(v.to_vec(), true, period, band).unwrap();
         let far_err = idx.cell_size() * std::f64::consts::FRAC_1_SQRT_2 + 1e-12;
-        for _ in 0..20_000 {
-            let q = Vec2::new(rng.random_range(-6.0..6.0), rng.random_range(-2.5..2.5));
-            let want = signed_distance_brute(&v, q);
-            let got = idx.signed_distance(q);
-            assert_eq!(want > 0.0, got > 0.0, "sign at {q}: {want} vs {got}");
-            let (lo, hi) = idx.bounds();
-            if q[0] < lo[0] || q[1] < lo[1] || q[0] >= hi[0] || q[1] >= hi[1] {
-                // Outside the grid: a bound from the triangle inequality, never too close.
-                assert!(got <= want + far_err, "outside {q}: {want} vs {got}");
-            } else if want.abs() < EXACT_RINGS as f64 * idx.cell_size() {
-                assert!((want - got).abs() < 1e-12, "near {q}: {want} vs {got}");
-            } else {
-                assert!((want - got).abs() <= far_err, "far {q}: {want} vs {got}");
+        for &q in queries {
+            let want = signed_distance_periodic_brute(v, q, period);
+            match idx.lookup(q) {
+                Lookup::Unknown(_) => assert!(q[1] < band.0 || q[1] > band.1, "{q}"),
+                Lookup::Known(got) => {
+                    assert_eq!(want > 0.0, got > 0.0, "sign at {q}: {want} vs {got}");
+                    let (lo, hi) = idx.bounds();
+                    let folded = period.map_or(q[0], |p| q[0].rem_euclid(p));
+                    if folded < lo[0] || q[1] < lo[1] || folded >= hi[0] || q[1] >= hi[1] {
+                        assert!(got.abs() <= want.abs() + 1e-12, "outside {q}: {want} vs {got}");
+                    } else if want.abs() < EXACT_RINGS as f64 * idx.cell_size() {
+                        assert!((want - got).abs() < 1e-9, "near {q}: {want} vs {got}");
+                    } else {
+                        assert!((want - got).abs() <= far_err, "far {q}: {want} vs {got}");
+                    }
+                }
             }
         }
-        // Far outside the grid: negative, and a true lower bound in magnitude.
-        let q = Vec2::new(40.0, 1.0);
-        assert!(idx.signed_distance(q) < -30.0);
-        assert!(idx.signed_distance(Vec2::new(f64::NAN, 0.0)) < 0.0);
+    }
+
+    #[test]
+    fn plane_index_agrees_with_brute_force() {
+        let v = star(1500);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let qs: Vec<Vec2> = (0..20_000)
+            .map(|_| Vec2::new(rng.random_range(-6.0..6.0), rng.random_range(-2.5..2.5)))
+            .collect();
+        check(&v, None, (f64::NEG_INFINITY, f64::INFINITY), &qs);
+        let idx = BandIndex::new(v.clone(), true, None, (f64::NEG_INFINITY, f64::INFINITY)).unwrap();
+        assert!(matches!(idx.lookup(Vec2::new(40.0, 1.0)), Lookup::Known(d) if d < -30.0));
+        assert!(matches!(idx.lookup(Vec2::new(f64::NAN, 0.0)), Lookup::Unknown(_)));
+        // The same polygon the other way round, told so, reads the same.
+        let mut r = v.clone();
+        r.reverse();
+        let idx_r = BandIndex::new(r, false, None, (f64::NEG_INFINITY, f64::INFINITY)).unwrap();
+        for q in qs.iter().take(500) {
+            assert_eq!(idx.lookup(*q), idx_r.lookup(*q));
+        }
+    }
+
+    #[test]
+    fn a_strip_winding_around_the_cylinder_folds_onto_one_period() {
+        let v = winding_strip(6.0, 4000);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let band = (1.0, 7.0);
+        let qs: Vec<Vec2> = (0..3000)
+            .map(|_| Vec2::new(rng.random_range(-20.0..60.0), rng.random_range(0.0..8.0)))
+            .collect();
+        check(&v, Some(std::f64::consts::TAU), band, &qs);
+        let idx = BandIndex::new(v, true, Some(std::f64::consts::TAU), band).unwrap();
+        // One period wide, whatever the strip's length.
+        assert!(idx.nx as f64 * idx.cell < std::f64::consts::TAU + 10.0 * idx.cell);
+    }
+
+    #[test]
+    fn degenerate_input_is_refused() {
+        let band = (f64::NEG_INFINITY, f64::INFINITY);
+        assert!(BandIndex::new(vec![Vec2::zeros(); 2], true, None, band).is_err());
+        let mut v = star(10);
+        v[3][0] = f64::NAN;
+        assert!(BandIndex::new(v, true, None, band).is_err());
+        assert!(BandIndex::new(star(10), true, None, (1.0, 0.0)).is_err());
     }
 }

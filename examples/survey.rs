@@ -1,0 +1,109 @@
+//! Sweep the engine over random converters of the realistic space
+//! (`tlroa::model::space`) and the presets: time, points, refusals, and
+//! optionally brute-force agreement. Release build recommended:
+//!
+//!     cargo run --release --no-default-features --example survey -- 20 [seed] [--validate] [--no-presets]
+
+use rand::SeedableRng;
+use tlroa::assessment::FaultOnPrediction;
+use tlroa::model::space::{as_flags, random_settings};
+use tlroa::model::Settings;
+use tlroa::table::TlroaTable;
+use tlroa::validate::validate;
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let flag = |f: &str| args.iter().any(|a| a == f);
+    let nums: Vec<u64> = args.iter().filter_map(|a| a.parse().ok()).collect();
+    let n = nums.first().copied().unwrap_or(20) as usize;
+    let seed = nums.get(1).copied().unwrap_or(20261215);
+    let only: Option<usize> = args
+        .iter()
+        .find_map(|a| a.strip_prefix("--only=").and_then(|v| v.parse().ok()));
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let mut sets: Vec<(String, Settings)> = Vec::new();
+    if !flag("--no-presets") {
+        for p in ["paper-eq19", "paper-table1"] {
+            sets.push((p.into(), Settings::preset(p).unwrap()));
+        }
+    }
+    for k in 0..n {
+        let s = random_settings(&mut rng);
+        if only.is_none_or(|o| o == k) {
+            sets.push((format!("random-{k}"), s));
+        }
+    }
+    let (mut ok, mut refused, mut failed, mut disagree) = (0, 0, 0, 0);
+    for (name, s) in &sets {
+        let started = std::time::Instant::now();
+        let r = TlroaTable::compute(&s.system(), &s.scenario(), &|_| {});
+        let ms = started.elapsed().as_secs_f64() * 1e3;
+        match r {
+            Err(e @ (tlroa::Error::NoEquilibrium(_) | tlroa::Error::NotHurwitz(_))) => {
+                refused += 1;
+                println!("{name}: refused ({e}) [{ms:.0} ms]");
+            }
+            Err(e) => {
+                failed += 1;
+                println!("{name}: FAILED {e} [{ms:.0} ms]\n    {}", as_flags(s));
+            }
+            Ok(t) => {
+                ok += 1;
+                let per: Vec<String> = t
+                    .entries
+                    .iter()
+                    .map(|e| {
+                        let st = &e.tlroa.stats;
+                        format!(
+                            "{:.1} kA/s {:.0} ms {} pts (max {}, {} fam, {} splits, settle {:.2}/{:.2} s, retries {}, idx {})",
+                            e.ramp_a_per_s / 1e3,
+                            e.tlroa.compute_ms,
+                            e.tlroa.samples(),
+                            st.points_max,
+                            st.families,
+                            st.family_splits,
+                            st.settle_integrated_s,
+                            s.settle_s,
+                            st.convergence_retries,
+                            e.tlroa.indexed_segments(),
+                        )
+                    })
+                    .collect();
+                let mut line = format!("{name}: {ms:.0} ms; {}", per.join("; "));
+                if flag("--validate") {
+                    let pred =
+                        FaultOnPrediction::from_pre_fault(&t.params, &t.scenario, s.horizon_s)
+                            .unwrap();
+                    match validate(&t, &pred, 2e-3, 0.5e-3, &|| {}) {
+                        Ok(rep) => {
+                            let bad: usize = rep
+                                .iter()
+                                .map(|r| {
+                                    r.disagreements_away_from_edges
+                                        + r.window_midpoints_unstable
+                                        + r.eventual_violations
+                                })
+                                .sum();
+                            let windows: usize =
+                                rep.iter().map(|r| r.tlroa.stable_intervals_s.len()).sum();
+                            line += &format!(" | validate: {windows} windows, {bad} disagreements");
+                            if bad > 0 {
+                                disagree += 1;
+                                line += &format!("\n    {}", as_flags(s));
+                                for r in &rep {
+                                    line += &format!(
+                                        "\n    tlroa {:?}\n    brute {:?}",
+                                        r.tlroa.stable_intervals_s, r.brute_force_intervals_s
+                                    );
+                                }
+                            }
+                        }
+                        Err(e) => line += &format!(" | validate error {e}"),
+                    }
+                }
+                println!("{line}");
+            }
+        }
+    }
+    println!("{ok} computed, {refused} refused (no TLRoA exists), {failed} failed, {disagree} disagree with brute force");
+}

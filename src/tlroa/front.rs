@@ -1,0 +1,589 @@
+//! Front tracking: the ellipse's boundary carried backwards in time as one
+//! curve, refined on the *current* front where it stretches.
+//!
+//! Every interval, all points are integrated from `t_a` back to `t_b`; a
+//! segment longer than the tolerance then gets a new point, placed on the
+//! current curve by centripetal Catmull–Rom interpolation through its four
+//! neighbours (no ellipse parameter: θ-sampling cannot resolve a front that
+//! the backward flow has stretched by e^(σT) ≫ 1/ε_machine). The error of a
+//! new point is normal to the front a small fraction of the tolerance; near
+//! a region of attraction's boundary the backward flow contracts normal to
+//! it, so such errors do not grow (ARCHITECTURE.md, "error bound").
+//!
+//! Three things keep the work bounded on strongly damped converters:
+//!
+//! * **The band.** Only post-clearing states with ω in the reachable band
+//!   matter. Beyond it (by more than a margin) the tolerance grows with the
+//!   distance, and a run of such points becomes a *family*: its polyline is
+//!   kept as it was when it left, and a point needed later (when the run
+//!   swings back into the band) is interpolated on that kept polyline and
+//!   integrated from the family's time, not guessed from coarse neighbours.
+//! * **Adaptive intervals.** The interval shrinks where the front stretches
+//!   fast (an interval that stretched a resolved segment past
+//!   [`REDO_STRETCH`] tolerances is redone shorter) and grows where it does
+//!   not.
+//! * **Convergence in the settling phase.** After the ramp the system is
+//!   autonomous; once the in-band front stops moving (checked every
+//!   [`CHECK_EVERY_S`]), more backward time only adds stretch, so the rest of
+//!   the settling time is skipped. If a point that was beyond the band at the
+//!   skip ends up in it, the skip could have mattered: the TLRoA is traced
+//!   again with a wider margin, the last time without skipping.
+
+use super::{Metric, TlroaOptions, TraceStats};
+use crate::integration::integrate_resuming;
+use crate::lyapunov::QuadraticLyapunov;
+use crate::model::{PlanarSystem, Vec2};
+use crate::Error;
+use std::cell::Cell;
+use std::collections::HashMap;
+use std::f64::consts::TAU;
+use std::rc::Rc;
+
+/// Longest backward interval between refinements [s].
+const MAX_INTERVAL_S: f64 = 0.05;
+/// Shortest interval [s]; below it the stretch is accepted as it is.
+const MIN_INTERVAL_S: f64 = 1e-5;
+/// Stretch of the longest resolved segment per interval that the interval
+/// length is adapted to.
+const TARGET_STRETCH: f64 = 1.6;
+/// A resolved segment longer than this many tolerances after an interval:
+/// the interval is redone shorter (interpolating across it would guess).
+const REDO_STRETCH: f64 = 3.0;
+/// Beyond the band by more than this (scaled units), points are far.
+const NEAR_MARGIN: f64 = 0.25;
+/// Far points' tolerance grows by this much per unit of distance.
+const FAR_TOL_SLOPE: f64 = 0.25;
+/// Fewest consecutive far points that form a family.
+const MIN_FAMILY: usize = 3;
+/// Settling-phase convergence check period [s] and checks in a row.
+const CHECK_EVERY_S: f64 = 0.05;
+const CONVERGED_CHECKS: usize = 3;
+/// Convergence threshold as a fraction of the tolerance.
+const CONVERGED_FRACTION: f64 = 0.05;
+/// Traces with a wider margin after a skip that may have mattered.
+const NEAR_RETRIES: usize = 2;
+/// Refinement passes per interval before giving up.
+const MAX_PASSES: usize = 48;
+
+/// A run of far points as it was when it left the band: state deviations
+/// at time `t_s` (retimed when the settling phase is skipped).
+#[derive(Debug)]
+struct Family {
+    t_s: Cell<f64>,
+    ys: Vec<Vec2>,
+}
+
+/// One point of the front: state deviation from the final equilibrium,
+/// the integrator's last step, its family and place in it, and whether it
+/// was far when the settling phase was skipped.
+#[derive(Debug, Clone)]
+struct Point {
+    y: Vec2,
+    h: Option<f64>,
+    fam: Option<(Rc<Family>, f64)>,
+    far_at_skip: bool,
+}
+
+/// The reachable ω band in scaled units and the tolerance that goes with it.
+#[derive(Debug, Clone, Copy)]
+struct Band {
+    lo: f64,
+    hi: f64,
+    margin: f64,
+    tol: f64,
+}
+
+impl Band {
+    /// Scaled distance of a (scaled) plane point beyond the band, 0 inside.
+    #[inline]
+    fn excess(&self, p: &Vec2) -> f64 {
+        (self.lo - p[1]).max(p[1] - self.hi).max(0.0)
+    }
+    /// Tolerance for a segment whose nearer end is `d` beyond the band.
+    #[inline]
+    fn tol_at(&self, d: f64) -> f64 {
+        if d <= self.margin {
+            self.tol
+        } else {
+            self.tol.max(FAR_TOL_SLOPE * (d - self.margin))
+        }
+    }
+    #[inline]
+    fn far(&self, d: f64) -> bool {
+        d > self.margin
+    }
+}
+
+struct Tracer<'a, S: PlanarSystem + ?Sized> {
+    sys: &'a S,
+    opts: &'a TlroaOptions,
+    metric: Metric,
+    x_eq: Vec2,
+    band: Band,
+    stats: TraceStats,
+    work: usize,
+}
+
+/// Outcome of one trace: the curve at t = 0 (plane units) or a retry.
+enum Trace {
+    Done(Vec<Vec2>),
+    SkipMattered,
+}
+
+/// The closed boundary curve at t = 0 in plane coordinates, and statistics.
+pub(super) fn trace<S: PlanarSystem + ?Sized>(
+    sys: &S,
+    lyap: &QuadraticLyapunov,
+    opts: &TlroaOptions,
+    t_end: f64,
+) -> Result<(Vec<Vec2>, TraceStats), Error> {
+    let metric = opts.metric;
+    let x_eq = sys.from_plane(t_end, &sys.equilibrium_plane());
+    let (lo, hi) = match opts.band_x2 {
+        Some((lo, hi)) => (lo / metric.x2_scale, hi / metric.x2_scale),
+        None => (f64::NEG_INFINITY, f64::INFINITY),
+    };
+    let mut stats = TraceStats::default();
+    for attempt in 0..=NEAR_RETRIES {
+        let band = Band {
+            lo,
+            hi,
+            margin: NEAR_MARGIN * 3f64.powi(attempt as i32),
+            tol: opts.boundary_tol,
+        };
+        let mut tr = Tracer {
+            sys,
+            opts,
+            metric,
+            x_eq,
+            band,
+            stats: TraceStats {
+                convergence_retries: attempt,
+                ..TraceStats::default()
+            },
+            work: stats.work,
+        };
+        let allow_skip = attempt < NEAR_RETRIES;
+        let out = tr.run(lyap, t_end, allow_skip)?;
+        stats = tr.stats;
+        stats.work = tr.work;
+        if let Trace::Done(curve) = out {
+            return Ok((curve, stats));
+        }
+    }
+    unreachable!("the last attempt does not skip")
+}
+
+impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
+    #[inline]
+    fn scaled(&self, t: f64, y: &Vec2) -> Vec2 {
+        self.metric.scale(&self.sys.to_plane(t, &(y + self.x_eq)))
+    }
+
+    fn advance(&self, y: Vec2, h: Option<f64>, t_a: f64, t_b: f64) -> Result<(Vec2, f64), Error> {
+        Ok(integrate_resuming(
+            |t, y| self.sys.derivative(t, &(y + self.x_eq)),
+            t_a,
+            y,
+            t_b,
+            self.sys.breakpoints(),
+            &self.opts.integration,
+            h,
+        )?)
+    }
+
+    fn run(&mut self, lyap: &QuadraticLyapunov, t_end: f64, allow_skip: bool) -> Result<Trace, Error> {
+        let n0 = self.opts.initial_samples.max(8);
+        // The ellipse itself, resolved exactly (its points are exact).
+        let mut pts = self.refine_ellipse(lyap, t_end, n0)?;
+        let ramp_end = self.sys.breakpoints().last().copied().unwrap_or(0.0).max(0.0);
+        let mut t = t_end;
+        let mut dt = MAX_INTERVAL_S;
+        let mut next_check = t_end - CHECK_EVERY_S;
+        let mut last_snapshot: Option<Vec<Vec2>> = None;
+        let mut converged_in_a_row = 0;
+        let mut skipped = false;
+        while t > 0.0 {
+            let mut t_b = (t - dt).max(0.0);
+            if let Some(&b) = self.sys.breakpoints().iter().rev().find(|&&b| b < t && b > t_b) {
+                t_b = b;
+            }
+            let mut moved = pts.clone();
+            for p in moved.iter_mut() {
+                let (y, h) = self.advance(p.y, p.h, t, t_b)?;
+                p.y = y;
+                p.h = Some(h);
+            }
+            self.work += moved.len();
+            // The longest resolved segment, in tolerances, after the interval.
+            let stretch = self.worst_resolved(&moved, t_b);
+            if stretch > REDO_STRETCH && t - t_b > MIN_INTERVAL_S {
+                self.stats.redone += 1;
+                dt = (t - t_b) * (0.9 * REDO_STRETCH.ln() / stretch.ln()).clamp(0.1, 0.5);
+                continue;
+            }
+            self.stats.intervals += 1;
+            if (t > ramp_end) && !skipped {
+                self.stats.settle_integrated_s += t - t_b;
+            }
+            dt = if stretch > 1.0 {
+                (t - t_b) * (TARGET_STRETCH.ln() / stretch.ln()).clamp(0.5, 1.5)
+            } else {
+                (t - t_b) * 1.5
+            }
+            .clamp(MIN_INTERVAL_S, MAX_INTERVAL_S);
+            t = t_b;
+            pts = moved;
+            self.refine(&mut pts, t)?;
+            self.make_families(&mut pts, t);
+            self.stats.points_max = self.stats.points_max.max(pts.len());
+            self.check_caps(pts.len())?;
+            // Settling phase: skip the rest once the in-band front is still.
+            if allow_skip && !skipped && t > ramp_end && t <= next_check {
+                next_check = t - CHECK_EVERY_S;
+                let snap = self.snapshot(&pts, t);
+                let still = last_snapshot
+                    .as_ref()
+                    .is_some_and(|old| self.hausdorff_within(old, &snap, CONVERGED_FRACTION * self.band.tol));
+                converged_in_a_row = if still { converged_in_a_row + 1 } else { 0 };
+                last_snapshot = Some(snap);
+                if converged_in_a_row >= CONVERGED_CHECKS {
+                    // Autonomous after the ramp: the front at backward time
+                    // t_end − t is, in the band, the front at the ramp's end.
+                    let shift = t - ramp_end;
+                    let mut seen: Vec<*const Family> = Vec::new();
+                    for p in pts.iter_mut() {
+                        let d = self.band.excess(&self.scaled(t, &p.y));
+                        p.far_at_skip = self.band.far(d);
+                        if let Some((f, _)) = &p.fam {
+                            if !seen.contains(&Rc::as_ptr(f)) {
+                                seen.push(Rc::as_ptr(f));
+                                f.t_s.set(f.t_s.get() - shift);
+                            }
+                        }
+                    }
+                    t = ramp_end;
+                    skipped = true;
+                    dt = MAX_INTERVAL_S;
+                }
+            }
+        }
+        let curve: Vec<Vec2> = pts
+            .iter()
+            .map(|p| self.sys.to_plane(0.0, &(p.y + self.x_eq)))
+            .collect();
+        if skipped {
+            let tol = self.band.tol;
+            let mattered = pts.iter().zip(&curve).any(|(p, c)| {
+                p.far_at_skip && self.band.excess(&self.metric.scale(c)) < tol
+            });
+            if mattered {
+                return Ok(Trace::SkipMattered);
+            }
+        }
+        Ok(Trace::Done(curve))
+    }
+
+    /// The ellipse at `t_end`, halved in θ until every segment is within
+    /// the tolerance (exact points: the ellipse is known in closed form).
+    fn refine_ellipse(&mut self, lyap: &QuadraticLyapunov, t_end: f64, n0: usize) -> Result<Vec<Point>, Error> {
+        let at = |theta: f64| {
+            let p = lyap.level_point(self.opts.level, theta);
+            self.sys.from_plane(t_end, &p) - self.x_eq
+        };
+        let mut thetas: Vec<f64> = (0..n0).map(|k| TAU * k as f64 / n0 as f64).collect();
+        loop {
+            let n = thetas.len();
+            let ys: Vec<Vec2> = thetas.iter().map(|&th| at(th)).collect();
+            let mut next = Vec::with_capacity(2 * n);
+            for i in 0..n {
+                next.push(thetas[i]);
+                let j = (i + 1) % n;
+                let d = self.metric.distance(
+                    &self.sys.to_plane(t_end, &(ys[i] + self.x_eq)),
+                    &self.sys.to_plane(t_end, &(ys[j] + self.x_eq)),
+                );
+                if d > self.band.tol {
+                    let tj = if j == 0 { TAU } else { thetas[j] };
+                    next.push(0.5 * (thetas[i] + tj));
+                }
+            }
+            if next.len() == n {
+                self.stats.points_created += n;
+                return Ok(ys
+                    .into_iter()
+                    .map(|y| Point {
+                        y,
+                        h: None,
+                        fam: None,
+                        far_at_skip: false,
+                    })
+                    .collect());
+            }
+            thetas = next;
+            self.check_caps(thetas.len())?;
+        }
+    }
+
+    /// Longest segment between two non-family points near the band, in
+    /// units of its tolerance.
+    fn worst_resolved(&self, pts: &[Point], t: f64) -> f64 {
+        let n = pts.len();
+        let plane: Vec<Vec2> = pts.iter().map(|p| self.scaled(t, &p.y)).collect();
+        let mut worst = 0.0f64;
+        for i in 0..n {
+            let j = (i + 1) % n;
+            if pts[i].fam.is_some() && pts[j].fam.is_some() {
+                continue;
+            }
+            let d = self.band.excess(&plane[i]).min(self.band.excess(&plane[j]));
+            if self.band.far(d) {
+                continue;
+            }
+            worst = worst.max((plane[i] - plane[j]).norm() / self.band.tol_at(d));
+        }
+        worst
+    }
+
+    /// Insert points until every segment is within its tolerance at `t`.
+    fn refine(&mut self, pts: &mut Vec<Point>, t: f64) -> Result<(), Error> {
+        for _ in 0..MAX_PASSES {
+            let n = pts.len();
+            let plane: Vec<Vec2> = pts.iter().map(|p| self.scaled(t, &p.y)).collect();
+            let excess: Vec<f64> = plane.iter().map(|p| self.band.excess(p)).collect();
+            let mut out: Vec<Point> = Vec::with_capacity(n + n / 4);
+            let mut inserted = 0usize;
+            for i in 0..n {
+                out.push(pts[i].clone());
+                let j = (i + 1) % n;
+                let tol = self.band.tol_at(excess[i].min(excess[j]));
+                if (plane[i] - plane[j]).norm() > tol {
+                    out.push(self.split(pts, &plane, i, t)?);
+                    inserted += 1;
+                }
+            }
+            *pts = out;
+            self.stats.points_created += inserted;
+            self.check_caps(pts.len())?;
+            if inserted == 0 {
+                return Ok(());
+            }
+        }
+        Err(Error::Boundary(format!(
+            "front tracking: a segment could not be resolved to {} in {MAX_PASSES} halvings at t = {t:.4} s",
+            self.band.tol
+        )))
+    }
+
+    /// A new point between `i` and `i + 1`: on the kept polyline of their
+    /// family when both belong to the same one, else on the current curve.
+    fn split(&mut self, pts: &[Point], plane: &[Vec2], i: usize, t: f64) -> Result<Point, Error> {
+        let n = pts.len();
+        let j = (i + 1) % n;
+        if let (Some((fa, sa)), Some((fb, sb))) = (&pts[i].fam, &pts[j].fam) {
+            if Rc::ptr_eq(fa, fb) && (sb - sa).abs() > 1e-9 {
+                let s = 0.5 * (sa + sb);
+                let y_s = on_polyline(&fa.ys, s);
+                let t_s = fa.t_s.get();
+                let (y, h) = self.advance(y_s, None, t_s, t)?;
+                self.stats.family_splits += 1;
+                self.work += ((t_s - t) / MAX_INTERVAL_S).ceil() as usize + 1;
+                return Ok(Point {
+                    y,
+                    h: Some(h),
+                    fam: Some((fa.clone(), s)),
+                    far_at_skip: pts[i].far_at_skip && pts[j].far_at_skip,
+                });
+            }
+        }
+        let k = |d: isize| (i as isize + d).rem_euclid(n as isize) as usize;
+        let idx = [k(-1), i, j, k(2)];
+        let y = centripetal_mid(
+            [pts[idx[0]].y, pts[idx[1]].y, pts[idx[2]].y, pts[idx[3]].y],
+            [plane[idx[0]], plane[idx[1]], plane[idx[2]], plane[idx[3]]],
+        );
+        let h = match (pts[i].h, pts[j].h) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        };
+        Ok(Point {
+            y,
+            h,
+            fam: None,
+            far_at_skip: pts[i].far_at_skip && pts[j].far_at_skip,
+        })
+    }
+
+    /// Runs of far points that belong to no family become one.
+    fn make_families(&mut self, pts: &mut [Point], t: f64) {
+        let n = pts.len();
+        let free_far: Vec<bool> = pts
+            .iter()
+            .map(|p| p.fam.is_none() && self.band.far(self.band.excess(&self.scaled(t, &p.y))))
+            .collect();
+        // Start the scan at a point that is not free and far, so no run wraps.
+        let Some(start) = (0..n).find(|&i| !free_far[i]) else {
+            return;
+        };
+        let mut k = 0;
+        while k < n {
+            let i = (start + k) % n;
+            if !free_far[i] {
+                k += 1;
+                continue;
+            }
+            let mut run = Vec::new();
+            while k < n && free_far[(start + k) % n] {
+                run.push((start + k) % n);
+                k += 1;
+            }
+            if run.len() >= MIN_FAMILY {
+                let fam = Rc::new(Family {
+                    t_s: Cell::new(t),
+                    ys: run.iter().map(|&r| pts[r].y).collect(),
+                });
+                for (s, &r) in run.iter().enumerate() {
+                    pts[r].fam = Some((fam.clone(), s as f64));
+                }
+                self.stats.families += 1;
+            }
+        }
+    }
+
+    fn check_caps(&self, points: usize) -> Result<(), Error> {
+        if points > self.opts.max_samples {
+            return Err(Error::Boundary(format!(
+                "more than {} boundary points needed for tolerance {} (raise --boundary-tol)",
+                self.opts.max_samples, self.opts.boundary_tol
+            )));
+        }
+        if self.work > self.opts.max_work {
+            return Err(Error::Boundary(format!(
+                "more than {} point-intervals of backward integration for tolerance {} (raise --boundary-tol or shorten --settle-s)",
+                self.opts.max_work, self.opts.boundary_tol
+            )));
+        }
+        Ok(())
+    }
+
+    /// Scaled plane points of the front inside the band (runs kept apart
+    /// by a NaN marker between them).
+    fn snapshot(&self, pts: &[Point], t: f64) -> Vec<Vec2> {
+        let mut out = Vec::new();
+        let mut gap = true;
+        for p in pts {
+            let q = self.scaled(t, &p.y);
+            if self.band.excess(&q) <= self.band.tol {
+                out.push(q);
+                gap = false;
+            } else if !gap {
+                out.push(Vec2::new(f64::NAN, f64::NAN));
+                gap = true;
+            }
+        }
+        out
+    }
+
+    /// Whether every point of each snapshot is within `eps` of the other's
+    /// polyline (a Hausdorff distance ≤ eps), both in scaled units.
+    fn hausdorff_within(&self, a: &[Vec2], b: &[Vec2], eps: f64) -> bool {
+        let cell = 2.0 * self.band.tol;
+        let one_way = |from: &[Vec2], to: &[Vec2]| {
+            let mut grid: HashMap<(i64, i64), Vec<u32>> = HashMap::new();
+            let key = |p: &Vec2| ((p[0] / cell).floor() as i64, (p[1] / cell).floor() as i64);
+            for k in 0..to.len().saturating_sub(1) {
+                let (p, q) = (to[k], to[k + 1]);
+                if p[0].is_nan() || q[0].is_nan() {
+                    continue;
+                }
+                let (a, b) = (key(&p.inf(&q)), key(&p.sup(&q)));
+                if (b.0 - a.0 + 1) * (b.1 - a.1 + 1) > 64 {
+                    return false;
+                }
+                for x in a.0..=b.0 {
+                    for y in a.1..=b.1 {
+                        grid.entry((x, y)).or_default().push(k as u32);
+                    }
+                }
+            }
+            from.iter().filter(|p| !p[0].is_nan()).all(|p| {
+                let (cx, cy) = key(p);
+                (cx - 1..=cx + 1).any(|x| {
+                    (cy - 1..=cy + 1).any(|y| {
+                        grid.get(&(x, y)).is_some_and(|segs| {
+                            segs.iter().any(|&k| {
+                                let k = k as usize;
+                                super::index::point_segment_distance(*p, to[k], to[k + 1]) <= eps
+                            })
+                        })
+                    })
+                })
+            })
+        };
+        !a.is_empty() && !b.is_empty() && one_way(a, b) && one_way(b, a)
+    }
+}
+
+/// The point at parameter `s` (vertex index, fractional) of a polyline, by
+/// centripetal Catmull–Rom through the neighbouring vertices.
+fn on_polyline(ys: &[Vec2], s: f64) -> Vec2 {
+    let n = ys.len();
+    let i = (s.floor() as usize).min(n.saturating_sub(2));
+    let f = s - i as f64;
+    if n < 2 || f <= 0.0 {
+        return ys[i.min(n - 1)];
+    }
+    let p0 = ys[i.saturating_sub(1)];
+    let p3 = ys[(i + 2).min(n - 1)];
+    catmull_rom([p0, ys[i], ys[i + 1], p3], [p0, ys[i], ys[i + 1], p3], f)
+}
+
+/// The midpoint of the middle segment of four points.
+fn centripetal_mid(ys: [Vec2; 4], plane: [Vec2; 4]) -> Vec2 {
+    catmull_rom(ys, plane, 0.5)
+}
+
+/// Centripetal Catmull–Rom (Barry–Goldman) through `ys`, knots spaced by
+/// the square root of the chord lengths of `plane` (the metric the
+/// tolerance is in), evaluated at fraction `f` of the middle segment.
+/// Centripetal knots neither overshoot nor cusp where neighbouring chords
+/// differ greatly in length, which they do at a family's edge.
+fn catmull_rom(ys: [Vec2; 4], plane: [Vec2; 4], f: f64) -> Vec2 {
+    let knot = |a: Vec2, b: Vec2| (a - b).norm().sqrt().max(1e-12);
+    let t0 = 0.0;
+    let t1 = t0 + knot(plane[0], plane[1]);
+    let t2 = t1 + knot(plane[1], plane[2]);
+    let t3 = t2 + knot(plane[2], plane[3]);
+    let t = t1 + f * (t2 - t1);
+    let lerp = |a: Vec2, b: Vec2, ta: f64, tb: f64| a * ((tb - t) / (tb - ta)) + b * ((t - ta) / (tb - ta));
+    let a1 = lerp(ys[0], ys[1], t0, t1);
+    let a2 = lerp(ys[1], ys[2], t1, t2);
+    let a3 = lerp(ys[2], ys[3], t2, t3);
+    let b1 = lerp(a1, a2, t0, t2);
+    let b2 = lerp(a2, a3, t1, t3);
+    lerp(b1, b2, t1, t2)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn catmull_rom_reproduces_a_circle_closely() {
+        let at = |a: f64| Vec2::new(a.cos(), a.sin());
+        let h = 0.1;
+        let ys = [at(-h), at(0.0), at(h), at(2.0 * h)];
+        let m = centripetal_mid(ys, ys);
+        // The true midpoint is at(h / 2); the sagitta of the chord is h²/8.
+        assert!((m - at(0.5 * h)).norm() < 1e-3 * h * h / 8.0 * 100.0);
+        assert!((m.norm() - 1.0).abs() < 1e-4);
+    }
+
+    #[test]
+    fn polyline_parameter_hits_vertices_and_stays_between_them() {
+        let ys: Vec<Vec2> = (0..5).map(|k| Vec2::new(k as f64, (k * k) as f64)).collect();
+        assert_eq!(on_polyline(&ys, 2.0), ys[2]);
+        let m = on_polyline(&ys, 2.5);
+        assert!(m[0] > 2.0 && m[0] < 3.0 && m[1] > 4.0 && m[1] < 9.0);
+    }
+}
