@@ -35,7 +35,6 @@ use crate::lyapunov::QuadraticLyapunov;
 use crate::model::{PlanarSystem, Vec2};
 use crate::Error;
 use std::cell::Cell;
-use std::collections::HashMap;
 use std::f64::consts::TAU;
 use std::rc::Rc;
 
@@ -53,6 +52,14 @@ const REDO_STRETCH: f64 = 3.0;
 const NEAR_MARGIN: f64 = 0.25;
 /// Far points' tolerance grows by this much per unit of distance.
 const FAR_TOL_SLOPE: f64 = 0.25;
+/// Segments farther beyond the band than this many band heights (and at
+/// least [`FREEZE_MIN`] scaled units) are no longer refined: the backward
+/// flow carries them outwards, and their count would grow as e^(σt).
+const FREEZE_BANDS: f64 = 1.0;
+const FREEZE_MIN: f64 = 4.0;
+/// Far family points closer than this fraction of the local tolerance to
+/// their neighbours' chord are dropped.
+const THIN_FRACTION: f64 = 0.2;
 /// Fewest consecutive far points that form a family.
 const MIN_FAMILY: usize = 3;
 /// Settling-phase convergence check period [s] and checks in a row.
@@ -60,6 +67,8 @@ const CHECK_EVERY_S: f64 = 0.05;
 const CONVERGED_CHECKS: usize = 3;
 /// Convergence threshold as a fraction of the tolerance.
 const CONVERGED_FRACTION: f64 = 0.05;
+/// ... and as a fraction of the in-band front's extent.
+const STILL_RELATIVE: f64 = 2e-3;
 /// Traces with a wider margin after a skip that may have mattered.
 const NEAR_RETRIES: usize = 2;
 /// Refinement passes per interval before giving up.
@@ -91,6 +100,8 @@ struct Band {
     hi: f64,
     margin: f64,
     tol: f64,
+    /// Beyond the band by more than this, segments are not refined.
+    freeze: f64,
 }
 
 impl Band {
@@ -150,6 +161,11 @@ pub(super) fn trace<S: PlanarSystem + ?Sized>(
             hi,
             margin: NEAR_MARGIN * 3f64.powi(attempt as i32),
             tol: opts.boundary_tol,
+            freeze: if hi - lo < f64::INFINITY {
+                (FREEZE_BANDS * (hi - lo)).max(FREEZE_MIN)
+            } else {
+                f64::INFINITY
+            },
         };
         let mut tr = Tracer {
             sys,
@@ -200,7 +216,6 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         let mut t = t_end;
         let mut dt = MAX_INTERVAL_S;
         let mut next_check = t_end - CHECK_EVERY_S;
-        let mut last_snapshot: Option<Vec<Vec2>> = None;
         let mut converged_in_a_row = 0;
         let mut skipped = false;
         while t > 0.0 {
@@ -236,17 +251,23 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             pts = moved;
             self.refine(&mut pts, t)?;
             self.make_families(&mut pts, t);
+            self.thin(&mut pts, t);
             self.stats.points_max = self.stats.points_max.max(pts.len());
             self.check_caps(pts.len())?;
             // Settling phase: skip the rest once the in-band front is still.
             if allow_skip && !skipped && t > ramp_end && t <= next_check {
                 next_check = t - CHECK_EVERY_S;
-                let snap = self.snapshot(&pts, t);
-                let still = last_snapshot
-                    .as_ref()
-                    .is_some_and(|old| self.hausdorff_within(old, &snap, CONVERGED_FRACTION * self.band.tol));
+                // The front is invariant once the flow runs along it: the
+                // largest normal speed of its in-band points, times the
+                // check period, is then a small fraction of the tolerance
+                // (and of its size: a tiny ellipse near a focus moves
+                // slowly in absolute terms long before it has converged).
+                let (speed, extent) = self.normal_speed(&pts, t);
+                let limit = (CONVERGED_FRACTION * self.band.tol).min(STILL_RELATIVE * extent)
+                    / CHECK_EVERY_S;
+                let still = speed <= limit;
+                log::trace!("t {t:.3} s: {} points, normal speed {speed:.4} (limit {limit:.4})", pts.len());
                 converged_in_a_row = if still { converged_in_a_row + 1 } else { 0 };
-                last_snapshot = Some(snap);
                 if converged_in_a_row >= CONVERGED_CHECKS {
                     // Autonomous after the ramp: the front at backward time
                     // t_end − t is, in the band, the front at the ramp's end.
@@ -268,6 +289,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                 }
             }
         }
+        log::debug!("front tracking: {:?}", self.stats);
         let curve: Vec<Vec2> = pts
             .iter()
             .map(|p| self.sys.to_plane(0.0, &(p.y + self.x_eq)))
@@ -357,7 +379,11 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                 out.push(pts[i].clone());
                 let j = (i + 1) % n;
                 let tol = self.band.tol_at(excess[i].min(excess[j]));
-                if (plane[i] - plane[j]).norm() > tol {
+                // Both ends far out on the same side: left unresolved (it
+                // is split from its family if it ever swings back).
+                let frozen = excess[i].min(excess[j]) > self.band.freeze
+                    && (plane[i][1] > self.band.hi) == (plane[j][1] > self.band.hi);
+                if !frozen && (plane[i] - plane[j]).norm() > tol {
                     out.push(self.split(pts, &plane, i, t)?);
                     inserted += 1;
                 }
@@ -450,6 +476,41 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         }
     }
 
+    /// Far runs of one family are held sparse: a point whose neighbours'
+    /// chord is within [`THIN_FRACTION`] of the local tolerance, and which
+    /// lies that close to it, is dropped. It is not lost: should the run
+    /// swing back, the points it needs are taken from the family's polyline.
+    fn thin(&mut self, pts: &mut Vec<Point>, t: f64) {
+        let n = pts.len();
+        let plane: Vec<Vec2> = pts.iter().map(|p| self.scaled(t, &p.y)).collect();
+        let excess: Vec<f64> = plane.iter().map(|p| self.band.excess(p)).collect();
+        let same_far = |a: usize, b: usize| match (&pts[a].fam, &pts[b].fam) {
+            (Some((fa, _)), Some((fb, _))) => {
+                Rc::ptr_eq(fa, fb) && self.band.far(excess[a]) && self.band.far(excess[b])
+            }
+            _ => false,
+        };
+        let mut keep = vec![true; n];
+        let mut anchor = 0usize;
+        for k in 1..n.saturating_sub(1) {
+            if !(same_far(anchor, k) && same_far(k, k + 1)) {
+                anchor = k;
+                continue;
+            }
+            let tol = THIN_FRACTION * self.band.tol_at(excess[anchor].min(excess[k + 1]));
+            let (a, b) = (plane[anchor], plane[k + 1]);
+            if (b - a).norm() <= tol && super::index::point_segment_distance(plane[k], a, b) <= tol {
+                keep[k] = false;
+            } else {
+                anchor = k;
+            }
+        }
+        let before = pts.len();
+        let mut it = keep.iter();
+        pts.retain(|_| *it.next().unwrap());
+        self.stats.points_thinned += before - pts.len();
+    }
+
     fn check_caps(&self, points: usize) -> Result<(), Error> {
         if points > self.opts.max_samples {
             return Err(Error::Boundary(format!(
@@ -466,61 +527,33 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         Ok(())
     }
 
-    /// Scaled plane points of the front inside the band (runs kept apart
-    /// by a NaN marker between them).
-    fn snapshot(&self, pts: &[Point], t: f64) -> Vec<Vec2> {
-        let mut out = Vec::new();
-        let mut gap = true;
-        for p in pts {
-            let q = self.scaled(t, &p.y);
-            if self.band.excess(&q) <= self.band.tol {
-                out.push(q);
-                gap = false;
-            } else if !gap {
-                out.push(Vec2::new(f64::NAN, f64::NAN));
-                gap = true;
+    /// Largest speed normal to the front of its points inside the band
+    /// (scaled units per second, the final autonomous system), and the
+    /// extent of those points.
+    fn normal_speed(&self, pts: &[Point], t: f64) -> (f64, f64) {
+        let n = pts.len();
+        let plane: Vec<Vec2> = pts.iter().map(|p| self.scaled(t, &p.y)).collect();
+        let (mut lo, mut hi) = (Vec2::repeat(f64::INFINITY), Vec2::repeat(f64::NEG_INFINITY));
+        let mut worst = 0.0f64;
+        const H: f64 = 1e-6;
+        for k in 0..n {
+            if self.band.excess(&plane[k]) > 0.0 {
+                continue;
             }
+            lo = lo.inf(&plane[k]);
+            hi = hi.sup(&plane[k]);
+            let tangent = plane[(k + 1) % n] - plane[(k + n - 1) % n];
+            let len = tangent.norm();
+            if !(len > 0.0) {
+                continue;
+            }
+            let normal = Vec2::new(-tangent[1], tangent[0]) / len;
+            let x = pts[k].y + self.x_eq;
+            let moved = self.scaled(t, &(pts[k].y + self.sys.derivative(t, &x) * H));
+            worst = worst.max(((moved - plane[k]) / H).dot(&normal).abs());
         }
-        out
-    }
-
-    /// Whether every point of each snapshot is within `eps` of the other's
-    /// polyline (a Hausdorff distance ≤ eps), both in scaled units.
-    fn hausdorff_within(&self, a: &[Vec2], b: &[Vec2], eps: f64) -> bool {
-        let cell = 2.0 * self.band.tol;
-        let one_way = |from: &[Vec2], to: &[Vec2]| {
-            let mut grid: HashMap<(i64, i64), Vec<u32>> = HashMap::new();
-            let key = |p: &Vec2| ((p[0] / cell).floor() as i64, (p[1] / cell).floor() as i64);
-            for k in 0..to.len().saturating_sub(1) {
-                let (p, q) = (to[k], to[k + 1]);
-                if p[0].is_nan() || q[0].is_nan() {
-                    continue;
-                }
-                let (a, b) = (key(&p.inf(&q)), key(&p.sup(&q)));
-                if (b.0 - a.0 + 1) * (b.1 - a.1 + 1) > 64 {
-                    return false;
-                }
-                for x in a.0..=b.0 {
-                    for y in a.1..=b.1 {
-                        grid.entry((x, y)).or_default().push(k as u32);
-                    }
-                }
-            }
-            from.iter().filter(|p| !p[0].is_nan()).all(|p| {
-                let (cx, cy) = key(p);
-                (cx - 1..=cx + 1).any(|x| {
-                    (cy - 1..=cy + 1).any(|y| {
-                        grid.get(&(x, y)).is_some_and(|segs| {
-                            segs.iter().any(|&k| {
-                                let k = k as usize;
-                                super::index::point_segment_distance(*p, to[k], to[k + 1]) <= eps
-                            })
-                        })
-                    })
-                })
-            })
-        };
-        !a.is_empty() && !b.is_empty() && one_way(a, b) && one_way(b, a)
+        let extent = if lo[0].is_finite() { (hi - lo).norm() } else { 0.0 };
+        (worst, extent)
     }
 }
 

@@ -70,6 +70,8 @@ pub struct TraceStats {
     /// Far runs kept as families, and points taken from their polylines.
     pub families: usize,
     pub family_splits: usize,
+    /// Far family points dropped (recomputed from the family when needed).
+    pub points_thinned: usize,
     /// Settling time actually integrated [s] (the rest skipped once converged).
     pub settle_integrated_s: f64,
     /// Traces redone with a wider margin because a skip may have mattered.
@@ -130,7 +132,7 @@ impl TlroaOptions {
             band_x2: None,
             initial_samples: 64,
             max_samples: 200_000,
-            max_work: 5_000_000,
+            max_work: 2_000_000,
             // rtol 1e-5 puts the points within ~1e-3 (metric units) of a
             // rtol 1e-12 reference on paper-eq19: the post-clearing point
             // moves that far in about 0.1 ms, well inside the 0.5 ms that

@@ -1,0 +1,54 @@
+//! The engine over the realistic space of converters (`model::space`), not
+//! only the paper's: every solvable set gets a TLRoA, and its clearing
+//! windows agree with brute force away from edges.
+
+use rand::SeedableRng;
+use tlroa::assessment::FaultOnPrediction;
+use tlroa::model::space::{as_flags, random_settings};
+use tlroa::table::TlroaTable;
+use tlroa::validate::validate;
+
+/// The test's own seed: the same 20 converters on every run.
+const SEED: u64 = 20261215;
+const SETS: usize = 20;
+
+#[test]
+fn random_converters_get_tlroas_that_agree_with_brute_force() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(SEED);
+    let mut checked = 0;
+    for k in 0..SETS {
+        let s = random_settings(&mut rng);
+        let flags = as_flags(&s);
+        let table = match TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}) {
+            Ok(t) => t,
+            // No TLRoA exists: a refusal with its one-line reason.
+            Err(e @ (tlroa::Error::NoEquilibrium(_) | tlroa::Error::NotHurwitz(_))) => {
+                let why = e.to_string();
+                assert!(!why.is_empty() && !why.contains('\n'), "{why}");
+                eprintln!("set {k}: refused: {why}");
+                continue;
+            }
+            Err(e) => panic!("set {k} is solvable but failed: {e}\n  tlroa windows {flags}"),
+        };
+        let pred = FaultOnPrediction::from_pre_fault(&table.params, &table.scenario, s.horizon_s)
+            .unwrap();
+        let report = validate(&table, &pred, 2e-3, 0.5e-3, &|| {}).unwrap();
+        for r in &report {
+            eprintln!(
+                "set {k} {:.1} kA/s: tlroa {:?} brute {:?}",
+                r.ramp_a_per_s / 1e3,
+                r.tlroa.stable_intervals_s,
+                r.brute_force_intervals_s
+            );
+            assert_eq!(
+                (r.disagreements_away_from_edges, r.window_midpoints_unstable, r.eventual_violations),
+                (0, 0, 0),
+                "set {k}, {} A/s disagrees with brute force\n  tlroa validate {flags} --grid-step-s 0.002",
+                r.ramp_a_per_s
+            );
+        }
+        checked += 1;
+    }
+    // The space is mostly solvable: most draws were checked, not refused.
+    assert!(checked >= SETS / 2, "only {checked} of {SETS} sets had a TLRoA");
+}
