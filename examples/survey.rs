@@ -70,6 +70,32 @@ fn main() {
                     })
                     .collect();
                 let mut line = format!("{name}: {ms:.0} ms; {}", per.join("; "));
+                if flag("--diag") {
+                    let pred =
+                        FaultOnPrediction::from_pre_fault(&t.params, &t.scenario, s.horizon_s)
+                            .unwrap();
+                    for e in &t.entries {
+                        let m = e.tlroa.metric;
+                        let verts: Vec<_> = e.tlroa.boundary().iter().map(|v| m.scale(v)).collect();
+                        let mut bad = 0;
+                        for k in 0..=200 {
+                            let tc = k as f64 * 0.005;
+                            let p = pred.post_clearing_point(e, tc);
+                            let got = e.tlroa.signed_distance(&p);
+                            let want = tlroa::tlroa::index::signed_distance_periodic_brute(&verts, m.scale(&p), e.tlroa.period);
+                            let x = pred.state_at(tc);
+                            let xj = pred.model.jump(&x, (pred.fault.i_d, pred.fault.i_q), (e.system.i_d_start, e.system.i_q));
+                            let truth = tlroa::validate::time_limited_stable(&t, e, &xj).unwrap();
+                            if (got > 0.0) != truth {
+                                bad += 1;
+                                if bad < 5 {
+                                    println!("  {:.1} kA/s t {tc:.3} p {:.3},{:.2} index {got:.4} polygon-brute {want:.4} truth {truth} band {:?}", e.ramp_a_per_s / 1e3, p[0], p[1], e.tlroa.covered_x2);
+                                }
+                            }
+                        }
+                        println!("  {:.1} kA/s: {bad} index mismatches", e.ramp_a_per_s / 1e3);
+                    }
+                }
                 if flag("--validate") {
                     let pred =
                         FaultOnPrediction::from_pre_fault(&t.params, &t.scenario, s.horizon_s)

@@ -7,10 +7,9 @@
 //! the boundary segments that touch it (each with the multiple of the
 //! period that moves it there) and the signed distance at the cell centre.
 //!
-//! Signs come from the boundary's orientation (inside on the left): a
-//! query's sign is its cell centre's, flipped by each crossing of
-//! [centre, query]; a row's centres get theirs by crossings from an anchor
-//! whose sign the nearest segment gives (a pseudo-normal test at vertices).
+//! Signs: a cell centre is inside if a period copy of it has an odd number
+//! of crossings of the whole (lifted) boundary to its left; a query's sign
+//! is its cell centre's, flipped by each crossing of [centre, query].
 //! Distances are exact near the boundary (within [`EXACT_RINGS`] cells) and
 //! within half a cell diagonal beyond. The backward image of the Lyapunov
 //! ellipse is an embedded disk on the cylinder (the flow is a
@@ -54,6 +53,11 @@ pub struct BandIndex {
     entries: Vec<(u32, f64)>,
     /// Signed distance at each cell centre, > 0 inside.
     center_sd: Vec<f64>,
+    /// Scaled x₂ range whose every nearby segment is indexed, and the pad
+    /// beyond the band that it reaches.
+    indexed_x2: (f64, f64),
+    #[cfg_attr(not(test), allow(dead_code))]
+    pad: f64,
 }
 
 impl BandIndex {
@@ -161,6 +165,8 @@ impl BandIndex {
             cell_start: counts,
             entries: ids.iter().map(|&e| entries[e as usize]).collect(),
             center_sd: vec![0.0; nx * ny],
+            indexed_x2: (gy0, gy1),
+            pad,
         };
         idx.fill_center_distances();
         Ok(idx)
@@ -182,31 +188,6 @@ impl BandIndex {
     #[inline]
     fn center(&self, i: usize, j: usize) -> Vec2 {
         self.lo + Vec2::new((i as f64 + 0.5) * self.cell, (j as f64 + 0.5) * self.cell)
-    }
-
-    /// Whether `q` is inside, judged at its nearest segment `e` (on the
-    /// left of the segment; at a vertex, the pseudo-normal test).
-    fn inside_by_nearest(&self, q: Vec2, e: (u32, f64)) -> bool {
-        let n = self.verts.len();
-        let d = Vec2::new(e.1, 0.0);
-        let v = |k: usize| self.verts[k % n] + d;
-        let cross = |u: Vec2, w: Vec2| u[0] * w[1] - u[1] * w[0];
-        let s = e.0 as usize;
-        let (a, b) = (v(s), v(s + 1));
-        let ab = b - a;
-        let len2 = ab.norm_squared();
-        let u = if len2 > 0.0 { (q - a).dot(&ab) / len2 } else { 0.0 };
-        if u > 0.0 && u < 1.0 {
-            return cross(ab, q - a) > 0.0;
-        }
-        let (p, c, nx) = if u <= 0.0 { (v(s + n - 1), a, b) } else { (a, b, v(s + 2)) };
-        let (e1, e2) = (c - p, nx - c);
-        let (l1, l2) = (cross(e1, q - c) > 0.0, cross(e2, q - c) > 0.0);
-        if cross(e1, e2) > 0.0 {
-            l1 && l2
-        } else {
-            l1 || l2
-        }
     }
 
     /// Nearest segment to `q` within `max_rings` rings of cell (i, j), its
@@ -315,66 +296,37 @@ impl BandIndex {
                 relax(self, i, j, i as isize - 1, j as isize, &mut nearest, &mut dist);
             }
         }
+        // Signs: per row, the crossings of the whole lifted boundary with
+        // the row's line; a centre is inside if any period copy of it has
+        // an odd number of crossings to its left (the copies never overlap).
         let mut xs: Vec<f64> = Vec::new();
-        let mut row: Vec<(u32, f64)> = Vec::new();
+        let nv = self.verts.len();
         for j in 0..ny {
             let y = self.lo[1] + (j as f64 + 0.5) * self.cell;
-            row.clear();
-            for i in 0..nx {
-                row.extend_from_slice(self.cell_entries(i, j));
-            }
-            row.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
-            row.dedup();
             xs.clear();
-            for &e in &row {
-                let (a, b) = self.seg(e);
+            for k in 0..nv {
+                let (a, b) = (self.verts[k], self.verts[(k + 1) % nv]);
                 if (a[1] > y) != (b[1] > y) {
                     xs.push(a[0] + (y - a[1]) / (b[1] - a[1]) * (b[0] - a[0]));
                 }
             }
             xs.sort_by(f64::total_cmp);
-            let anchor_x = self.center(0, j)[0];
-            let anchor_inside = match self.period {
-                // Left of the bounding box: outside.
-                None => false,
-                Some(_) => {
-                    let q = self.center(0, j);
-                    match self.ring_nearest(q, 0, j, usize::MAX) {
-                        (_, Some(e), _) => self.inside_by_nearest(q, e),
-                        // No boundary in reach at all: the band lies wholly
-                        // inside or outside; the nearest vertex decides.
-                        _ => self.inside_far(q),
-                    }
-                }
-            };
-            let before = xs.partition_point(|&c| c < anchor_x);
+            let odd = |x: f64| xs.partition_point(|&c| c < x) % 2 == 1;
             for i in 0..nx {
                 let x = self.center(i, j)[0];
-                let flips = xs.partition_point(|&c| c < x) - before;
-                let inside = anchor_inside ^ (flips % 2 == 1);
+                let inside = match (self.period, xs.first(), xs.last()) {
+                    (_, None, _) | (_, _, None) => false,
+                    (None, _, _) => odd(x),
+                    (Some(p), Some(&lo), Some(&hi)) => {
+                        let k0 = ((lo - x) / p).floor() as i64;
+                        let k1 = ((hi - x) / p).ceil() as i64;
+                        (k0..=k1).any(|k| odd(x + k as f64 * p))
+                    }
+                };
                 let d = dist[j * nx + i];
                 self.center_sd[j * nx + i] = if inside { d } else { -d };
             }
         }
-    }
-
-    /// Inside test for a point with no indexed segment near: by the nearest
-    /// segment of the whole boundary (all period copies), brute force.
-    fn inside_far(&self, q: Vec2) -> bool {
-        let n = self.verts.len();
-        let mut best = (f64::INFINITY, (0u32, 0.0));
-        for s in 0..n {
-            let dx = match self.period {
-                Some(p) => ((q[0] - self.verts[s][0]) / p).round() * p,
-                None => 0.0,
-            };
-            let (a, b) = self.seg((s as u32, dx));
-            let d = point_segment_distance(q, a, b);
-            if d < best.0 {
-                best = (d, (s as u32, dx));
-            }
-        }
-        self.inside_by_nearest(q, best.1)
     }
 
     /// Signed distance (> 0 inside) of a scaled plane point, or
@@ -408,6 +360,10 @@ impl BandIndex {
         }
         let (d, _, exact) = self.ring_nearest(q, i, j, EXACT_RINGS);
         let d = if exact { d } else { d.min(self.center_sd[c].abs()) };
+        // Segments beyond the indexed x₂ range are not seen; they are at
+        // least this far, so the distance stays a lower bound there.
+        let edge = (q[1] - self.indexed_x2.0).min(self.indexed_x2.1 - q[1]);
+        let d = d.min(edge.max(0.0));
         Lookup::Known(if inside { d } else { -d })
     }
 
@@ -571,6 +527,10 @@ mod tests {
                     let folded = period.map_or(q[0], |p| q[0].rem_euclid(p));
                     if folded < lo[0] || q[1] < lo[1] || folded >= hi[0] || q[1] >= hi[1] {
                         assert!(got.abs() <= want.abs() + 1e-12, "outside {q}: {want} vs {got}");
+                    } else if (q[1] - band.0).min(band.1 - q[1]) < want.abs() + idx.pad {
+                        // Near the band's edge the boundary beyond it is not
+                        // indexed: a lower bound.
+                        assert!(got.abs() <= want.abs() + far_err, "edge {q}: {want} vs {got}");
                     } else if want.abs() < EXACT_RINGS as f64 * idx.cell_size() {
                         assert!((want - got).abs() < 1e-9, "near {q}: {want} vs {got}");
                     } else {
