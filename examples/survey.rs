@@ -82,9 +82,17 @@ fn main() {
                             let tc = k as f64 * 0.005;
                             let p = pred.post_clearing_point(e, tc);
                             let got = e.tlroa.signed_distance(&p);
-                            let want = tlroa::tlroa::index::signed_distance_periodic_brute(&verts, m.scale(&p), e.tlroa.period);
+                            let want = tlroa::tlroa::index::signed_distance_periodic_brute(
+                                &verts,
+                                m.scale(&p),
+                                e.tlroa.period,
+                            );
                             let x = pred.state_at(tc);
-                            let xj = pred.model.jump(&x, (pred.fault.i_d, pred.fault.i_q), (e.system.i_d_start, e.system.i_q));
+                            let xj = pred.model.jump(
+                                &x,
+                                (pred.fault.i_d, pred.fault.i_q),
+                                (e.system.i_d_start, e.system.i_q),
+                            );
                             let truth = tlroa::validate::time_limited_stable(&t, e, &xj).unwrap();
                             if (got > 0.0) != truth {
                                 bad += 1;

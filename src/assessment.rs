@@ -159,10 +159,16 @@ pub fn clearing_band(
     for k in 0..=n {
         let t = (k as f64 * BAND_SCAN_STEP_S).min(scenario.horizon_s);
         let x = pred.state_at(t);
-        let xj = pred.model.jump(&x, (pred.fault.i_d, pred.fault.i_q), (post.i_d_start, post.i_q));
+        let xj = pred.model.jump(
+            &x,
+            (pred.fault.i_d, pred.fault.i_q),
+            (post.i_d_start, post.i_q),
+        );
         let w = post.to_plane(0.0, &xj)[1];
         if !w.is_finite() {
-            return Err(Error::Config(format!("post-clearing ω not finite at {t} s")));
+            return Err(Error::Config(format!(
+                "post-clearing ω not finite at {t} s"
+            )));
         }
         lo = lo.min(w);
         hi = hi.max(w);

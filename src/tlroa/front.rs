@@ -208,11 +208,22 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         )?)
     }
 
-    fn run(&mut self, lyap: &QuadraticLyapunov, t_end: f64, allow_skip: bool) -> Result<Trace, Error> {
+    fn run(
+        &mut self,
+        lyap: &QuadraticLyapunov,
+        t_end: f64,
+        allow_skip: bool,
+    ) -> Result<Trace, Error> {
         let n0 = self.opts.initial_samples.max(8);
         // The ellipse itself, resolved exactly (its points are exact).
         let mut pts = self.refine_ellipse(lyap, t_end, n0)?;
-        let ramp_end = self.sys.breakpoints().last().copied().unwrap_or(0.0).max(0.0);
+        let ramp_end = self
+            .sys
+            .breakpoints()
+            .last()
+            .copied()
+            .unwrap_or(0.0)
+            .max(0.0);
         let mut t = t_end;
         let mut dt = MAX_INTERVAL_S;
         let mut next_check = t_end - CHECK_EVERY_S;
@@ -220,7 +231,13 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         let mut skipped = false;
         while t > 0.0 {
             let mut t_b = (t - dt).max(0.0);
-            if let Some(&b) = self.sys.breakpoints().iter().rev().find(|&&b| b < t && b > t_b) {
+            if let Some(&b) = self
+                .sys
+                .breakpoints()
+                .iter()
+                .rev()
+                .find(|&&b| b < t && b > t_b)
+            {
                 t_b = b;
             }
             let mut moved = pts.clone();
@@ -266,7 +283,10 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                 let limit = (CONVERGED_FRACTION * self.band.tol).min(STILL_RELATIVE * extent)
                     / CHECK_EVERY_S;
                 let still = speed <= limit;
-                log::trace!("t {t:.3} s: {} points, normal speed {speed:.4} (limit {limit:.4})", pts.len());
+                log::trace!(
+                    "t {t:.3} s: {} points, normal speed {speed:.4} (limit {limit:.4})",
+                    pts.len()
+                );
                 converged_in_a_row = if still { converged_in_a_row + 1 } else { 0 };
                 if converged_in_a_row >= CONVERGED_CHECKS {
                     // Autonomous after the ramp: the front at backward time
@@ -296,9 +316,10 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             .collect();
         if skipped {
             let tol = self.band.tol;
-            let mattered = pts.iter().zip(&curve).any(|(p, c)| {
-                p.far_at_skip && self.band.excess(&self.metric.scale(c)) < tol
-            });
+            let mattered = pts
+                .iter()
+                .zip(&curve)
+                .any(|(p, c)| p.far_at_skip && self.band.excess(&self.metric.scale(c)) < tol);
             if mattered {
                 return Ok(Trace::SkipMattered);
             }
@@ -308,7 +329,12 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
 
     /// The ellipse at `t_end`, halved in θ until every segment is within
     /// the tolerance (exact points: the ellipse is known in closed form).
-    fn refine_ellipse(&mut self, lyap: &QuadraticLyapunov, t_end: f64, n0: usize) -> Result<Vec<Point>, Error> {
+    fn refine_ellipse(
+        &mut self,
+        lyap: &QuadraticLyapunov,
+        t_end: f64,
+        n0: usize,
+    ) -> Result<Vec<Point>, Error> {
         let at = |theta: f64| {
             let p = lyap.level_point(self.opts.level, theta);
             self.sys.from_plane(t_end, &p) - self.x_eq
@@ -499,7 +525,8 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             }
             let tol = THIN_FRACTION * self.band.tol_at(excess[anchor].min(excess[k + 1]));
             let (a, b) = (plane[anchor], plane[k + 1]);
-            if (b - a).norm() <= tol && super::index::point_segment_distance(plane[k], a, b) <= tol {
+            if (b - a).norm() <= tol && super::index::point_segment_distance(plane[k], a, b) <= tol
+            {
                 keep[k] = false;
             } else {
                 anchor = k;
@@ -552,7 +579,11 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             let moved = self.scaled(t, &(pts[k].y + self.sys.derivative(t, &x) * H));
             worst = worst.max(((moved - plane[k]) / H).dot(&normal).abs());
         }
-        let extent = if lo[0].is_finite() { (hi - lo).norm() } else { 0.0 };
+        let extent = if lo[0].is_finite() {
+            (hi - lo).norm()
+        } else {
+            0.0
+        };
         (worst, extent)
     }
 }
@@ -588,7 +619,9 @@ fn catmull_rom(ys: [Vec2; 4], plane: [Vec2; 4], f: f64) -> Vec2 {
     let t2 = t1 + knot(plane[1], plane[2]);
     let t3 = t2 + knot(plane[2], plane[3]);
     let t = t1 + f * (t2 - t1);
-    let lerp = |a: Vec2, b: Vec2, ta: f64, tb: f64| a * ((tb - t) / (tb - ta)) + b * ((t - ta) / (tb - ta));
+    let lerp = |a: Vec2, b: Vec2, ta: f64, tb: f64| {
+        a * ((tb - t) / (tb - ta)) + b * ((t - ta) / (tb - ta))
+    };
     let a1 = lerp(ys[0], ys[1], t0, t1);
     let a2 = lerp(ys[1], ys[2], t1, t2);
     let a3 = lerp(ys[2], ys[3], t2, t3);
@@ -614,7 +647,9 @@ mod tests {
 
     #[test]
     fn polyline_parameter_hits_vertices_and_stays_between_them() {
-        let ys: Vec<Vec2> = (0..5).map(|k| Vec2::new(k as f64, (k * k) as f64)).collect();
+        let ys: Vec<Vec2> = (0..5)
+            .map(|k| Vec2::new(k as f64, (k * k) as f64))
+            .collect();
         assert_eq!(on_polyline(&ys, 2.0), ys[2]);
         let m = on_polyline(&ys, 2.5);
         assert!(m[0] > 2.0 && m[0] < 3.0 && m[1] > 4.0 && m[1] < 9.0);

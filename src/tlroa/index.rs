@@ -70,13 +70,19 @@ impl BandIndex {
         period: Option<f64>,
         band: (f64, f64),
     ) -> Result<Self, Error> {
-        if verts.len() < 3 || verts.iter().any(|v| !(v[0].is_finite() && v[1].is_finite())) {
+        if verts.len() < 3
+            || verts
+                .iter()
+                .any(|v| !(v[0].is_finite() && v[1].is_finite()))
+        {
             return Err(Error::Boundary(
                 "a TLRoA boundary needs three or more finite vertices".into(),
             ));
         }
         if !(band.0 < band.1) || period.is_some_and(|p| !(p > 0.0 && p.is_finite())) {
-            return Err(Error::Boundary(format!("empty band {band:?} or bad period")));
+            return Err(Error::Boundary(format!(
+                "empty band {band:?} or bad period"
+            )));
         }
         if !ccw {
             verts.reverse();
@@ -89,14 +95,20 @@ impl BandIndex {
         // The y range indexed: the band where it is finite, the box where not.
         let y0 = band.0.max(blo[1] - 1e-9 * (1.0 + blo[1].abs()));
         let y1 = band.1.min(bhi[1] + 1e-9 * (1.0 + bhi[1].abs()));
-        let (y0, y1) = if y0 < y1 { (y0, y1) } else { (band.0.max(blo[1]), band.0.max(blo[1]) + 1e-6) };
+        let (y0, y1) = if y0 < y1 {
+            (y0, y1)
+        } else {
+            (band.0.max(blo[1]), band.0.max(blo[1]) + 1e-6)
+        };
         let (x0, width) = match period {
             Some(p) => (0.0, p),
             None => (blo[0], (bhi[0] - blo[0]).max(1e-9)),
         };
         let height = y1 - y0;
         let target = (verts.len() as f64).clamp(MIN_CELLS, MAX_CELLS);
-        let cell = (width * height / target).sqrt().max(1e-9 * width.max(height));
+        let cell = (width * height / target)
+            .sqrt()
+            .max(1e-9 * width.max(height));
         // Beyond the edges, enough cells that a query inside the band finds
         // every segment within its exact rings (also those beyond the band).
         let pad = (EXACT_RINGS + 2) as f64 * cell;
@@ -106,7 +118,8 @@ impl BandIndex {
         let (gx0, gx1) = (lo[0], lo[0] + nx as f64 * cell);
         let (gy0, gy1) = (lo[1], lo[1] + ny as f64 * cell);
         let n = verts.len();
-        let cell_of = |p: f64, o: f64, m: usize| (((p - o) / cell).floor().max(0.0) as usize).min(m - 1);
+        let cell_of =
+            |p: f64, o: f64, m: usize| (((p - o) / cell).floor().max(0.0) as usize).min(m - 1);
         let mut entries: Vec<(u32, f64)> = Vec::new();
         let mut boxes: Vec<(usize, usize, usize, usize)> = Vec::new();
         for i in 0..n {
@@ -182,7 +195,10 @@ impl BandIndex {
     fn seg(&self, (s, dx): (u32, f64)) -> (Vec2, Vec2) {
         let s = s as usize;
         let d = Vec2::new(dx, 0.0);
-        (self.verts[s] + d, self.verts[(s + 1) % self.verts.len()] + d)
+        (
+            self.verts[s] + d,
+            self.verts[(s + 1) % self.verts.len()] + d,
+        )
     }
 
     #[inline]
@@ -192,7 +208,13 @@ impl BandIndex {
 
     /// Nearest segment to `q` within `max_rings` rings of cell (i, j), its
     /// distance, and whether no segment outside could be nearer.
-    fn ring_nearest(&self, q: Vec2, i: usize, j: usize, max_rings: usize) -> (f64, Option<(u32, f64)>, bool) {
+    fn ring_nearest(
+        &self,
+        q: Vec2,
+        i: usize,
+        j: usize,
+        max_rings: usize,
+    ) -> (f64, Option<(u32, f64)>, bool) {
         let mut best = (f64::INFINITY, None);
         let max_r = self.nx.max(self.ny);
         for r in 0..=max_rings.min(max_r) {
@@ -243,7 +265,13 @@ impl BandIndex {
                 }
             }
         }
-        let relax = |me: &Self, i: usize, j: usize, ni: isize, nj: isize, nearest: &mut Vec<(u32, f64)>, dist: &mut Vec<f64>| {
+        let relax = |me: &Self,
+                     i: usize,
+                     j: usize,
+                     ni: isize,
+                     nj: isize,
+                     nearest: &mut Vec<(u32, f64)>,
+                     dist: &mut Vec<f64>| {
             if ni < 0 || nj < 0 || ni as usize >= nx || nj as usize >= ny {
                 return;
             }
@@ -279,21 +307,53 @@ impl BandIndex {
         for j in 0..ny {
             for i in 0..nx {
                 for (di, dj) in [(-1, 0), (-1, -1), (0, -1), (1, -1)] {
-                    relax(self, i, j, i as isize + di, j as isize + dj, &mut nearest, &mut dist);
+                    relax(
+                        self,
+                        i,
+                        j,
+                        i as isize + di,
+                        j as isize + dj,
+                        &mut nearest,
+                        &mut dist,
+                    );
                 }
             }
             for i in (0..nx).rev() {
-                relax(self, i, j, i as isize + 1, j as isize, &mut nearest, &mut dist);
+                relax(
+                    self,
+                    i,
+                    j,
+                    i as isize + 1,
+                    j as isize,
+                    &mut nearest,
+                    &mut dist,
+                );
             }
         }
         for j in (0..ny).rev() {
             for i in (0..nx).rev() {
                 for (di, dj) in [(1, 0), (1, 1), (0, 1), (-1, 1)] {
-                    relax(self, i, j, i as isize + di, j as isize + dj, &mut nearest, &mut dist);
+                    relax(
+                        self,
+                        i,
+                        j,
+                        i as isize + di,
+                        j as isize + dj,
+                        &mut nearest,
+                        &mut dist,
+                    );
                 }
             }
             for i in 0..nx {
-                relax(self, i, j, i as isize - 1, j as isize, &mut nearest, &mut dist);
+                relax(
+                    self,
+                    i,
+                    j,
+                    i as isize - 1,
+                    j as isize,
+                    &mut nearest,
+                    &mut dist,
+                );
             }
         }
         // Signs: per row, the crossings of the whole lifted boundary with
@@ -359,7 +419,11 @@ impl BandIndex {
             }
         }
         let (d, _, exact) = self.ring_nearest(q, i, j, EXACT_RINGS);
-        let d = if exact { d } else { d.min(self.center_sd[c].abs()) };
+        let d = if exact {
+            d
+        } else {
+            d.min(self.center_sd[c].abs())
+        };
         // Segments beyond the indexed x₂ range are not seen; they are at
         // least this far, so the distance stays a lower bound there.
         let edge = (q[1] - self.indexed_x2.0).min(self.indexed_x2.1 - q[1]);
@@ -388,7 +452,10 @@ impl BandIndex {
     /// The grid's box (lo, hi), scaled units (for tests).
     #[cfg(test)]
     fn bounds(&self) -> (Vec2, Vec2) {
-        (self.lo, self.lo + Vec2::new(self.nx as f64, self.ny as f64) * self.cell)
+        (
+            self.lo,
+            self.lo + Vec2::new(self.nx as f64, self.ny as f64) * self.cell,
+        )
     }
 
     /// Cell size in scaled units: the far-field distance error is ≤ half its diagonal.
@@ -457,7 +524,6 @@ pub fn signed_distance_brute(verts: &[Vec2], q: Vec2) -> f64 {
     }
 }
 
-
 /// Brute-force signed distance over the period copies (for tests).
 pub fn signed_distance_periodic_brute(verts: &[Vec2], q: Vec2, period: Option<f64>) -> f64 {
     let Some(p) = period else {
@@ -465,7 +531,9 @@ pub fn signed_distance_periodic_brute(verts: &[Vec2], q: Vec2, period: Option<f6
     };
     let (lo, hi) = verts
         .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v[0]), b.max(v[0])));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v[0]), b.max(v[0]))
+        });
     let mut best = f64::NEG_INFINITY;
     let k0 = ((lo - q[0]) / p).floor() as i64 - 1;
     let k1 = ((hi - q[0]) / p).ceil() as i64 + 1;
@@ -509,7 +577,11 @@ mod tests {
                 Vec2::new(x, 0.25 * x + 0.3 * (3.0 * x).sin())
             })
             .collect();
-        let back: Vec<Vec2> = v.iter().rev().map(|p| Vec2::new(p[0], p[1] + 0.6)).collect();
+        let back: Vec<Vec2> = v
+            .iter()
+            .rev()
+            .map(|p| Vec2::new(p[0], p[1] + 0.6))
+            .collect();
         v.extend(back);
         v
     }
@@ -526,11 +598,17 @@ mod tests {
                     let (lo, hi) = idx.bounds();
                     let folded = period.map_or(q[0], |p| q[0].rem_euclid(p));
                     if folded < lo[0] || q[1] < lo[1] || folded >= hi[0] || q[1] >= hi[1] {
-                        assert!(got.abs() <= want.abs() + 1e-12, "outside {q}: {want} vs {got}");
+                        assert!(
+                            got.abs() <= want.abs() + 1e-12,
+                            "outside {q}: {want} vs {got}"
+                        );
                     } else if (q[1] - band.0).min(band.1 - q[1]) < want.abs() + idx.pad {
                         // Near the band's edge the boundary beyond it is not
                         // indexed: a lower bound.
-                        assert!(got.abs() <= want.abs() + far_err, "edge {q}: {want} vs {got}");
+                        assert!(
+                            got.abs() <= want.abs() + far_err,
+                            "edge {q}: {want} vs {got}"
+                        );
                     } else if want.abs() < EXACT_RINGS as f64 * idx.cell_size() {
                         assert!((want - got).abs() < 1e-9, "near {q}: {want} vs {got}");
                     } else {
@@ -549,9 +627,13 @@ mod tests {
             .map(|_| Vec2::new(rng.random_range(-6.0..6.0), rng.random_range(-2.5..2.5)))
             .collect();
         check(&v, None, (f64::NEG_INFINITY, f64::INFINITY), &qs);
-        let idx = BandIndex::new(v.clone(), true, None, (f64::NEG_INFINITY, f64::INFINITY)).unwrap();
+        let idx =
+            BandIndex::new(v.clone(), true, None, (f64::NEG_INFINITY, f64::INFINITY)).unwrap();
         assert!(matches!(idx.lookup(Vec2::new(40.0, 1.0)), Lookup::Known(d) if d < -30.0));
-        assert!(matches!(idx.lookup(Vec2::new(f64::NAN, 0.0)), Lookup::Unknown(_)));
+        assert!(matches!(
+            idx.lookup(Vec2::new(f64::NAN, 0.0)),
+            Lookup::Unknown(_)
+        ));
         // The same polygon the other way round, told so, reads the same.
         let mut r = v.clone();
         r.reverse();

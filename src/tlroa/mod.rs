@@ -32,7 +32,9 @@ fn check_options(opts: &TlroaOptions) -> Result<(), Error> {
     }
     if let Some((lo, hi)) = opts.band_x2 {
         if !(lo < hi) {
-            return Err(Error::Config(format!("TLRoA band needs lo < hi (got {lo}, {hi})")));
+            return Err(Error::Config(format!(
+                "TLRoA band needs lo < hi (got {lo}, {hi})"
+            )));
         }
     }
     Ok(())
@@ -202,10 +204,14 @@ impl Tlroa {
     /// refused.
     pub fn from_stored(stored: StoredTlroa) -> Result<Tlroa, Error> {
         if stored.delta_rad.len() != stored.omega_rad_s.len() {
-            return Err(Error::Boundary("stored TLRoA: δ and ω differ in length".into()));
+            return Err(Error::Boundary(
+                "stored TLRoA: δ and ω differ in length".into(),
+            ));
         }
         if !(stored.metric.x2_scale > 0.0 && stored.duration_s.is_finite()) {
-            return Err(Error::Boundary("stored TLRoA: bad metric or duration".into()));
+            return Err(Error::Boundary(
+                "stored TLRoA: bad metric or duration".into(),
+            ));
         }
         let mut opts = TlroaOptions::new(
             stored.level,
@@ -221,7 +227,9 @@ impl Tlroa {
             .zip(&stored.omega_rad_s)
             .map(|(&d, &w)| Vec2::new(d, w))
             .collect();
-        let band = stored.covered_omega_rad_s.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
+        let band = stored
+            .covered_omega_rad_s
+            .unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
         let mut t = Self::from_boundary(
             boundary,
             stored.ccw,
@@ -265,7 +273,12 @@ impl Tlroa {
     ) -> Result<Tlroa, Error> {
         let m = opts.metric;
         let scaled: Vec<Vec2> = boundary.iter().map(|v| m.scale(v)).collect();
-        let index = BandIndex::new(scaled, ccw, period, (band.0 / m.x2_scale, band.1 / m.x2_scale))?;
+        let index = BandIndex::new(
+            scaled,
+            ccw,
+            period,
+            (band.0 / m.x2_scale, band.1 / m.x2_scale),
+        )?;
         let display = clip_to_band(&boundary, band);
         Ok(Tlroa {
             boundary,
@@ -387,9 +400,28 @@ mod tests {
     use rand::{Rng, SeedableRng};
 
     /// Forward from `p` (plane, t = 0) to `T`: inside `V ≤ c` there?
-    fn settles<S: PlanarSystem>(sys: &S, v: &QuadraticLyapunov, level: f64, t_end: f64, p: &Vec2) -> Option<bool> {
-        let tol = Tolerances { rtol: 1e-10, atol: 1e-12, h_max: 0.01, max_steps: 1_000_000 };
-        let x = integrate(|t, x| sys.derivative(t, x), 0.0, sys.from_plane(0.0, p), t_end, sys.breakpoints(), &tol).ok()?;
+    fn settles<S: PlanarSystem>(
+        sys: &S,
+        v: &QuadraticLyapunov,
+        level: f64,
+        t_end: f64,
+        p: &Vec2,
+    ) -> Option<bool> {
+        let tol = Tolerances {
+            rtol: 1e-10,
+            atol: 1e-12,
+            h_max: 0.01,
+            max_steps: 1_000_000,
+        };
+        let x = integrate(
+            |t, x| sys.derivative(t, x),
+            0.0,
+            sys.from_plane(0.0, p),
+            t_end,
+            sys.breakpoints(),
+            &tol,
+        )
+        .ok()?;
         Some(v.value_periodic(&sys.to_plane(t_end, &x), sys.period()) <= level)
     }
 
@@ -414,9 +446,16 @@ mod tests {
             }
             let truth = settles(&sys, &v, 0.001, tl.duration_s, &p).unwrap();
             assert_eq!(truth, d > 0.0, "{p}: distance {d}");
-            if truth { inside += 1 } else { outside += 1 }
+            if truth {
+                inside += 1
+            } else {
+                outside += 1
+            }
         }
-        assert!(inside > 20 && outside > 20, "{inside} inside, {outside} outside");
+        assert!(
+            inside > 20 && outside > 20,
+            "{inside} inside, {outside} outside"
+        );
         // Outside the band nothing is claimed.
         assert!(!tl.contains(&Vec2::new(0.0, 200.0)) && !tl.covers(&Vec2::new(0.0, 200.0)));
         assert!(tl.stats.settle_integrated_s <= 2.25 + 1e-9);
