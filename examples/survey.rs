@@ -70,6 +70,18 @@ fn main() {
                     })
                     .collect();
                 let mut line = format!("{name}: {ms:.0} ms; {}", per.join("; "));
+                if flag("--windows") {
+                    let pred =
+                        FaultOnPrediction::from_pre_fault(&t.params, &t.scenario, s.horizon_s)
+                            .unwrap();
+                    for w in tlroa::assessment::all_windows(&pred, &t) {
+                        println!(
+                            "  {:.1} kA/s: {:?}",
+                            w.ramp_a_per_s / 1e3,
+                            w.critical_clearing_times_s
+                        );
+                    }
+                }
                 if flag("--diag") {
                     let pred =
                         FaultOnPrediction::from_pre_fault(&t.params, &t.scenario, s.horizon_s)
