@@ -17,7 +17,8 @@ repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$repo"
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/tlroa/target}"
 
-cargo build --locked --bin tlroa
+# --all-targets: the features the tests build with, so nothing is compiled twice.
+cargo build --locked --all-targets
 tlroa="$CARGO_TARGET_DIR/debug/tlroa"
 
 if [[ $# -gt 0 ]]; then
