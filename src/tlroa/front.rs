@@ -280,8 +280,10 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                 // (and of its size: a tiny ellipse near a focus moves
                 // slowly in absolute terms long before it has converged).
                 let (speed, extent) = self.normal_speed(&pts, t);
+                // At this speed the front could still move this far in the
+                // settling time that would be skipped: that must be small.
                 let limit = (CONVERGED_FRACTION * self.band.tol).min(STILL_RELATIVE * extent)
-                    / CHECK_EVERY_S;
+                    / (t - ramp_end).max(CHECK_EVERY_S);
                 let still = speed <= limit;
                 log::trace!(
                     "t {t:.3} s: {} points, normal speed {speed:.4} (limit {limit:.4})",

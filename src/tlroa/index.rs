@@ -426,8 +426,17 @@ impl BandIndex {
         };
         // Segments beyond the indexed x₂ range are not seen; they are at
         // least this far, so the distance stays a lower bound there.
-        let edge = (q[1] - self.indexed_x2.0).min(self.indexed_x2.1 - q[1]);
-        let d = d.min(edge.max(0.0));
+        let below = if self.band.0.is_finite() {
+            q[1] - self.indexed_x2.0
+        } else {
+            f64::INFINITY
+        };
+        let above = if self.band.1.is_finite() {
+            self.indexed_x2.1 - q[1]
+        } else {
+            f64::INFINITY
+        };
+        let d = d.min(below.min(above).max(0.0));
         Lookup::Known(if inside { d } else { -d })
     }
 

@@ -495,6 +495,8 @@ mod tests {
         let mut opts = TlroaOptions::new(0.5, 40.0, 0.01, 1.0);
         opts.integration.rtol = 1e-10;
         opts.integration.atol = 1e-12;
+        // 40 s around a slowly attracting cycle: more work than the default cap.
+        opts.max_work = 20_000_000;
         let r = Tlroa::compute(&sys, &v, &opts).unwrap();
         let max_x1 = r.vertices().iter().map(|p| p[0].abs()).fold(0.0, f64::max);
         let max_x2 = r.vertices().iter().map(|p| p[1].abs()).fold(0.0, f64::max);
