@@ -230,13 +230,25 @@ mod tests {
         ((x - want) / want).abs() <= rel
     }
 
+    /// Independent check: the coefficients the paper prints beside its
+    /// eq. 19 (a, b, c = 49.66, 0.0026, 0.129) for its example converter.
     #[test]
-    fn paper_coefficients_for_both_presets() {
+    fn paper_eq19_coefficients_are_the_papers() {
         let (a, b, c) = coefficients("paper-eq19");
         assert!(
             within(a, 49.66, 0.005) && within(b, 0.0026, 0.005) && within(c, 0.129, 0.005),
             "{a} {b} {c}"
         );
+    }
+
+    /// Regression values, not an independent check: the paper prints no
+    /// coefficients for its Table I converter (SCR 1.2); these are this
+    /// program's own output for it, rounded and copied here (the same as
+    /// the reference notes' §4). A change means the Lyapunov solve or the
+    /// preset changed; the eq. 19 test above is the one compared with the
+    /// paper.
+    #[test]
+    fn paper_table1_coefficients_regression_values() {
         let (a, b, c) = coefficients("paper-table1");
         assert!(
             within(a, 42.14, 0.005) && within(b, 0.00205, 0.005) && within(c, 0.0866, 0.005),

@@ -41,12 +41,15 @@ fn plot_writes_both_figures_as_png_and_svg() {
         );
     }
     let svg = std::fs::read_to_string(dir.join("eq19-phase-plane.svg")).unwrap();
-    // The crossings of the post-clearing trajectory: the critical clearing times.
+    // The crossings of the post-clearing trajectory: the critical clearing
+    // times. Regression values: today's engine's own output (`tlroa windows
+    // --preset paper-eq19`), copied; the independent check of those times is
+    // brute-force simulation in tests/engine.rs.
     for tc in ["0.383 s", "0.472 s", "0.674 s", "0.162 s"] {
         assert!(svg.contains(tc), "{tc}");
     }
-    // The answer: every critical clearing time at its lane's edge (regression
-    // values of today's engine; the brute-force check is tests/engine.rs).
+    // The answer: every critical clearing time at its lane's edge (the same
+    // regression values of today's engine; brute force: tests/engine.rs).
     let svg = std::fs::read_to_string(dir.join("eq19-answer.svg")).unwrap();
     for tc in [
         "0.383", "0.472", "0.674", "0.745", "0.882", "0.950", "0.162",
