@@ -248,13 +248,27 @@ fn lock(w: &Mutex<Worker>) -> std::sync::MutexGuard<'_, Worker> {
     w.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-/// The observer thread: everything in order, then flush.
+/// How often the observer thread checkpoints what it has observed (the
+/// recording on disk): a node killed outright loses at most this much of
+/// what the logger had taken, plus what was still queued for it.
+const CHECKPOINT_PERIOD: Duration = Duration::from_millis(500);
+
+/// The observer thread: everything in order, a checkpoint every
+/// [`CHECKPOINT_PERIOD`], then flush.
 fn observe(mut o: Box<dyn Observer>, rx: &mpsc::Receiver<Observed>) {
-    while let Ok(x) = rx.recv() {
-        match x {
-            Observed::Table(t) => o.table(&t),
-            Observed::Measurement(b) => o.measurement(&b.0, &b.1),
-            Observed::Status(out) => o.status(&out),
+    let mut checkpointed = Instant::now();
+    loop {
+        let left = CHECKPOINT_PERIOD.saturating_sub(checkpointed.elapsed());
+        match rx.recv_timeout(left) {
+            Ok(Observed::Table(t)) => o.table(&t),
+            Ok(Observed::Measurement(b)) => o.measurement(&b.0, &b.1),
+            Ok(Observed::Status(out)) => o.status(&out),
+            Err(mpsc::RecvTimeoutError::Timeout) => {}
+            Err(mpsc::RecvTimeoutError::Disconnected) => break,
+        }
+        if checkpointed.elapsed() >= CHECKPOINT_PERIOD {
+            o.checkpoint();
+            checkpointed = Instant::now();
         }
     }
     o.flush();

@@ -202,6 +202,11 @@ mod rerun_observer {
                 eprintln!("tlroa: rerun: {e}");
             }
         }
+        fn checkpoint(&mut self) {
+            if let Err(e) = self.0.checkpoint() {
+                log::warn!("rerun: checkpoint: {e}");
+            }
+        }
     }
 
     pub fn observer(
@@ -213,7 +218,7 @@ mod rerun_observer {
         if !sinks.any() {
             return Ok(None);
         }
-        let logger = RerunLogger::new("tlroa-monitor", &sinks)?;
+        let mut logger = RerunLogger::new("tlroa-monitor", &sinks)?;
         logger.log_settings(settings, cfg);
         Ok(Some(Box::new(RerunObserver(logger))))
     }
@@ -560,9 +565,19 @@ impl tlroa::monitor::Observer for Observers {
             o.measurement(m, out);
         }
     }
+    fn status(&mut self, out: &tlroa::monitor::Output) {
+        for o in &mut self.0 {
+            o.status(out);
+        }
+    }
     fn flush(&mut self) {
         for o in &mut self.0 {
             o.flush();
+        }
+    }
+    fn checkpoint(&mut self) {
+        for o in &mut self.0 {
+            o.checkpoint();
         }
     }
 }

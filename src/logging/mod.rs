@@ -85,6 +85,12 @@ pub struct RerunLogger {
     /// fixed by the first measurement so the timeline keeps one type.
     epoch_stamps: Option<bool>,
     converters: HashMap<String, ConverterView>,
+    /// Views kept at most: the monitor's `max_converters` (set by
+    /// [`RerunLogger::log_settings`]). The measurements of converters the
+    /// monitor turned away for want of room still go into the replay rows,
+    /// but get no view once this many exist: a feed of ever new ids must
+    /// not grow the logger without bound.
+    max_views: usize,
     /// Converters with rejections not summarised yet.
     rejecting: BTreeSet<String>,
 }
@@ -153,8 +159,21 @@ impl RerunLogger {
             seq: 0,
             epoch_stamps: None,
             converters: HashMap::new(),
+            max_views: MonitorConfig::default().max_converters,
             rejecting: BTreeSet::new(),
         }
+    }
+
+    /// The view of `id`, if it has one or there is room for it.
+    fn view(
+        converters: &mut HashMap<String, ConverterView>,
+        max_views: usize,
+        id: &str,
+    ) -> Option<&mut ConverterView> {
+        if !converters.contains_key(id) && converters.len() >= max_views {
+            return None;
+        }
+        Some(converters.entry(id.to_string()).or_default())
     }
 
     pub fn stream(&self) -> &RecordingStream {
@@ -162,7 +181,8 @@ impl RerunLogger {
     }
 
     /// Record the parameters the run used, so replay can use them too.
-    pub fn log_settings(&self, settings: &Settings, monitor: &MonitorConfig) {
+    pub fn log_settings(&mut self, settings: &Settings, monitor: &MonitorConfig) {
+        self.max_views = monitor.max_converters;
         let json = serde_json::to_string_pretty(settings).unwrap_or_default();
         self.static_text(paths::SETTINGS, &json, "application/json");
         let cfg = serde_json::to_string_pretty(&monitor_config_json(monitor)).unwrap_or_default();
@@ -256,10 +276,9 @@ impl RerunLogger {
         }
 
         // For the eye.
-        self.converters
-            .entry(id.to_string())
-            .or_default()
-            .log(s, m, out);
+        if let Some(view) = Self::view(&mut self.converters, self.max_views, id) {
+            view.log(s, m, out);
+        }
         self.log_events(m.stamp.as_secs_f64(), &out.events, &lines);
     }
 
@@ -282,10 +301,11 @@ impl RerunLogger {
                     TimeCell::from_duration_nanos(ns)
                 },
             );
-            self.converters
-                .entry(margin.converter_id.clone())
-                .or_default()
-                .status(&self.scene, out);
+            if let Some(view) =
+                Self::view(&mut self.converters, self.max_views, &margin.converter_id)
+            {
+                view.status(&self.scene, out);
+            }
         }
         let lines: Vec<EventLine> = out.events.iter().map(record::event_line).collect();
         self.log_events(stamp_s, &out.events, &lines);
@@ -305,7 +325,10 @@ impl RerunLogger {
         let now = Instant::now();
         let s = &self.scene;
         for (e, l) in events.iter().zip(lines) {
-            let view = self.converters.entry(l.converter_id.clone()).or_default();
+            let Some(view) = Self::view(&mut self.converters, self.max_views, &l.converter_id)
+            else {
+                continue;
+            };
             let level = match e {
                 Event::Rejected { reason, .. } => {
                     if view.reject(*reason, stamp_s, now) {
@@ -333,6 +356,17 @@ impl RerunLogger {
                 .get_mut(id)
                 .is_some_and(|v| !v.summarise_rejections(s, id, now, force))
         });
+    }
+
+    /// Hand what has been logged to the sinks and wait until they have
+    /// written it (the file sink writes straight to its file, so it
+    /// survives a kill of the process from then on). Rejection summaries
+    /// still pending stay pending.
+    pub fn checkpoint(&mut self) -> Result<(), LoggingError> {
+        self.scene
+            .rec
+            .flush_blocking()
+            .map_err(|e| LoggingError::Stream(e.to_string()))
     }
 
     /// Write what is pending, then flush every sink and wait for it (call
@@ -517,5 +551,37 @@ mod tests {
         assert!(monitor_config_from_json(r#"{"nope": 1}"#).is_err());
         assert!(monitor_config_from_json(r#"{"debounce_samples": -1}"#).is_err());
         assert!(monitor_config_from_json("[").is_err());
+    }
+
+    /// A feed of ever new converter ids (beyond what the monitor admits)
+    /// grows the logger's views only up to the monitor's limit; every
+    /// measurement still goes into the replay rows.
+    #[test]
+    fn views_are_bounded_by_the_monitors_converter_limit() {
+        let (rec, _storage) = RecordingStreamBuilder::new("bounded").memory().unwrap();
+        let mut logger = RerunLogger::from_stream(rec);
+        let settings = Settings::preset("paper-eq19").unwrap();
+        let cfg = MonitorConfig {
+            max_converters: 4,
+            ..MonitorConfig::default()
+        };
+        logger.log_settings(&settings, &cfg);
+        for k in 0..50 {
+            let m = ConverterMeasurement {
+                converter_id: format!("wt-{k}"),
+                ..Default::default()
+            };
+            let out = Output {
+                events: vec![Event::Rejected {
+                    converter_id: m.converter_id.clone(),
+                    reason: crate::monitor::BadInput::TooManyConverters,
+                }],
+                ..Default::default()
+            };
+            logger.log(&m, &out);
+        }
+        assert_eq!(logger.converters.len(), 4);
+        assert_eq!(logger.seq, 50);
+        assert!(logger.rejecting.len() <= 4);
     }
 }

@@ -50,8 +50,38 @@ pub struct Recording {
     pub capture: Capture,
 }
 
-/// Read the recording at `path`.
+/// Read the recording at `path`; a file cut off in the middle of a
+/// message is an error ([`ReadError::Truncated`]).
 pub fn read_rrd(path: &Path) -> Result<Recording, ReadError> {
+    read(path).and_then(|(rec, cut)| match cut {
+        None => Ok(rec),
+        Some(c) => Err(ReadError::Truncated {
+            path: path.display().to_string(),
+            read: c.read,
+            size: c.size,
+        }),
+    })
+}
+
+/// Where a recording was cut off: the first `read` of its `size` bytes
+/// are whole messages, the rest a message the writer never finished.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Cut {
+    pub read: u64,
+    pub size: u64,
+}
+
+/// Read what a recording holds up to where it was cut off, if it was: the
+/// recording of a process that was killed (or crashed) while it wrote, up
+/// to the last message the logger had finished writing. (The node hands
+/// what it logged to the file at least once a second; a process killed
+/// between two messages leaves a file [`read_rrd`] reads whole, only
+/// without the footer a clean exit writes.)
+pub fn read_rrd_until_cut(path: &Path) -> Result<(Recording, Option<Cut>), ReadError> {
+    read(path)
+}
+
+fn read(path: &Path) -> Result<(Recording, Option<Cut>), ReadError> {
     let shown = path.display().to_string();
     let file = std::fs::File::open(path).map_err(|source| ReadError::Io {
         path: shown.clone(),
@@ -86,18 +116,19 @@ pub fn read_rrd(path: &Path) -> Result<Recording, ReadError> {
     if read == 0 {
         return Err(decode("no Rerun file header".into()));
     }
-    if read < size {
-        return Err(ReadError::Truncated {
-            path: shown,
-            read,
-            size,
+    let cut = (read < size).then_some(Cut { read, size });
+    if rec.capture.measurements.is_empty() {
+        return Err(match cut {
+            Some(Cut { read, size }) => ReadError::Truncated {
+                path: shown,
+                read,
+                size,
+            },
+            None => ReadError::Empty { path: shown },
         });
     }
-    if rec.capture.measurements.is_empty() {
-        return Err(ReadError::Empty { path: shown });
-    }
     rec.capture.sort();
-    Ok(rec)
+    Ok((rec, cut))
 }
 
 fn read_chunk(chunk: &Chunk, rec: &mut Recording) -> Result<(), String> {

@@ -501,6 +501,10 @@ pub trait Observer: Send {
     fn status(&mut self, _out: &Output) {}
     /// Make everything observed so far durable (called at shutdown).
     fn flush(&mut self) {}
+    /// Write what has been observed so far where it survives a crash of
+    /// the process (the node calls it at least once a second while it
+    /// runs); unlike [`Observer::flush`] it ends nothing that is pending.
+    fn checkpoint(&mut self) {}
 }
 
 /// What is known about the current fault.
