@@ -18,10 +18,7 @@ pub struct Feed {
         HashMap<String, zenoh::pubsub::Publisher<'static>>,
     )>,
     #[cfg(feature = "ros2")]
-    dds: Option<(
-        ros2_client::Node,
-        ros2_client::Publisher<ConverterMeasurement>,
-    )>,
+    dds: Option<FeedDds>,
     #[cfg(not(feature = "zenoh"))]
     _no_zenoh: HashMap<String, ()>,
 }
@@ -84,7 +81,10 @@ impl Feed {
             }
         }
         #[cfg(feature = "ros2")]
-        if let Some((node, p)) = &self.dds {
+        if let Some(FeedDds {
+            node, publisher: p, ..
+        }) = &self.dds
+        {
             let matched = tokio::time::timeout_at(deadline, p.wait_for_subscription(node)).await;
             if matched.is_err() {
                 missing.push("ros2");
@@ -135,7 +135,7 @@ impl Feed {
                 .map_err(|e| TransportError::Zenoh(format!("put: {e}")))?;
         }
         #[cfg(feature = "ros2")]
-        if let Some((_node, p)) = &self.dds {
+        if let Some(FeedDds { publisher: p, .. }) = &self.dds {
             p.async_publish(m.clone())
                 .await
                 .map_err(|e| TransportError::Ros2(format!("publish: {e:?}")))?;
@@ -151,7 +151,22 @@ impl Feed {
             drop(pubs);
             let _ = session.close().await;
         }
+        #[cfg(feature = "ros2")]
+        if let Some(d) = self.dds {
+            drop(d.publisher);
+            super::ros2::shut_down(d.node, d.spinner, d.context).await;
+        }
     }
+}
+
+/// The bench's ROS 2 side: its node, the spinner's task and the context
+/// they need, ended in that order ([`super::ros2::shut_down`]).
+#[cfg(feature = "ros2")]
+struct FeedDds {
+    publisher: ros2_client::Publisher<ConverterMeasurement>,
+    node: ros2_client::Node,
+    spinner: tokio::task::JoinHandle<()>,
+    context: ros2_client::Context,
 }
 
 /// Samples the DDS writer keeps for sending: 0.4 s at 10 kHz.
@@ -159,19 +174,11 @@ impl Feed {
 const DDS_HISTORY: usize = 4096;
 
 #[cfg(feature = "ros2")]
-fn open_dds(
-    config: &Config,
-) -> Result<
-    (
-        ros2_client::Node,
-        ros2_client::Publisher<ConverterMeasurement>,
-    ),
-    TransportError,
-> {
+fn open_dds(config: &Config) -> Result<FeedDds, TransportError> {
     use crate::wire::{Message, PACKAGE};
     use ros2_client::{
         dds::rustdds::DomainParticipantBuilder, Context, MessageTypeName, Name, NodeName,
-        NodeOptions, QosProfile,
+        QosProfile,
     };
     use std::net::{IpAddr, Ipv4Addr};
     let rerr = |c: &str, e: &dyn std::fmt::Display| TransportError::Ros2(format!("{c}: {e}"));
@@ -186,7 +193,7 @@ fn open_dds(
     let name = NodeName::new(&config.ros_namespace, "tlroa_bench")
         .map_err(|e| TransportError::Config(format!("ROS namespace: {e}")))?;
     let mut node = context
-        .new_node(name, NodeOptions::new().enable_rosout(false))
+        .new_node(name, super::ros2::node_options())
         .map_err(|e| rerr("node", &e))?;
     let ns = super::ros2::topic_namespace(&config.ros_namespace);
     let topic_name =
@@ -208,11 +215,11 @@ fn open_dds(
         .map_err(|e| rerr("publisher", &e))?;
     // The spinner keeps the node's view of matched subscribers up to date
     // (for `wait_for_subscribers`) and publishes the ROS graph.
-    let spinner = node.spinner().map_err(|e| rerr("spinner", &e))?;
-    tokio::spawn(async move {
-        if let Err(e) = spinner.spin().await {
-            log::warn!("ros2: spinner: {e}");
-        }
-    });
-    Ok((node, publisher))
+    let spinner = super::ros2::spin(&mut node)?;
+    Ok(FeedDds {
+        publisher,
+        node,
+        spinner,
+        context,
+    })
 }

@@ -33,7 +33,7 @@ use futures::StreamExt;
 use ros2_client::{
     dds::rustdds::DomainParticipantBuilder,
     qos::{Durability, History, WhenFull},
-    Context, MessageTypeName, Name, NodeName, NodeOptions, Publisher, QosProfile,
+    Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile,
 };
 
 use tokio::sync::mpsc;
@@ -106,7 +106,7 @@ pub(crate) fn start(
         TransportError::Config(format!("ROS namespace {:?}: {e}", config.ros_namespace))
     })?;
     let mut node = context
-        .new_node(node_name, NodeOptions::new().enable_rosout(false))
+        .new_node(node_name, node_options())
         .map_err(|e| rerr("node", e))?;
 
     let ns = topic_namespace(&config.ros_namespace);
@@ -149,12 +149,7 @@ pub(crate) fn start(
         .map_err(|e| rerr("publisher boundary", e))?;
     // The spinner publishes the ROS graph (ros_discovery_info); it ends when
     // the node is dropped.
-    let spinner = node.spinner().map_err(|e| rerr("spinner", e))?;
-    tokio::spawn(async move {
-        if let Err(e) = spinner.spin().await {
-            log::warn!("ros2: spinner: {e}");
-        }
-    });
+    let spinner = spin(&mut node)?;
 
     let (margins_tx, margins_rx) = mpsc::channel(config.queue_len);
     let (others_tx, others_rx) = mpsc::channel(config.queue_len);
@@ -169,14 +164,47 @@ pub(crate) fn start(
         let _ = others_task.await;
         let _ = stop_reading.send(());
         let _ = reader.await;
-        drop(node);
-        drop(context);
+        shut_down(node, spinner, context).await;
     });
     let lane = Ros2Lane {
         margins: margins_tx,
         others: others_tx,
     };
     Ok((lane, task))
+}
+
+/// The node's options: no rosout, no parameter services (the node has no
+/// ROS parameters; each service is a reader and a writer more to discover
+/// and to tear down).
+pub(crate) fn node_options() -> NodeOptions {
+    NodeOptions::new()
+        .enable_rosout(false)
+        .start_parameter_services(false)
+}
+
+/// Start the node's spinner on a task (it publishes the ROS graph and keeps
+/// the node's view of matched readers and writers).
+pub(crate) fn spin(node: &mut Node) -> Result<tokio::task::JoinHandle<()>, TransportError> {
+    let spinner = node.spinner().map_err(|e| rerr("spinner", e))?;
+    Ok(tokio::spawn(async move {
+        if let Err(e) = spinner.spin().await {
+            log::warn!("ros2: spinner: {e}");
+        }
+    }))
+}
+
+/// End a node in the one order RustDDS takes without complaint: the node
+/// (which tells its spinner to stop), then the spinner, then the context
+/// with the DomainParticipant. Every DataWriter deregisters itself from
+/// the participant's event loop when it is dropped; the spinner holds a
+/// context and a writer of its own (parameter events), so when the
+/// spinner went last its context took the participant, and with it the
+/// event loop, before that writer: "Cannot remove Writer GUID …" on
+/// stderr, once per writer still alive.
+pub(crate) async fn shut_down(node: Node, spinner: tokio::task::JoinHandle<()>, context: Context) {
+    drop(node);
+    let _ = spinner.await;
+    drop(context);
 }
 
 /// Measurements in, and nothing else.
