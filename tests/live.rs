@@ -121,6 +121,16 @@ impl MonitorProc {
         }
     }
 
+    /// SIGKILL: no report, no clean end of anything it writes.
+    fn kill_hard(mut self) -> Vec<String> {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        while let Ok(l) = self.lines.recv_timeout(Duration::from_millis(200)) {
+            self.seen.push(l);
+        }
+        self.seen
+    }
+
     /// SIGTERM, then the JSON report and every stderr line.
     fn stop(mut self) -> (Value, Vec<String>) {
         let pid = self.child.id().to_string();
@@ -142,19 +152,30 @@ impl MonitorProc {
 
 /// `tlroa bench ARGS` to its end; returns its stdout.
 fn bench(args: &[&str]) -> String {
+    bench_out(args).0
+}
+
+/// `tlroa bench ARGS` to its end; returns its stdout and stderr.
+fn bench_out(args: &[&str]) -> (String, String) {
     let out = tlroa()
         .arg("bench")
         .args(args)
         .output()
         .expect("run tlroa bench");
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "bench: {stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "bench: {stdout}\n{stderr}");
     eprintln!("bench: {stdout}");
-    stdout
+    (stdout, stderr)
+}
+
+/// Lines of RustDDS complaining at shutdown (a writer that outlived the
+/// participant's event loop: see `transport::ros2::shut_down`).
+fn dds_shutdown_errors<'a>(lines: impl IntoIterator<Item = &'a str>) -> Vec<&'a str> {
+    lines
+        .into_iter()
+        .filter(|l| l.contains("Cannot remove") || l.contains("not responding"))
+        .collect()
 }
 
 /// The paper-table1 scenario's samples (3.5 s at 10 kHz, both ends).
@@ -201,8 +222,10 @@ fn default_flags_on_both_transports() {
     let dir = scratch("defaults");
     let mut monitor = MonitorProc::spawn(&["--preset", "paper-table1"], &dir);
     monitor.wait_ready();
-    let out = bench(&["--scenario", ROM_SCENARIO]);
+    let (out, bench_stderr) = bench_out(&["--scenario", ROM_SCENARIO]);
     assert!(out.contains("resynchronised"), "{out}");
+    // Both ends shut their DDS side down without RustDDS's error lines.
+    assert_eq!(dds_shutdown_errors(bench_stderr.lines()), Vec::<&str>::new());
     std::thread::sleep(Duration::from_millis(500));
     let (r, lines) = monitor.stop();
     let accepted = r["accepted"].as_u64().expect("accepted");
@@ -233,6 +256,10 @@ fn default_flags_on_both_transports() {
     let want = offline_stable_ka("paper-table1", 0.25);
     assert_eq!(cleared_verdict(&lines), want.join(", "), "{lines:#?}");
     assert!(lines.iter().any(|l| l.contains("SETTLED")), "{lines:#?}");
+    assert_eq!(
+        dds_shutdown_errors(lines.iter().map(String::as_str)),
+        Vec::<&str>::new()
+    );
 }
 
 /// ROS 2 DDS alone carries the 10 kHz stream (measured: every sample):
@@ -275,7 +302,25 @@ struct MarginTap {
 impl MarginTap {
     /// Subscribes to every converter's margins at `endpoint`.
     async fn connect(endpoint: &str) -> MarginTap {
-        let cfg = tlroa::transport::Config::zenoh_only(vec![], vec![endpoint.to_string()]);
+        Self::open(tlroa::transport::Config::zenoh_only(
+            vec![],
+            vec![endpoint.to_string()],
+        ))
+        .await
+    }
+
+    /// Subscribes to every converter's margins of the monitors that connect
+    /// to `endpoint` (a monitor that starts connects at once: no retry
+    /// period of a connecting side in what is measured).
+    async fn listen(endpoint: &str) -> MarginTap {
+        Self::open(tlroa::transport::Config::zenoh_only(
+            vec![endpoint.to_string()],
+            vec![],
+        ))
+        .await
+    }
+
+    async fn open(cfg: tlroa::transport::Config) -> MarginTap {
         let session = zenoh::open(tlroa::transport::zenoh::session_config(&cfg).expect("config"))
             .await
             .expect("zenoh session");
@@ -392,4 +437,360 @@ fn a_feed_killed_mid_fault_goes_stale() {
     // Repeated at the normal margin rate (10 Hz) over the ~1.4 s that follow.
     assert!(after.len() >= 8, "{} stale margins", after.len());
     assert!(lines.iter().any(|l| l.contains("STALE")), "{lines:#?}");
+}
+
+/// A scenario as `ROM_SCENARIO` (paper-table1, reduced-order plant, 10 kHz,
+/// cleared after 0.25 s) with the fault later and a longer run, written to
+/// `dir`.
+fn late_fault_scenario(dir: &Path, duration_s: f64, inception_s: f64) -> PathBuf {
+    let path = dir.join("late-fault.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "converter_id = \"wt-01\"\nduration_s = {duration_s}\noutput_rate_hz = 10000\n\
+             [system]\npreset = \"paper-table1\"\n\
+             [[fault]]\ninception_s = {inception_s}\nclearing_s = {}\n\
+             [plant]\nkind = \"reduced-order\"\n",
+            inception_s + 0.25
+        ),
+    )
+    .expect("scenario");
+    path
+}
+
+/// The first margin that arrived at or after `after`, waiting at most
+/// `timeout` for one that `pred` accepts.
+async fn first_after(
+    tap: &MarginTap,
+    after: Instant,
+    timeout: Duration,
+    pred: impl Fn(&StabilityMargin) -> bool,
+) -> Option<(Instant, StabilityMargin)> {
+    let end = Instant::now() + timeout;
+    while Instant::now() < end {
+        if let Some(x) = tap
+            .got
+            .lock()
+            .unwrap()
+            .iter()
+            .find(|(t, m)| *t >= after && pred(m))
+        {
+            return Some(x.clone());
+        }
+        tokio::time::sleep(Duration::from_millis(1)).await;
+    }
+    None
+}
+
+/// The monitor SIGKILLed 0.1 s into a fault and started again at once, as
+/// a supervisor would: the new one takes its table from the on-disk cache
+/// and serves (its first margin at a subscriber) within 1 s of its start;
+/// the killed run's recording grew at least once a second while it ran and
+/// reads back up to where it was killed (to within that second).
+///
+/// The monitors connect to the subscriber and to the bench (which listen),
+/// so that what is measured is the monitor's own start, not the retry
+/// period of a side that reconnects. Both transports, default flags
+/// otherwise.
+#[cfg(feature = "rerun")]
+#[test]
+fn a_monitor_killed_mid_fault_serves_again_from_its_cache() {
+    use tlroa::logging::readback::read_rrd_until_cut;
+    let _one = serial();
+    if !in_private_netns("a_monitor_killed_mid_fault_serves_again_from_its_cache") {
+        return;
+    }
+    let dir = scratch("monitor-killed");
+    let scenario = late_fault_scenario(&dir, 7.0, 3.0);
+    let (tap_ep, bench_ep) = ("tcp/127.0.0.1:7460", "tcp/127.0.0.1:7461");
+    let rrd = [dir.join("killed.rrd"), dir.join("restarted.rrd")];
+    let args = |rrd: &Path| -> Vec<String> {
+        [
+            "--preset",
+            "paper-table1",
+            "--zenoh-connect",
+            tap_ep,
+            "--zenoh-connect",
+            bench_ep,
+            "--rerun-save",
+            &rrd.display().to_string(),
+        ]
+        .map(String::from)
+        .to_vec()
+    };
+    let strs = |v: &[String]| v.iter().map(String::as_str).collect::<Vec<_>>();
+    common::runtime().block_on(async {
+        let tap = MarginTap::listen(tap_ep).await;
+        let mut first = MonitorProc::spawn(&strs(&args(&rrd[0])), &dir);
+        first.wait_ready();
+        assert!(
+            first.seen.iter().any(|l| l.contains("TLRoA table ready")),
+            "the first run computes the table: {:#?}",
+            first.seen
+        );
+        let mut bench = tlroa()
+            .args(["bench", "--scenario"])
+            .arg(&scenario)
+            .args(["--zenoh-listen", bench_ep])
+            .stdout(Stdio::null())
+            .spawn()
+            .expect("bench");
+        // The recording's size every 20 ms while the first monitor runs.
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let sampler = {
+            let (stop, file) = (std::sync::Arc::clone(&stop), rrd[0].clone());
+            std::thread::spawn(move || {
+                let mut sizes = Vec::new();
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    let len = std::fs::metadata(&file).map_or(0, |m| m.len());
+                    sizes.push((Instant::now(), len));
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                sizes
+            })
+        };
+        let fault = tap
+            .wait_for(Duration::from_secs(60), |m| {
+                m.phase() == Some(Phase::Fault) && m.data_status() == Some(DataStatus::Ok)
+            })
+            .await
+            .expect("a FAULT margin");
+        tokio::time::sleep_until((fault + Duration::from_millis(100)).into()).await;
+        let (streaming_since, _) = tap.margins()[0].clone();
+        let (_, last_live) = tap.margins().last().cloned().expect("margins");
+        let killed_lines = first.kill_hard();
+        let killed = Instant::now();
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        let mut second = MonitorProc::spawn(&strs(&args(&rrd[1])), &dir);
+        let restarted = Instant::now();
+        // Nothing of the killed one is still on its way 20 ms later.
+        let after = killed + Duration::from_millis(20);
+        let (t_first, m_first) = first_after(&tap, after, Duration::from_secs(30), |_| true)
+            .await
+            .expect("a margin from the restarted monitor");
+        let ok = first_after(&tap, after, Duration::from_secs(30), |m| {
+            m.data_status() == Some(DataStatus::Ok)
+        })
+        .await
+        .expect("a trusted margin from the restarted monitor");
+        second.wait_ready();
+        assert!(
+            second
+                .seen
+                .iter()
+                .any(|l| l.contains("TLRoA table loaded from the cache")),
+            "{:#?}",
+            second.seen
+        );
+        let _ = tokio::task::block_in_place(|| bench.wait());
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        tap.close().await;
+        let (report, _) = second.stop();
+        let restart_to_margin = t_first.duration_since(restarted);
+        let restart_to_ok = ok.0.duration_since(restarted);
+        eprintln!(
+            "monitor restarted {:.1} ms after the kill; restart → first margin {:.0} ms ({:?}, {:?}), → first trusted margin {:.0} ms",
+            restarted.duration_since(killed).as_secs_f64() * 1e3,
+            restart_to_margin.as_secs_f64() * 1e3,
+            m_first.phase(),
+            m_first.data_status(),
+            restart_to_ok.as_secs_f64() * 1e3
+        );
+        assert!(
+            restart_to_margin < Duration::from_secs(1),
+            "restart → first margin {restart_to_margin:?}"
+        );
+        assert!(report["accepted"].as_u64() > Some(10_000), "{report}");
+
+        // Flushed at least once a second while the first one streamed.
+        let sizes = sampler.join().expect("sampler");
+        let grew: Vec<Instant> = sizes
+            .windows(2)
+            .filter(|w| w[1].1 > w[0].1 && w[1].0 >= streaming_since)
+            .map(|w| w[1].0)
+            .collect();
+        let mut edges = vec![streaming_since];
+        edges.extend(&grew);
+        edges.push(killed);
+        let longest = edges
+            .windows(2)
+            .map(|w| w[1].saturating_duration_since(w[0]))
+            .max()
+            .unwrap();
+        eprintln!(
+            "killed run's recording: {} growths in {:.2} s of streaming, longest without one {:.0} ms",
+            grew.len(),
+            killed.duration_since(streaming_since).as_secs_f64(),
+            longest.as_secs_f64() * 1e3
+        );
+        assert!(longest < Duration::from_secs(1), "{longest:?}: {killed_lines:#?}");
+
+        // And it reads back, up to within that second of the kill.
+        let (rec, cut) = read_rrd_until_cut(&rrd[0]).expect("the killed run's recording");
+        let last = rec.capture.measurements.last().expect("measurements").1.stamp;
+        let behind_s = last_live.stamp.as_secs_f64() - last.as_secs_f64();
+        eprintln!(
+            "killed run's recording: {} measurements, the last {:.0} ms (converter time) before the last margin seen; {}",
+            rec.capture.measurements.len(),
+            behind_s * 1e3,
+            match cut {
+                Some(c) => format!("cut after {} of {} bytes", c.read, c.size),
+                None => "whole messages to its end (no footer)".into(),
+            }
+        );
+        assert!(rec.settings_json.is_some() && rec.monitor_config.is_some());
+        assert!(behind_s < 1.0, "{behind_s} s");
+    });
+}
+
+fn ip(args: &[&str]) {
+    let st = Command::new("ip").args(args).status().expect("ip");
+    assert!(st.success(), "ip {args:?}");
+}
+
+/// The Zenoh link between the bench and the monitor cut 0.1 s into a fault
+/// and restored: the bench in a network namespace of its own, joined to
+/// the test's by a veth pair, and the link taken down for longer than
+/// Zenoh's 10 s lease, so that both ends close the session. While it is
+/// cut the monitor's margins (to a subscriber on the monitor's side) say
+/// the data is stale, nothing stable; once it is back the bench's session
+/// reconnects by itself and trusted margins resume, from the same
+/// processes.
+#[test]
+fn a_zenoh_link_cut_mid_fault_is_stale_then_resumes() {
+    let _one = serial();
+    if !in_private_netns("a_zenoh_link_cut_mid_fault_is_stale_then_resumes") {
+        return;
+    }
+    const CUT: Duration = Duration::from_secs(12);
+    let dir = scratch("link-cut");
+    let scenario = late_fault_scenario(&dir, 2.0 + CUT.as_secs_f64() + 12.0, 2.0);
+    let (here, there) = ("tlroa-cut0", "tlroa-cut1");
+    let _ = Command::new("ip").args(["link", "del", here]).status();
+    let flag = dir.join("veth-ready");
+    // The bench waits in its new namespace until its end of the pair is there.
+    let mut bench = Command::new("unshare")
+        .args(["--net", "--", "sh", "-c"])
+        .arg(format!(
+            "while [ ! -e \"$0\" ]; do sleep 0.02; done; \
+             ip link set lo up && ip addr add 10.77.0.2/30 dev {there} && ip link set {there} up && exec \"$@\""
+        ))
+        .arg(&flag)
+        .arg(env!("CARGO_BIN_EXE_tlroa"))
+        .args(["bench", "--scenario"])
+        .arg(&scenario)
+        .args(["--no-dds", "--zenoh-connect", "tcp/10.77.0.1:7447"])
+        .current_dir(repo())
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("unshare the bench");
+    let pid = bench.id().to_string();
+    ip(&["link", "add", here, "type", "veth", "peer", "name", there, "netns", pid.as_str()]);
+    ip(&["addr", "add", "10.77.0.1/30", "dev", here]);
+    ip(&["link", "set", here, "up"]);
+    let mut monitor = MonitorProc::spawn(
+        &[
+            "--preset",
+            "paper-table1",
+            "--no-dds",
+            "--zenoh-listen",
+            "tcp/127.0.0.1:7447",
+            "--zenoh-listen",
+            "tcp/10.77.0.1:7447",
+        ],
+        &dir,
+    );
+    monitor.wait_ready();
+    std::fs::write(&flag, b"").expect("flag");
+    let (cut, restored, resumed, margins) = common::runtime().block_on(async {
+        let tap = MarginTap::connect("tcp/127.0.0.1:7447").await;
+        let fault = tap
+            .wait_for(Duration::from_secs(60), |m| {
+                m.phase() == Some(Phase::Fault) && m.data_status() == Some(DataStatus::Ok)
+            })
+            .await
+            .expect("a FAULT margin over the veth pair");
+        tokio::time::sleep_until((fault + Duration::from_millis(100)).into()).await;
+        ip(&["link", "set", here, "down"]);
+        let cut = Instant::now();
+        tokio::time::sleep(CUT).await;
+        ip(&["link", "set", here, "up"]);
+        let restored = Instant::now();
+        let resumed = first_after(&tap, restored, Duration::from_secs(30), |m| {
+            m.data_status() == Some(DataStatus::Ok)
+        })
+        .await
+        .map(|x| x.0);
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let margins = tap.margins();
+        tap.close().await;
+        (cut, restored, resumed, margins)
+    });
+    let bench_alive = bench.try_wait().expect("bench").is_none();
+    let _ = bench.kill();
+    let _ = bench.wait();
+    let _ = Command::new("ip").args(["link", "del", here]).status();
+    let (report, lines) = monitor.stop();
+    let resumed = resumed.unwrap_or_else(|| panic!("no trusted margin after the link came back: {lines:#?}"));
+    // Stale within the staleness time (20 ms; 1 s for a busy machine) ...
+    let first_stale = margins
+        .iter()
+        .find(|(t, m)| *t >= cut && m.data_status() == Some(DataStatus::Stale))
+        .expect("a stale margin while cut")
+        .0;
+    // ... and nothing else until the link is back.
+    let during: Vec<&StabilityMargin> = margins
+        .iter()
+        .filter(|(t, _)| *t >= cut + Duration::from_secs(1) && *t < restored)
+        .map(|(_, m)| m)
+        .collect();
+    assert!(during.len() >= 50, "{} margins while cut", during.len());
+    for m in &during {
+        assert_eq!(m.data_status(), Some(DataStatus::Stale), "{m:?}");
+        assert!(m.ramps.iter().all(|r| !r.stable_if_cleared_now), "{m:?}");
+    }
+    assert_eq!(during[0].phase(), Some(Phase::Fault), "the phase as last known");
+    eprintln!(
+        "link cut → first stale margin {:.0} ms; {} stale margins while cut; link back → trusted margins again {:.2} s",
+        first_stale.duration_since(cut).as_secs_f64() * 1e3,
+        during.len(),
+        resumed.duration_since(restored).as_secs_f64()
+    );
+    assert!(first_stale.duration_since(cut) < Duration::from_secs(1));
+    assert!(bench_alive, "the bench ran on through the cut");
+    assert!(lines.iter().any(|l| l.contains("STALE")), "{lines:#?}");
+    assert!(lines.iter().any(|l| l.contains("data resumed")), "{lines:#?}");
+    // What did not arrive is counted as missing, not passed over.
+    assert!(report["missing"].as_u64() > Some(10_000), "{report}");
+}
+
+/// `launch-scripts/soak.sh` for 60 s, the CI version of its 10 minutes:
+/// one converter at 10 kHz over both transports through the node, a fault
+/// every 5 s; every sample is accepted and the node's resident memory
+/// after the warm-up stays flat (a per-sample leak of even 16 bytes would
+/// be 9 MB a minute at 10 kHz).
+#[test]
+fn soak_60s_memory_stays_flat() {
+    let _one = serial();
+    if !in_private_netns("soak_60s_memory_stays_flat") {
+        return;
+    }
+    let out = Command::new(repo().join("launch-scripts/soak.sh"))
+        .args(["--duration-s", "60"])
+        .env("TLROA_BIN", env!("CARGO_BIN_EXE_tlroa"))
+        .output()
+        .expect("soak.sh");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    eprintln!("{stderr}");
+    assert!(out.status.success(), "soak.sh: {stdout}\n{stderr}");
+    let doc: Value = serde_json::from_str(stdout.lines().last().expect("summary")).expect("JSON");
+    eprintln!("{doc}");
+    let soak = &doc["soak"];
+    let report = &doc["report"];
+    assert!(soak["faults"].as_u64() >= Some(10), "{doc}");
+    assert!(soak["samples"].as_u64() >= Some(40), "{doc}");
+    assert!(report["accepted_share"].as_f64() >= Some(0.99), "{doc}");
+    let growth_kb = soak["growth_kb"].as_i64().expect("growth");
+    assert!(growth_kb < 4 * 1024, "{growth_kb} kB in 60 s: {doc}");
 }
