@@ -165,11 +165,11 @@ impl RerunLogger {
     }
 
     /// The view of `id`, if it has one or there is room for it.
-    fn view(
-        converters: &mut HashMap<String, ConverterView>,
+    fn view<'a>(
+        converters: &'a mut HashMap<String, ConverterView>,
         max_views: usize,
         id: &str,
-    ) -> Option<&mut ConverterView> {
+    ) -> Option<&'a mut ConverterView> {
         if !converters.contains_key(id) && converters.len() >= max_views {
             return None;
         }
