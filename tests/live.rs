@@ -786,7 +786,7 @@ fn a_zenoh_link_cut_mid_fault_is_stale_then_resumes() {
         .iter()
         .filter(|(t, m)| *t < first_stale && m.data_status() == Some(DataStatus::Ok))
         .map(|(t, _)| *t)
-        .last()
+        .next_back()
         .expect("live margins before the cut");
     eprintln!(
         "link cut → first stale margin {:.0} ms (last trusted margin → first stale {:.0} ms); {} stale margins while cut; link back → trusted margins again {:.2} s",
