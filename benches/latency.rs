@@ -61,6 +61,7 @@ fn main() {
     let opts = NodeOptions {
         settings,
         monitor: MonitorConfig::default(),
+        farm: None,
         transport: transport::Config::zenoh_only(vec![endpoint.clone()], vec![]),
         cache_dir: None,
         observer_queue: 1 << 16,

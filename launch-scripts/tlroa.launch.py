@@ -24,7 +24,7 @@ ARGUMENTS = [
     ("tlroa", "", "the tlroa binary (default: tlroa on PATH, else ~/.cache/tlroa/target/debug/tlroa)"),
     ("preset", "", "built-in parameter set: paper-eq19 (tlroa's default) or paper-table1"),
     ("config", "", "TOML file of converter parameters (overrides the preset)"),
-    ("farm", "", "farm file: per-converter parameters (needs a tlroa with `monitor --farm`)"),
+    ("farm", "", "farm file: per-converter parameters and thresholds (monitor --farm; launch-scripts/farm.example.toml)"),
     ("zenoh", "true", "run the Zenoh transport"),
     ("zenoh_listen", "tcp/127.0.0.1:7447", "Zenoh endpoints to listen on (space-separated)"),
     ("zenoh_connect", "", "Zenoh endpoints to connect to (space-separated): peers or a router"),

@@ -13,6 +13,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/StabilityMargin.msg"
   "msg/ClearingWindows.msg"
   "msg/TlroaBoundary.msg"
+  "msg/ConverterSummary.msg"
+  "msg/FarmSummary.msg"
   DEPENDENCIES builtin_interfaces
 )
 

@@ -11,10 +11,13 @@
 //!   it is (late windows go out late, margins never do);
 //! - the observer (the Rerun logger) runs on its own thread, fed in order
 //!   through a bounded queue; what does not fit is dropped and counted;
-//! - a control thread takes the TLRoA tables (from the on-disk cache, or
-//!   computed and stored in the background while the transports are already
-//!   up; again when the operating point drifts) and swaps them in between
-//!   two measurements, and ends the node on shutdown.
+//! - the TLRoA tables, one per distinct key (settings + operating point,
+//!   shared by identical converters), come from the on-disk cache or are
+//!   computed and stored on a pool while the transports are already up
+//!   (asked for by the monitor: at start-up for every profile of the farm,
+//!   when a converter's operating point drifts); the control thread hands
+//!   each to the monitor between two measurements, which gives it to the
+//!   converters of that key only, and ends the node on shutdown.
 
 use std::future::Future;
 use std::path::PathBuf;
@@ -22,7 +25,10 @@ use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use crate::model::Settings;
+use crate::monitor::farm::Farm;
 use crate::monitor::intake::SourceCounts;
+use crate::monitor::profile::Profile;
+use crate::monitor::tables::{TableKey, TableRequest};
 use crate::monitor::{
     Event, Monitor, MonitorConfig, Observer, Output, Received, Stats, WindowsResult,
 };
@@ -33,8 +39,13 @@ use crate::wire::ConverterMeasurement;
 /// Everything the node needs to run.
 #[derive(Debug, Clone)]
 pub struct NodeOptions {
+    /// The converters' parameters, unless `farm` says otherwise.
     pub settings: Settings,
+    /// Thresholds (unless `farm` says otherwise) and the farm-wide limits.
     pub monitor: MonitorConfig,
+    /// Per-converter profiles; `None`: every converter gets `settings` and
+    /// `monitor`.
+    pub farm: Option<Farm>,
     pub transport: transport::Config,
     /// Where TLRoA tables are cached; `None` computes every time.
     pub cache_dir: Option<PathBuf>,
@@ -51,9 +62,19 @@ pub struct NodeReport {
     pub measurements: u64,
     pub margins_published: u64,
     pub windows_published: u64,
-    /// Measurements that arrived before the first table was ready.
+    /// Margins of measurements whose converter had no table yet (not known).
     pub before_table: u64,
+    /// Converters whose table changed after their first one.
     pub tables_swapped: u64,
+    /// Distinct tables computed (one per key).
+    pub tables_computed: u64,
+    /// Distinct tables loaded from the cache.
+    pub tables_loaded: u64,
+    /// Tables that failed (no ramp rate could be computed).
+    pub tables_failed: u64,
+    /// Seconds from start until every table asked for at start-up was
+    /// ready (NaN if some never was).
+    pub tables_ready_s: f64,
     pub events: u64,
     /// Time each margin spent in the node, from the transport's receive
     /// callback (payload decoded) until the margin was handed back to the
@@ -73,11 +94,10 @@ pub struct NodeReport {
 
 impl NodeReport {
     /// Accepted measurements per distinct sample offered (accepted +
-    /// missing + late + rejected + before the table was ready), in [0, 1];
-    /// NaN before any.
+    /// missing + late + rejected), in [0, 1]; NaN before any.
     pub fn accepted_share(&self) -> f64 {
         let m = &self.monitor;
-        let offered = m.accepted + m.missing + m.rejected() + self.before_table;
+        let offered = m.accepted + m.missing + m.rejected();
         m.accepted as f64 / offered as f64
     }
 }
@@ -134,8 +154,15 @@ impl<F: FnMut(&str) + Send> Status for F {
 /// What reaches the control thread.
 enum Control {
     /// Boxed: large beside the other variant.
-    Table(Box<(Settings, Result<TlroaTable, crate::Error>)>),
+    Table(Box<TableDone>),
     Stop,
+}
+
+/// A table job's end.
+struct TableDone {
+    key: TableKey,
+    from_cache: bool,
+    result: Result<TlroaTable, crate::Error>,
 }
 
 /// What the observer thread is given, in the order it happened.
@@ -182,6 +209,20 @@ pub async fn run(
         }
         None => (None, None),
     };
+    let farm = match opts.farm.clone() {
+        Some(f) => f,
+        None => Farm::uniform(Profile::new(opts.settings.clone(), opts.monitor.clone())?),
+    };
+    let mut monitor = Monitor::farm(farm, opts.monitor.clone());
+    monitor.defer_windows();
+    let threads = std::thread::available_parallelism().map_or(2, |n| n.get().min(4));
+    let table_pool = |name: &'static str, nice: i32| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(move |i| format!("{name}-{i}"))
+            .start_handler(move |_| set_nice(nice))
+            .build()
+    };
     let worker = Arc::new(Mutex::new(Worker {
         opts,
         publisher: None,
@@ -189,9 +230,16 @@ pub async fn run(
         status: Box::new(status),
         stopped: false,
         to_control: ctl_tx.clone(),
-        monitor: None,
-        recomputing: false,
-        report: NodeReport::default(),
+        monitor,
+        tables_pool: table_pool("tlroa-table", 0)?,
+        retable_pool: table_pool("tlroa-retable", RECOMPUTE_NICE)?,
+        tables_asked: 0,
+        tables_done: 0,
+        startup_tables: 0,
+        report: NodeReport {
+            tables_ready_s: f64::NAN,
+            ..NodeReport::default()
+        },
         started: Instant::now(),
         residence: ResidenceHistogram::new(),
         windows: mpsc::channel(),
@@ -212,10 +260,7 @@ pub async fn run(
         .spawn(move || {
             loop {
                 match ctl_rx.recv_timeout(LIVENESS_TICK) {
-                    Ok(Control::Table(t)) => {
-                        let (_settings, result) = *t;
-                        lock(&control).table(result);
-                    }
+                    Ok(Control::Table(t)) => lock(&control).table(*t),
                     Ok(Control::Stop) | Err(mpsc::RecvTimeoutError::Disconnected) => break,
                     Err(mpsc::RecvTimeoutError::Timeout) => {}
                 }
@@ -299,8 +344,9 @@ fn set_nice(nice: i32) {
 
 /// The window predictions' `nice`.
 const WINDOWS_NICE: i32 = 10;
-/// A table recomputed while another is in use (the first table is computed
-/// at normal priority: until it is ready the node has nothing to serve).
+/// A table recomputed for a drift while another is in use (the tables of
+/// start-up and of new converters at normal priority: until they are
+/// ready, their converters are not known).
 const RECOMPUTE_NICE: i32 = 15;
 
 /// The node's state, behind one mutex.
@@ -313,8 +359,16 @@ struct Worker {
     stopped: bool,
     /// For the table threads' results.
     to_control: mpsc::Sender<Control>,
-    monitor: Option<Monitor>,
-    recomputing: bool,
+    monitor: Monitor,
+    /// Tables of start-up and new converters (normal priority) …
+    tables_pool: rayon::ThreadPool,
+    /// … and of drifts (nice 15).
+    retable_pool: rayon::ThreadPool,
+    /// Table jobs started and finished (the start-up progress line).
+    tables_asked: u64,
+    tables_done: u64,
+    /// Jobs asked for at start-up, before any measurement.
+    startup_tables: u64,
     report: NodeReport,
     /// The node's clock starts here (arrival times, staleness).
     started: Instant,
@@ -333,42 +387,25 @@ impl Worker {
             publisher.transports().join(", ")
         ));
         self.publisher = Some(publisher);
-        let cached = match self
-            .opts
-            .cache_dir
-            .as_deref()
-            .map(|d| cache::load(d, &self.opts.settings))
-        {
-            Some(cache::Lookup::Hit(t)) => Some(*t),
-            Some(cache::Lookup::Unusable(why)) => {
-                self.status.line(&format!(
-                    "the cached TLRoA table cannot be used ({why}): computing it again"
-                ));
-                None
-            }
-            _ => None,
-        };
-        if let Some(t) = cached {
-            self.status.line("TLRoA table loaded from the cache");
-            self.use_table(Arc::new(t));
-        } else {
-            self.status.line(&format!(
-                "computing the TLRoA table for {} ramp rate(s) in the background",
-                self.opts.settings.ramp_ka_per_s.len()
-            ));
-            self.spawn_table(self.opts.settings.clone(), 0);
+        let requests = self.monitor.prefetch();
+        self.startup_tables = requests.len() as u64;
+        self.status.line(&format!(
+            "computing {} TLRoA table(s) in the background (one per distinct converter profile; cached ones are loaded)",
+            requests.len()
+        ));
+        for r in requests {
+            self.spawn_table(r);
         }
     }
 
     fn finish(&mut self) -> NodeReport {
         self.stopped = true;
-        if let Some(m) = &self.monitor {
-            self.report.monitor = m.stats().clone();
-            self.report.sources = Source::ALL
-                .iter()
-                .map(|s| (s.name(), m.stats().sources[s.index()]))
-                .collect();
-        }
+        let m = &self.monitor;
+        self.report.monitor = m.stats().clone();
+        self.report.sources = Source::ALL
+            .iter()
+            .map(|s| (s.name(), m.stats().sources[s.index()]))
+            .collect();
         // Closing the channel lets the observer flush and end.
         self.observer = None;
         self.publisher = None;
@@ -393,17 +430,11 @@ impl Worker {
         }
     }
 
-    /// Compute a table on threads of its own (a pool per table, at `nice`)
-    /// and store it in the cache there (off every lock), then hand it to the
-    /// control thread.
     /// Staleness and eviction, on the node's clock: stale margins out,
     /// events to the status lines and the observer, evicted converters
     /// forgotten by the transports.
     fn liveness(&mut self) {
-        let Some(m) = self.monitor.as_mut() else {
-            return;
-        };
-        let outs = m.liveness(self.started.elapsed().as_secs_f64());
+        let outs = self.monitor.liveness(self.started.elapsed().as_secs_f64());
         for out in outs {
             self.status_output(out);
         }
@@ -429,94 +460,111 @@ impl Worker {
         self.observe(Observed::Status(Box::new(out)));
     }
 
-    fn spawn_table(&self, settings: Settings, nice: i32) {
+    /// Load or compute the table of a request on a pool (a drift's at
+    /// nice 15), off every lock, store a computed one in the cache there,
+    /// then hand it to the control thread. The monitor asks for each key once.
+    fn spawn_table(&mut self, r: TableRequest) {
+        self.tables_asked += 1;
         let tx = self.to_control.clone();
         let cache_dir = self.opts.cache_dir.clone();
-        let spawned = std::thread::Builder::new()
-            .name("tlroa-table".into())
-            .spawn(move || {
-                set_nice(nice);
-                let compute =
-                    || TlroaTable::compute(&settings.system(), &settings.scenario(), &|_| {});
-                let r = match rayon::ThreadPoolBuilder::new()
-                    .num_threads(std::thread::available_parallelism().map_or(2, |n| n.get().min(4)))
-                    .thread_name(|i| format!("tlroa-table-{i}"))
-                    .start_handler(move |_| set_nice(nice))
-                    .build()
-                {
-                    Ok(pool) => pool.install(compute),
-                    Err(_) => compute(),
-                };
-                if let (Ok(table), Some(dir)) = (&r, &cache_dir) {
+        let pool = if r.drift {
+            &self.retable_pool
+        } else {
+            &self.tables_pool
+        };
+        pool.spawn(move || {
+            let TableRequest { key, settings, .. } = r;
+            let done = |from_cache, result| {
+                let _ = tx.send(Control::Table(Box::new(TableDone {
+                    key: key.clone(),
+                    from_cache,
+                    result,
+                })));
+            };
+            if let Some(dir) = &cache_dir {
+                match cache::load(dir, &settings) {
+                    cache::Lookup::Hit(t) => return done(true, Ok(*t)),
+                    cache::Lookup::Unusable(why) => {
+                        log::warn!(
+                            "the cached TLRoA table cannot be used ({why}): computing it again"
+                        )
+                    }
+                    cache::Lookup::Miss => {}
+                }
+            }
+            let result = TlroaTable::compute(&settings.system(), &settings.scenario(), &|_| {});
+            if let (Ok(table), Some(dir)) = (&result, &cache_dir) {
+                if table.is_complete() {
                     if let Err(e) = cache::store(dir, &settings, table) {
                         log::warn!("could not cache the table: {e}");
                     }
                 }
-                let _ = tx.send(Control::Table(Box::new((settings, r))));
-            });
-        if let Err(e) = spawned {
-            let _ = self.to_control.send(Control::Table(Box::new((
-                self.opts.settings.clone(),
-                Err(crate::Error::Config(format!(
-                    "no thread for the table: {e}"
-                ))),
-            ))));
-        }
+            }
+            done(false, result);
+        });
     }
 
-    fn table(&mut self, result: Result<TlroaTable, crate::Error>) {
-        self.recomputing = false;
-        let table = match result {
-            Ok(t) => t,
+    /// A table job ended: give the table to the monitor (its converters
+    /// take it), say so, announce the boundaries of the converters whose
+    /// table changed.
+    fn table(&mut self, done: TableDone) {
+        self.tables_done += 1;
+        let progress = format!("{} of {}", self.tables_done, self.tables_asked);
+        let key = done.key;
+        let result = match done.result {
+            Ok(t) => {
+                if done.from_cache {
+                    self.report.tables_loaded += 1;
+                } else {
+                    self.report.tables_computed += 1;
+                }
+                let how = if done.from_cache {
+                    "loaded from the cache"
+                } else {
+                    "ready"
+                };
+                self.status.line(&format!(
+                    "TLRoA table {how} ({progress}): {}",
+                    describe(&t, done.from_cache)
+                ));
+                Ok(Arc::new(t))
+            }
             Err(e) => {
-                self.status.line(&format!("TLRoA table failed: {e}"));
-                return;
+                self.report.tables_failed += 1;
+                self.status.line(&format!(
+                    "TLRoA table failed ({progress}): {e}; its converters are not known"
+                ));
+                Err(e.to_string())
             }
         };
-        let samples: Vec<String> = table
-            .entries
-            .iter()
-            .map(|e| {
-                format!(
-                    "{:.1} kA/s: {} samples, {:.0} ms",
-                    e.ramp_a_per_s / 1e3,
-                    e.tlroa.samples(),
-                    e.tlroa.compute_ms
-                )
-            })
-            .collect();
-        self.status
-            .line(&format!("TLRoA table ready ({})", samples.join("; ")));
-        self.use_table(Arc::new(table));
-    }
-
-    /// Swap `table` in (or start the monitor with it) and announce it.
-    fn use_table(&mut self, table: Arc<TlroaTable>) {
-        match &mut self.monitor {
-            Some(m) => {
-                m.swap_table(table);
-                self.report.tables_swapped += 1;
-            }
-            None => {
-                let mut m = Monitor::new(table, self.opts.monitor.clone());
-                m.defer_windows();
-                self.monitor = Some(m);
+        if self.tables_done >= self.startup_tables && self.report.tables_ready_s.is_nan() {
+            self.report.tables_ready_s = self.started.elapsed().as_secs_f64();
+            if self.startup_tables > 1 {
+                self.status.line(&format!(
+                    "all {} start-up TLRoA tables done after {:.2} s",
+                    self.startup_tables, self.report.tables_ready_s
+                ));
             }
         }
-        let m = self.monitor.as_ref().expect("set above");
-        let table = Arc::clone(m.table());
-        let boundaries: Vec<_> = m.converter_ids().flat_map(|id| m.boundaries(id)).collect();
-        self.observe(Observed::Table(table));
-        for b in boundaries {
-            self.publish(Outbound::Boundary(b));
+        if let Ok(t) = &result {
+            self.observe(Observed::Table(Arc::clone(t)));
+        }
+        let changed = self.monitor.table_ready(&key, result);
+        for id in changed {
+            self.report.tables_swapped += 1;
+            for b in self.monitor.boundaries(&id) {
+                self.publish(Outbound::Boundary(b));
+            }
         }
     }
 
     fn inbound(&mut self, inbound: Inbound, from: Source, received: Instant) {
-        let Some(m) = self.monitor.as_mut() else {
+        if self.publisher.is_none() {
+            // Before the transports are all up: nowhere to publish yet.
             self.report.before_table += 1;
             return;
-        };
+        }
+        let m = &mut self.monitor;
         let meas = match inbound {
             Inbound::Undecodable { transport, error } => {
                 m.count_undecodable();
@@ -542,8 +590,9 @@ impl Worker {
                 let _ = tx.send(job.run());
             });
         }
-        let publisher = self.publisher.as_ref().expect("set before any table");
-        if out.new_converter {
+        let requests = std::mem::take(&mut out.table_requests);
+        let publisher = self.publisher.as_ref().expect("set before any measurement");
+        if out.new_converter || out.table_changed {
             for b in m.boundaries(&meas.converter_id) {
                 publisher.publish(Outbound::Boundary(b));
             }
@@ -558,6 +607,9 @@ impl Worker {
         };
         if let Some(margin) = margin {
             self.report.margins_published += 1;
+            if margin.data_status == crate::wire::StabilityMargin::DATA_NOT_KNOWN {
+                self.report.before_table += 1;
+            }
             publisher.publish(Outbound::Margin(margin));
             self.residence.record(received);
         }
@@ -570,30 +622,35 @@ impl Worker {
             self.report.windows_published += 1;
             publisher.publish(Outbound::Windows(w));
         }
-        let mut drift = None;
-        let ib = m.table().params.base.current_peak_a;
         for e in &out.events {
             self.report.events += 1;
-            match e {
-                Event::TableRequested { pre_fault, .. } => drift = Some(*pre_fault),
-                Event::Rejected { .. } => {}
-                other => self.status.line(&other.to_string()),
+            if !matches!(e, Event::Rejected { .. }) {
+                self.status.line(&e.to_string());
             }
         }
         if observed {
             self.observe(Observed::Measurement(Box::new((meas, out))));
         }
-        if let Some(pre_fault) = drift.filter(|_| !self.recomputing) {
-            self.recomputing = true;
-            let mut s = self.opts.settings.clone();
-            s.pre_id_pu = pre_fault.i_d_a / ib;
-            s.pre_iq_pu = pre_fault.i_q_a / ib;
-            s.post_id_pu = s.pre_id_pu;
-            self.status.line(&format!(
-                "operating point drifted to i_d = {:.3} pu, i_q = {:.3} pu: recomputing the table",
-                s.pre_id_pu, s.pre_iq_pu
-            ));
-            self.spawn_table(s, RECOMPUTE_NICE);
+        for r in requests {
+            self.spawn_table(r);
         }
     }
+}
+
+/// One line about a table: per ramp rate its samples and time, or why not.
+fn describe(t: &TlroaTable, from_cache: bool) -> String {
+    let ramps: Vec<String> = t
+        .ramps()
+        .map(|r| match r {
+            Ok(e) if from_cache => format!("{:.1} kA/s", e.ramp_a_per_s / 1e3),
+            Ok(e) => format!(
+                "{:.1} kA/s: {} samples, {:.0} ms",
+                e.ramp_a_per_s / 1e3,
+                e.tlroa.samples(),
+                e.tlroa.compute_ms
+            ),
+            Err(f) => format!("{:.1} kA/s NOT KNOWN: {}", f.ramp_a_per_s / 1e3, f.reason),
+        })
+        .collect();
+    ramps.join("; ")
 }

@@ -2,7 +2,10 @@
 //!
 //! The final post-fault system is the same for every ramp rate, so the
 //! Lyapunov function and its level are found once; the backward maps are
-//! independent and run in parallel (rayon, one ramp rate per task).
+//! independent and run in parallel (rayon, one ramp rate per task). They
+//! also fail independently: a ramp rate whose TLRoA the engine cannot
+//! compute is kept as a [`FailedRamp`] with its reason, the others are
+//! used, and that ramp rate is reported as not known (never stable).
 
 use crate::lyapunov::{auto_level, AutoLevel, QuadraticLyapunov};
 use crate::model::pll::PostFault;
@@ -20,6 +23,19 @@ pub struct RampEntry {
     pub tlroa: Tlroa,
 }
 
+/// A ramp-rate setting whose TLRoA could not be computed.
+#[derive(Debug, Clone)]
+pub struct FailedRamp {
+    /// [A/s]
+    pub ramp_a_per_s: f64,
+    pub system: PostFault,
+    /// Why, in one line (the engine's error).
+    pub reason: String,
+}
+
+/// One ramp rate of a table: its TLRoA, or why there is none.
+pub type RampSlot<'a> = Result<&'a RampEntry, &'a FailedRamp>;
+
 /// The TLRoAs of all ramp rates of a scenario, sharing one Lyapunov function.
 #[derive(Debug, Clone)]
 pub struct TlroaTable {
@@ -30,16 +46,32 @@ pub struct TlroaTable {
     pub level: f64,
     /// How the level was found, when it was `auto`.
     pub auto_level: Option<AutoLevel>,
-    /// In the scenario's order of ramp rates.
+    /// The ramp rates whose TLRoA was computed, in the scenario's order.
     pub entries: Vec<RampEntry>,
+    /// The ramp rates whose TLRoA could not be computed (not known).
+    pub failed: Vec<FailedRamp>,
 }
 
 impl TlroaTable {
     /// Compute every ramp rate's TLRoA; `on_done` is called (from any thread)
-    /// as each one finishes, for progress bars.
+    /// as each one finishes, for progress bars. A ramp rate whose TLRoA
+    /// fails is kept in [`TlroaTable::failed`]; it is an error only when
+    /// the shared part (systems, Lyapunov function, level) fails or no ramp
+    /// rate at all could be computed.
     pub fn compute(
         params: &SystemParams,
         scenario: &Scenario,
+        on_done: &(dyn Fn(f64) + Sync),
+    ) -> Result<TlroaTable, Error> {
+        Self::compute_with(params, scenario, &|_| {}, on_done)
+    }
+
+    /// [`TlroaTable::compute`] with the engine's options adjusted by `tune`
+    /// (e.g. a sample cap).
+    pub fn compute_with(
+        params: &SystemParams,
+        scenario: &Scenario,
+        tune: &(dyn Fn(&mut TlroaOptions) + Sync),
         on_done: &(dyn Fn(f64) + Sync),
     ) -> Result<TlroaTable, Error> {
         let (shell, systems) = Self::prepare(params, scenario)?;
@@ -55,20 +87,75 @@ impl TlroaTable {
         opts.band_x2 = systems
             .first()
             .and_then(|post| crate::assessment::clearing_band(params, scenario, post).ok());
+        tune(&mut opts);
         let lyapunov = shell.lyapunov;
-        let entries = systems
+        // Boxed: a failure is rare and large beside an entry.
+        let results: Vec<Result<RampEntry, Box<(FailedRamp, Error)>>> = systems
             .into_par_iter()
             .map(|system| {
-                let tlroa = Tlroa::compute(&system, &lyapunov, &opts)?;
+                let r = Tlroa::compute(&system, &lyapunov, &opts);
                 on_done(system.ramp_a_per_s);
-                Ok(RampEntry {
-                    ramp_a_per_s: system.ramp_a_per_s,
-                    system,
-                    tlroa,
-                })
+                match r {
+                    Ok(tlroa) => Ok(RampEntry {
+                        ramp_a_per_s: system.ramp_a_per_s,
+                        system,
+                        tlroa,
+                    }),
+                    Err(e) => Err(Box::new((
+                        FailedRamp {
+                            ramp_a_per_s: system.ramp_a_per_s,
+                            system,
+                            reason: one_line(&e.to_string()),
+                        },
+                        e,
+                    ))),
+                }
             })
-            .collect::<Result<Vec<_>, Error>>()?;
-        Ok(TlroaTable { entries, ..shell })
+            .collect();
+        let (mut entries, mut failed, mut first_error) = (Vec::new(), Vec::new(), None);
+        for r in results {
+            match r {
+                Ok(e) => entries.push(e),
+                Err(b) => {
+                    let (f, e) = *b;
+                    failed.push(f);
+                    first_error.get_or_insert(e);
+                }
+            }
+        }
+        match first_error {
+            Some(e) if entries.is_empty() => Err(e),
+            _ => Ok(TlroaTable {
+                entries,
+                failed,
+                ..shell
+            }),
+        }
+    }
+
+    /// Every ramp rate of the scenario, in its order: the TLRoA, or why not.
+    pub fn ramps(&self) -> impl Iterator<Item = RampSlot<'_>> + '_ {
+        self.scenario.ramp_rates_a_per_s.iter().filter_map(|&r| {
+            match self.entries.iter().find(|e| e.ramp_a_per_s == r) {
+                Some(e) => Some(Ok(e)),
+                None => self.failed.iter().find(|f| f.ramp_a_per_s == r).map(Err),
+            }
+        })
+    }
+
+    /// The post-clearing system of the scenario's first ramp rate (its
+    /// equilibrium is every ramp rate's: the final system is shared).
+    pub fn first_system(&self) -> &PostFault {
+        match self.ramps().next() {
+            Some(Ok(e)) => &e.system,
+            Some(Err(f)) => &f.system,
+            None => unreachable!("a table has at least one ramp rate"),
+        }
+    }
+
+    /// Whether every ramp rate's TLRoA was computed.
+    pub fn is_complete(&self) -> bool {
+        self.failed.is_empty()
     }
 
     /// Everything but the TLRoAs: the systems, the Lyapunov function, the level.
@@ -106,10 +193,16 @@ impl TlroaTable {
                 level,
                 auto_level: auto,
                 entries: Vec::new(),
+                failed: Vec::new(),
             },
             systems,
         ))
     }
+}
+
+/// The first line of an error message, for status lines and margins.
+fn one_line(s: &str) -> String {
+    s.lines().next().unwrap_or_default().to_string()
 }
 
 /// On-disk cache of tables, keyed by a hash of every setting that affects them.
@@ -243,7 +336,11 @@ pub mod cache {
             .append(true)
             .open(&file)
             .and_then(|f| f.set_modified(std::time::SystemTime::now()));
-        Lookup::Hit(Box::new(TlroaTable { entries, ..shell }))
+        Lookup::Hit(Box::new(TlroaTable {
+            entries,
+            failed: Vec::new(),
+            ..shell
+        }))
     }
 
     /// Tables kept in a cache directory: each operating point the monitor
@@ -273,8 +370,16 @@ pub mod cache {
         Ok(removed)
     }
 
-    /// Store a table (atomically: write, then rename).
+    /// Store a table (atomically: write, then rename). A table with a ramp
+    /// rate that failed is not stored (the next start tries again): an
+    /// [`std::io::ErrorKind::InvalidInput`] error.
     pub fn store(dir: &Path, settings: &Settings, table: &TlroaTable) -> std::io::Result<PathBuf> {
+        if !table.is_complete() {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                "a table with a ramp rate that failed is not cached",
+            ));
+        }
         std::fs::create_dir_all(dir)?;
         let key = key(settings);
         let stored = Stored {
@@ -393,6 +498,51 @@ mod tests {
         let mut oldest = s.clone();
         oldest.pre_iq_pu = 0.0;
         assert!(matches!(cache::load(&dir, &oldest), cache::Lookup::Miss));
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    /// A sample cap between the two ramp rates' sample counts fails the
+    /// one that needs more: the table keeps the other, says why for the
+    /// failed one, and is not cached; a cap below both fails the table.
+    #[test]
+    fn one_ramp_rate_that_fails_leaves_the_others() {
+        let s = Settings::preset("paper-eq19").unwrap();
+        let (p, sc) = (s.system(), s.scenario());
+        let full = TlroaTable::compute(&p, &sc, &|_| {}).unwrap();
+        assert!(full.is_complete());
+        let n: Vec<usize> = full.entries.iter().map(|e| e.tlroa.samples()).collect();
+        let (big, small) = if n[0] > n[1] { (0, 1) } else { (1, 0) };
+        assert!(n[big] > n[small], "sample counts {n:?}");
+        let cap = (n[big] + n[small]) / 2;
+        let done = std::sync::atomic::AtomicUsize::new(0);
+        let t = TlroaTable::compute_with(&p, &sc, &|o| o.max_samples = cap, &|_| {
+            done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        })
+        .unwrap();
+        assert_eq!(done.into_inner(), 2, "progress counts the failed ramp too");
+        assert_eq!(t.entries.len(), 1);
+        assert_eq!(t.failed.len(), 1);
+        let f = &t.failed[0];
+        assert_eq!(f.ramp_a_per_s, sc.ramp_rates_a_per_s[big]);
+        assert!(f.reason.contains(&cap.to_string()), "{}", f.reason);
+        assert!(!f.reason.contains('\n'));
+        let slots: Vec<bool> = t.ramps().map(|r| r.is_ok()).collect();
+        let mut want = vec![true, true];
+        want[big] = false;
+        assert_eq!(
+            slots, want,
+            "the scenario's order, the failed one in its place"
+        );
+        assert_eq!(
+            t.entries[0].tlroa.vertices(),
+            full.entries[small].tlroa.vertices()
+        );
+        let dir = std::env::temp_dir().join(format!("tlroa-cache-failed-{}", std::process::id()));
+        let e = cache::store(&dir, &s, &t).unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::InvalidInput);
+        assert!(matches!(cache::load(&dir, &s), cache::Lookup::Miss));
+        let none = TlroaTable::compute_with(&p, &sc, &|o| o.max_samples = 3, &|_| {});
+        assert!(matches!(none, Err(crate::Error::Boundary(_))), "{none:?}");
         let _ = std::fs::remove_dir_all(dir);
     }
 

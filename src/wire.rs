@@ -374,6 +374,182 @@ impl Message for TlroaBoundary {
     ];
 }
 
+/// One converter's line of a [`FarmSummary`]: its latest margin, condensed.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ConverterSummary {
+    pub converter_id: String,
+    pub phase: u8,
+    pub data_status: u8,
+    /// Smallest boundary distance over the ramp rates [rad]; NaN if not known.
+    pub min_boundary_distance: f64,
+    /// Per ramp rate, in `ramp_rates`' order.
+    pub stable_if_cleared_now: Vec<bool>,
+    /// [A/s]
+    pub ramp_rates: Vec<f64>,
+    pub recommended_ramp_rate: f64,
+    /// [s] until the nearest window closes or opens; NaN if none known.
+    pub time_to_next_change: f64,
+}
+
+impl ConverterSummary {
+    /// Make this the line of `m`, reusing the allocations (the monitor does
+    /// it for every margin).
+    pub fn update(&mut self, m: &StabilityMargin) {
+        let ok = m.data_status == StabilityMargin::DATA_OK;
+        if self.converter_id != m.converter_id {
+            self.converter_id.clone_from(&m.converter_id);
+        }
+        self.phase = m.phase;
+        self.data_status = m.data_status;
+        self.min_boundary_distance = m
+            .ramps
+            .iter()
+            .map(|r| r.boundary_distance)
+            .filter(|d| ok && !d.is_nan())
+            .fold(f64::NAN, f64::min);
+        self.time_to_next_change = m
+            .ramps
+            .iter()
+            .flat_map(|r| [r.time_to_window_close, r.time_to_next_window])
+            .filter(|t| ok && !t.is_nan())
+            .fold(f64::NAN, f64::min);
+        self.stable_if_cleared_now.clear();
+        self.stable_if_cleared_now
+            .extend(m.ramps.iter().map(|r| ok && r.stable_if_cleared_now));
+        self.ramp_rates.clear();
+        self.ramp_rates.extend(m.ramps.iter().map(|r| r.ramp_rate));
+        self.recommended_ramp_rate = if ok {
+            m.recommended_ramp_rate
+        } else {
+            f64::NAN
+        };
+    }
+
+    /// The line of a margin.
+    pub fn of(m: &StabilityMargin) -> ConverterSummary {
+        let mut s = ConverterSummary::default();
+        s.update(m);
+        s
+    }
+
+    /// The line of a margin (as [`ConverterSummary::update`]), spelled out.
+    #[cfg(test)]
+    fn of_spelled_out(m: &StabilityMargin) -> ConverterSummary {
+        let ok = m.data_status == StabilityMargin::DATA_OK;
+        let min = m
+            .ramps
+            .iter()
+            .map(|r| r.boundary_distance)
+            .filter(|d| ok && !d.is_nan())
+            .fold(f64::NAN, f64::min);
+        let next = m
+            .ramps
+            .iter()
+            .flat_map(|r| [r.time_to_window_close, r.time_to_next_window])
+            .filter(|t| ok && !t.is_nan())
+            .fold(f64::NAN, f64::min);
+        ConverterSummary {
+            converter_id: m.converter_id.clone(),
+            phase: m.phase,
+            data_status: m.data_status,
+            min_boundary_distance: min,
+            stable_if_cleared_now: m
+                .ramps
+                .iter()
+                .map(|r| ok && r.stable_if_cleared_now)
+                .collect(),
+            ramp_rates: m.ramps.iter().map(|r| r.ramp_rate).collect(),
+            recommended_ramp_rate: if ok {
+                m.recommended_ramp_rate
+            } else {
+                f64::NAN
+            },
+            time_to_next_change: next,
+        }
+    }
+}
+
+/// Every converter of one monitor at a glance.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct FarmSummary {
+    /// The newest measurement stamp behind it.
+    pub stamp: Time,
+    pub in_fault: u32,
+    pub lost_sync: u32,
+    pub stale: u32,
+    pub not_known: u32,
+    /// Sorted by converter id.
+    pub converters: Vec<ConverterSummary>,
+}
+
+impl FarmSummary {
+    /// The summary of the converters' latest margins (any order).
+    pub fn of<'a>(margins: impl IntoIterator<Item = &'a StabilityMargin>) -> FarmSummary {
+        let mut stamp = Time::default();
+        let lines = margins.into_iter().map(|m| {
+            if m.stamp.as_nanos() > stamp.as_nanos() {
+                stamp = m.stamp;
+            }
+            ConverterSummary::of(m)
+        });
+        let mut s = FarmSummary::of_lines(lines.collect::<Vec<_>>());
+        s.stamp = stamp;
+        s
+    }
+
+    /// The summary of converters' lines (any order; the stamp left to the caller).
+    pub fn of_lines(mut converters: Vec<ConverterSummary>) -> FarmSummary {
+        converters.sort_by(|a, b| a.converter_id.cmp(&b.converter_id));
+        let count = |f: &dyn Fn(&ConverterSummary) -> bool| {
+            converters.iter().filter(|c| f(c)).count() as u32
+        };
+        FarmSummary {
+            stamp: Time::default(),
+            in_fault: count(&|c| c.phase == StabilityMargin::PHASE_FAULT),
+            lost_sync: count(&|c| c.phase == StabilityMargin::PHASE_LOST_SYNC),
+            stale: count(&|c| c.data_status == StabilityMargin::DATA_STALE),
+            not_known: count(&|c| c.data_status == StabilityMargin::DATA_NOT_KNOWN),
+            converters,
+        }
+    }
+
+    /// How often to publish it [s]: 10 Hz, 100 Hz while any converter is in
+    /// a fault.
+    pub fn period_s(&self) -> f64 {
+        if self.in_fault > 0 {
+            0.01
+        } else {
+            0.1
+        }
+    }
+}
+
+impl Message for ConverterSummary {
+    const NAME: &'static str = "ConverterSummary";
+    const FIELDS: &'static [(&'static str, &'static str)] = &[
+        ("converter_id", "string"),
+        ("phase", "uint8"),
+        ("data_status", "uint8"),
+        ("min_boundary_distance", "float64"),
+        ("stable_if_cleared_now", "bool[]"),
+        ("ramp_rates", "float64[]"),
+        ("recommended_ramp_rate", "float64"),
+        ("time_to_next_change", "float64"),
+    ];
+}
+
+impl Message for FarmSummary {
+    const NAME: &'static str = "FarmSummary";
+    const FIELDS: &'static [(&'static str, &'static str)] = &[
+        ("stamp", "builtin_interfaces/Time"),
+        ("in_fault", "uint32"),
+        ("lost_sync", "uint32"),
+        ("stale", "uint32"),
+        ("not_known", "uint32"),
+        ("converters", "ConverterSummary[]"),
+    ];
+}
+
 /// Why a payload could not be decoded. Decoding never panics.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum DecodeError {
@@ -432,6 +608,81 @@ pub fn decode<T: DeserializeOwned>(payload: &[u8]) -> Result<T, DecodeError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Counts by phase and status; nothing untrusted reads stable or has a
+    /// distance; sorted by id; the newest stamp.
+    #[test]
+    fn a_farm_summary_condenses_the_margins() {
+        let ramp = |d: f64, stable: bool, close: f64| RampMargin {
+            ramp_rate: 28.4e3,
+            stable_if_cleared_now: stable,
+            boundary_distance: d,
+            time_to_window_close: close,
+            time_to_next_window: f64::NAN,
+        };
+        let margin = |id: &str, phase: u8, status: u8, t: f64| StabilityMargin {
+            stamp: Time::from_secs_f64(t),
+            converter_id: id.into(),
+            phase,
+            data_status: status,
+            recommended_ramp_rate: 28.4e3,
+            ramps: vec![ramp(0.5, true, 0.2), ramp(-0.1, false, f64::NAN)],
+            ..StabilityMargin::default()
+        };
+        let ms = [
+            margin(
+                "wt-2",
+                StabilityMargin::PHASE_FAULT,
+                StabilityMargin::DATA_OK,
+                1.0,
+            ),
+            margin(
+                "wt-1",
+                StabilityMargin::PHASE_LOST_SYNC,
+                StabilityMargin::DATA_STALE,
+                2.0,
+            ),
+            margin(
+                "wt-3",
+                StabilityMargin::PHASE_FAULT,
+                StabilityMargin::DATA_NOT_KNOWN,
+                1.5,
+            ),
+        ];
+        let s = FarmSummary::of(&ms);
+        assert_eq!(
+            (s.in_fault, s.lost_sync, s.stale, s.not_known),
+            (2, 1, 1, 1)
+        );
+        assert_eq!(s.stamp, Time::from_secs_f64(2.0));
+        let ids: Vec<&str> = s
+            .converters
+            .iter()
+            .map(|c| c.converter_id.as_str())
+            .collect();
+        assert_eq!(ids, ["wt-1", "wt-2", "wt-3"]);
+        let ok = &s.converters[1];
+        assert_eq!(ok.min_boundary_distance, -0.1);
+        assert_eq!(ok.stable_if_cleared_now, [true, false]);
+        assert_eq!(ok.time_to_next_change, 0.2);
+        for c in [&s.converters[0], &s.converters[2]] {
+            assert!(c.min_boundary_distance.is_nan() && c.recommended_ramp_rate.is_nan());
+            assert!(c.stable_if_cleared_now.iter().all(|x| !x));
+        }
+        let back: FarmSummary = decode(&encode(&s).unwrap()).unwrap();
+        assert_eq!(format!("{back:?}"), format!("{s:?}"));
+        // In place, over another converter's line, it is the same line.
+        let mut line = ConverterSummary::of(&ms[1]);
+        line.update(&ms[0]);
+        assert_eq!(
+            format!("{line:?}"),
+            format!("{:?}", ConverterSummary::of_spelled_out(&ms[0]))
+        );
+        assert_eq!(
+            (s.period_s(), FarmSummary::default().period_s()),
+            (0.01, 0.1)
+        );
+    }
 
     #[test]
     fn time_conversions() {

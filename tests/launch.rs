@@ -185,28 +185,32 @@ fn every_launch_file_command_passes_the_real_parser() {
         "{refused:?}"
     );
 
-    // The farm file goes to `monitor --farm`: accepted once the binary has
-    // it, and until then refused by name (not silently dropped).
-    let farm = dir.join("farm.toml");
-    std::fs::write(&farm, "").unwrap();
-    let got = launch_commands(&serde_json::json!([{"tlroa": tlroa, "farm": farm}]));
+    // The farm file goes to `monitor --farm`, read as the monitor would:
+    // the documented example is accepted, a file with a mistake refused in
+    // one line that names the entry.
+    let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("launch-scripts/farm.example.toml");
+    let got = launch_commands(&serde_json::json!([{"tlroa": tlroa, "farm": example}]));
     let argv = argv_of(&got[0]["commands"][0][1]);
-    assert!(argv.contains(&"--farm".to_string()));
-    let help = Command::new(tlroa)
-        .args(["monitor", "--help"])
-        .output()
-        .unwrap();
+    let at = argv
+        .iter()
+        .position(|a| a == "--farm")
+        .expect("--farm passed");
+    assert_eq!(Path::new(&argv[at + 1]), example);
     let out = dry_run(&argv);
-    if text(&help.stdout).contains("--farm") {
-        assert!(out.status.success(), "{}", text(&out.stderr));
-    } else {
-        assert_eq!(out.status.code(), Some(2));
-        assert!(
-            text(&out.stderr).contains("--farm"),
-            "{}",
-            text(&out.stderr)
-        );
-    }
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stdout).contains("farm of 4 entries and defaults"),
+        "{}",
+        text(&out.stdout)
+    );
+    let farm = dir.join("farm.toml");
+    std::fs::write(&farm, "[[converter]]\nid = \"wt-0*\"\nscrr = 1.2\n").unwrap();
+    let got = launch_commands(&serde_json::json!([{"tlroa": tlroa, "farm": farm}]));
+    let out = dry_run(&argv_of(&got[0]["commands"][0][1]));
+    assert_eq!(out.status.code(), Some(2));
+    let err = text(&out.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("id wt-0*") && err.contains("scrr"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -164,6 +164,7 @@ impl RunningNode {
         let opts = NodeOptions {
             settings: settings(),
             monitor: MonitorConfig::default(),
+            farm: None,
             transport,
             cache_dir: None,
             observer_queue,

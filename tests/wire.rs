@@ -15,8 +15,8 @@
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 use tlroa::wire::{
-    self, ClearingWindows, ConverterMeasurement, DecodeError, Message, RampMargin, StabilityMargin,
-    TlroaBoundary,
+    self, ClearingWindows, ConverterMeasurement, ConverterSummary, DecodeError, FarmSummary,
+    Message, RampMargin, StabilityMargin, TlroaBoundary,
 };
 
 fn msg_dir() -> PathBuf {
@@ -254,6 +254,12 @@ fn tlroa_boundary_matches_msg() {
     check::<TlroaBoundary>();
 }
 
+#[test]
+fn farm_summary_matches_msg() {
+    check::<ConverterSummary>();
+    check::<FarmSummary>();
+}
+
 /// Every `.msg` is covered by a Rust type and listed in CMakeLists.txt.
 #[test]
 fn every_msg_is_covered() {
@@ -263,6 +269,8 @@ fn every_msg_is_covered() {
         StabilityMargin::NAME,
         ClearingWindows::NAME,
         TlroaBoundary::NAME,
+        ConverterSummary::NAME,
+        FarmSummary::NAME,
     ];
     let cmake = std::fs::read_to_string(msg_dir().join("../CMakeLists.txt")).expect("CMakeLists");
     let mut found: Vec<String> = std::fs::read_dir(msg_dir())

@@ -17,6 +17,7 @@
 //! clearing time: edit `scenario.faults[k].clearing_s` and call it again),
 //! [`write_samples_to_file`] (CSV or JSON lines).
 
+pub mod farm;
 mod outcome;
 mod output;
 mod plant;

@@ -22,7 +22,8 @@ pub fn check(command: &Command) -> Result<String> {
         #[cfg(any(feature = "zenoh", feature = "ros2"))]
         Command::Monitor(m) => {
             let s = m.params.resolve()?;
-            m.monitor.config()?;
+            let cfg = m.monitor.config()?;
+            let farm = m.farm(&s, &cfg)?;
             let t = m.transport.config();
             let mut on = Vec::new();
             if t.zenoh {
@@ -34,8 +35,21 @@ pub fn check(command: &Command) -> Result<String> {
             if on.is_empty() {
                 anyhow::bail!("--no-zenoh and --no-dds leave no transport to listen on");
             }
+            let farm = match farm {
+                Some(f) => format!(
+                    ", farm of {} entr{}{}",
+                    f.entries.len(),
+                    if f.entries.len() == 1 { "y" } else { "ies" },
+                    if f.default.is_some() {
+                        " and defaults"
+                    } else {
+                        ", others rejected"
+                    }
+                ),
+                None => String::new(),
+            };
             format!(
-                "{} ramp rate(s), transports {}",
+                "{} ramp rate(s), transports {}{farm}",
                 s.ramp_ka_per_s.len(),
                 on.join(" + ")
             )

@@ -138,6 +138,7 @@ impl MonitorArgs {
         if !ok {
             anyhow::bail!("monitor thresholds: need 0 < fault-enter-pu ≤ fault-exit-pu, normal-margin-hz > 0, windows-period-s ≥ 0, 0 ≤ windows-delay-s ≤ windows-period-s, max-converters > 0, stale-after-intervals > 0, 0 < stale-min-s < evict-after-s (finite)");
         }
+        c.validate()?;
         Ok(c)
     }
 
@@ -165,6 +166,11 @@ pub struct MonitorCmd {
     pub monitor: MonitorArgs,
     #[command(flatten)]
     pub transport: TransportArgs,
+    /// Farm file: per-converter parameters and thresholds, matched by id or
+    /// glob (launch-scripts/farm.example.toml); the flags above are the
+    /// defaults its entries start from.
+    #[arg(long, value_name = "FILE.toml")]
+    pub farm: Option<PathBuf>,
     #[cfg(feature = "rerun")]
     #[command(flatten)]
     pub rerun: super::record::RerunArgs,
@@ -302,6 +308,10 @@ fn print_report(r: &NodeReport, json: bool) -> Result<()> {
                 "evicted": m.evicted,
                 "before_table": r.before_table,
                 "tables_swapped": r.tables_swapped,
+                "tables_computed": r.tables_computed,
+                "tables_loaded": r.tables_loaded,
+                "tables_failed": r.tables_failed,
+                "tables_ready_s": r.tables_ready_s,
                 "events": r.events,
                 "accepted": m.accepted,
                 "accepted_share": r.accepted_share(),
@@ -347,13 +357,30 @@ fn print_report(r: &NodeReport, json: bool) -> Result<()> {
     Ok(())
 }
 
+impl MonitorCmd {
+    /// The farm file's profiles over the flags' settings, if one is given.
+    pub fn farm(
+        &self,
+        settings: &tlroa::model::Settings,
+        cfg: &MonitorConfig,
+    ) -> Result<Option<tlroa::monitor::farm::Farm>> {
+        Ok(self
+            .farm
+            .as_deref()
+            .map(|p| tlroa::monitor::farm::Farm::from_toml_file(p, settings, cfg))
+            .transpose()?)
+    }
+}
+
 pub fn monitor(cmd: &MonitorCmd) -> Result<()> {
     let settings = cmd.params.resolve()?;
     let cfg = cmd.monitor.config()?;
+    let farm = cmd.farm(&settings, &cfg)?;
     let duration = run_for(cmd.duration_s)?;
     let opts = NodeOptions {
         settings: settings.clone(),
         monitor: cfg.clone(),
+        farm,
         transport: cmd.transport.config(),
         cache_dir: cmd.monitor.cache_dir(),
         observer_queue: 1 << 16,
@@ -474,6 +501,7 @@ pub fn demo(cmd: &DemoCmd) -> Result<()> {
     let opts = NodeOptions {
         settings: settings.clone(),
         monitor: cfg.clone(),
+        farm: None,
         transport: transport::Config::zenoh_only(vec![endpoint.clone()], vec![]),
         cache_dir: cache_dir.clone(),
         observer_queue: 1 << 16,

@@ -413,6 +413,7 @@ pub fn monitor_config_json(cfg: &MonitorConfig) -> serde_json::Value {
         max_frequency_deviation_rad_s,
         max_converters,
         retable_drift_pu,
+        max_tables,
     } = cfg;
     serde_json::json!({
         "fault_enter_pu": fault_enter_pu,
@@ -435,6 +436,7 @@ pub fn monitor_config_json(cfg: &MonitorConfig) -> serde_json::Value {
         "max_frequency_deviation_rad_s": max_frequency_deviation_rad_s,
         "max_converters": max_converters,
         "retable_drift_pu": retable_drift_pu,
+        "max_tables": max_tables,
     })
 }
 
@@ -487,6 +489,7 @@ pub fn monitor_config_from_json(text: &str) -> Result<MonitorConfig, String> {
             "max_frequency_deviation_rad_s" => c.max_frequency_deviation_rad_s = f()?,
             "max_converters" => c.max_converters = n()?.try_into().map_err(|_| k.clone())?,
             "retable_drift_pu" => c.retable_drift_pu = f()?,
+            "max_tables" => c.max_tables = n()?.try_into().map_err(|_| k.clone())?,
             other => return Err(format!("config/monitor: unknown field {other:?}")),
         }
     }

@@ -434,6 +434,41 @@ impl Settings {
 
 impl Overrides {
     /// Read a `--config FILE.toml`.
+    /// These overrides with `later`'s set fields on top.
+    pub fn then(&self, later: &Overrides) -> Overrides {
+        let mut o = self.clone();
+        macro_rules! set {
+            ($($f:ident),*) => { $( if later.$f.is_some() { o.$f = later.$f.clone(); } )* };
+        }
+        set!(
+            preset,
+            rated_mva,
+            grid_kv_ll,
+            freq_hz,
+            scr,
+            x_over_r,
+            kp,
+            ki,
+            pre_vg_pu,
+            pre_id_pu,
+            pre_iq_pu,
+            fault_vg_pu,
+            fault_id_pu,
+            fault_iq_pu,
+            post_vg_pu,
+            post_id_pu,
+            post_iq_pu,
+            ramp_ka_per_s,
+            settle_s,
+            level,
+            q,
+            horizon_s,
+            boundary_tol,
+            omega_scale_rad_s
+        );
+        o
+    }
+
     pub fn from_toml_file(path: &std::path::Path) -> Result<Overrides, Error> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| Error::Config(format!("cannot read {}: {e}", path.display())))?;

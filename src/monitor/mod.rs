@@ -3,7 +3,13 @@
 //! Push-driven and pure: [`Monitor::push`] takes one decoded measurement and
 //! returns what to publish ([`Output`]); it never blocks, allocates little,
 //! and does no I/O, so tests drive it synchronously and the transports only
-//! adapt. Many converters share one TLRoA table, keyed by `converter_id`.
+//! adapt. It is a router by `converter_id` ([`Monitor`]) around one state
+//! machine per converter ([`converter`]: intake → estimate → phase →
+//! assessment), each with its own profile ([`profile`], matched by id or
+//! glob in a [`farm::Farm`]) and its own table handle; identical converters
+//! share a table, keyed by a hash of settings + operating point
+//! ([`tables`]). A converter whose table is not ready is not known
+//! (`DATA_NOT_KNOWN`), never stable.
 //!
 //! Clearing windows are pipelined: a prediction started from the state at
 //! one measurement is applied (merged, published, used by the margins) at
@@ -31,25 +37,31 @@
 //! and recommendation, `data_status` UNTRUSTED) until enough good samples
 //! have arrived.
 
+mod converter;
 pub mod estimate;
+pub mod farm;
 pub mod intake;
 pub mod liveness;
 pub mod phase;
+pub mod profile;
+pub mod tables;
 
-use crate::assessment::{clearing_windows, post_clearing_point, FaultOnPrediction, RampWindows};
-use crate::model::pll::{wrap_angle, Inputs, PllModel};
-use crate::model::OperatingPoint;
+use crate::assessment::{clearing_windows, FaultOnPrediction, RampWindows};
+use crate::model::pll::{Inputs, PllModel};
+use crate::model::{OperatingPoint, Settings};
 use crate::table::TlroaTable;
 use crate::wire::{
-    ClearingWindows, ConverterMeasurement, DataStatus, Phase, RampMargin, StabilityMargin, Time,
-    TlroaBoundary,
+    ClearingWindows, ConverterMeasurement, FarmSummary, StabilityMargin, Time, TlroaBoundary,
 };
-use estimate::{Estimate, StateEstimator};
-use intake::{Arrival, Intake, IntakeConfig, SourceCounts, MAX_SOURCES};
-use liveness::{Change, Liveness, StaleCause};
-use phase::{PhaseConfig, PhaseMachine, Transition};
-use std::collections::HashMap;
+use converter::{ConverterMonitor, Liveliness};
+use estimate::Estimate;
+use farm::Farm;
+use intake::{SourceCounts, MAX_SOURCES};
+use liveness::StaleCause;
+use profile::Profile;
+use std::collections::{HashMap, HashSet};
 use std::sync::Arc;
+use tables::{TableKey, TableRequest, TableSet};
 
 /// Monitor settings. Voltages are given per-unit of the table's base here
 /// (the edge) and converted to SI once in [`Monitor::new`].
@@ -100,6 +112,50 @@ pub struct MonitorConfig {
     pub max_converters: usize,
     /// Pre-fault (i_d, i_q) drift that asks for a new table [pu].
     pub retable_drift_pu: f64,
+    /// Tables kept in memory at most, beyond those in use (farm-wide).
+    pub max_tables: usize,
+}
+
+impl MonitorConfig {
+    /// Reject thresholds the monitor cannot work with, naming them.
+    pub fn validate(&self) -> Result<(), crate::Error> {
+        let c = self;
+        let checks = [
+            (c.fault_enter_pu > 0.0, "0 < fault_enter_pu"),
+            (
+                c.fault_exit_pu >= c.fault_enter_pu,
+                "fault_enter_pu ≤ fault_exit_pu",
+            ),
+            (c.observable_min_pu >= 0.0, "observable_min_pu ≥ 0"),
+            (c.normal_margin_rate_hz > 0.0, "normal_margin_rate_hz > 0"),
+            (c.windows_period_s >= 0.0, "windows_period_s ≥ 0"),
+            (
+                (0.0..=c.windows_period_s.max(0.0)).contains(&c.windows_delay_s),
+                "0 ≤ windows_delay_s ≤ windows_period_s",
+            ),
+            (c.horizon_ahead_s > 0.0, "horizon_ahead_s > 0"),
+            (c.max_gap_s > 0.0, "max_gap_s > 0"),
+            (c.max_converters > 0, "max_converters > 0"),
+            (c.stale_after_intervals > 0.0, "stale_after_intervals > 0"),
+            (
+                c.stale_min_s.is_finite() && c.stale_min_s > 0.0 && c.evict_after_s > c.stale_min_s,
+                "0 < stale_min_s < evict_after_s (finite)",
+            ),
+            (c.max_magnitude_pu > 0.0, "max_magnitude_pu > 0"),
+            (
+                c.max_frequency_deviation_rad_s > 0.0,
+                "max_frequency_deviation_rad_s > 0",
+            ),
+            (c.retable_drift_pu > 0.0, "retable_drift_pu > 0"),
+            (c.max_tables > 0, "max_tables > 0"),
+        ];
+        match checks.iter().find(|(ok, _)| !ok) {
+            None => Ok(()),
+            Some((_, need)) => Err(crate::Error::Config(format!(
+                "monitor thresholds: need {need}"
+            ))),
+        }
+    }
 }
 
 impl Default for MonitorConfig {
@@ -133,6 +189,7 @@ impl Default for MonitorConfig {
             max_frequency_deviation_rad_s: 2.0 * std::f64::consts::PI * 50.0,
             max_converters: 1024,
             retable_drift_pu: 0.05,
+            max_tables: 32,
         }
     }
 }
@@ -151,6 +208,8 @@ pub enum BadInput {
     AngleJump,
     AbsurdMagnitude,
     TooManyConverters,
+    /// An id that matches no entry of the farm, which has no default.
+    UnknownConverter,
     /// A payload that did not decode (counted by the transport adapter).
     Undecodable,
 }
@@ -180,6 +239,7 @@ pub struct Stats {
     pub evicted: u64,
     pub absurd: u64,
     pub too_many_converters: u64,
+    pub unknown_converters: u64,
     pub undecodable: u64,
     /// Per source (transport index, see [`Received::source`]): what arrived
     /// and the gaps in that source's own sequence.
@@ -195,6 +255,7 @@ impl Stats {
             BadInput::AngleJump => self.angle_jumps += 1,
             BadInput::AbsurdMagnitude => self.absurd += 1,
             BadInput::TooManyConverters => self.too_many_converters += 1,
+            BadInput::UnknownConverter => self.unknown_converters += 1,
             BadInput::Undecodable => self.undecodable += 1,
         }
     }
@@ -205,7 +266,17 @@ impl Stats {
             + self.angle_jumps
             + self.absurd
             + self.too_many_converters
+            + self.unknown_converters
             + self.undecodable
+    }
+
+    /// Count a bad input and say so in the output: every class, every path.
+    fn reject(&mut self, out: &mut Output, id: &str, b: BadInput) {
+        self.count(b);
+        out.events.push(Event::Rejected {
+            converter_id: id.to_string(),
+            reason: b,
+        });
     }
 }
 
@@ -386,6 +457,12 @@ pub struct Output {
     pub estimate: Option<Estimate>,
     /// The converter was seen for the first time (announce its boundaries).
     pub new_converter: bool,
+    /// The converter's table changed at this measurement (announce its
+    /// boundaries again).
+    pub table_changed: bool,
+    /// Tables the monitor needs and does not have: compute them, give them
+    /// back with [`Monitor::table_ready`] (each key asked for once).
+    pub table_requests: Vec<TableRequest>,
     /// A window prediction was due at this measurement and is not back
     /// (deferred, the machine is short of CPU): it goes out late.
     pub windows_late: bool,
@@ -507,112 +584,43 @@ pub trait Observer: Send {
     fn checkpoint(&mut self) {}
 }
 
-/// What is known about the current fault.
-#[derive(Debug, Clone)]
-struct FaultContext {
-    inception_s: f64,
-    /// Filtered fault inputs (measured V_g, i_d, i_q).
-    inputs: Inputs,
-    /// Windows per ramp rate, [s since inception].
-    windows: Vec<RampWindows>,
-    /// End of the last prediction [s since inception].
-    horizon_s: f64,
-    last_windows_s: f64,
-    pending: Option<PendingWindows>,
-    /// Per-ramp margins frozen at clearing (published during RECOVERY).
-    at_clearing: Option<Vec<RampMargin>>,
-}
-
-/// Everything the monitor keeps about one converter.
-#[derive(Debug, Clone)]
-struct Converter {
-    /// Sorts what arrives before the estimator sees it.
-    intake: Intake,
-    estimator: StateEstimator,
-    phase: PhaseMachine,
-    good_streak: u32,
-    last_margin_s: f64,
-    fault: Option<FaultContext>,
-    /// Filtered pre-fault (i_d, i_q) [A].
-    pre_fault: Option<(f64, f64)>,
-    table_requested: bool,
-    /// Start of the current NORMAL stretch [s].
-    normal_since_s: Option<f64>,
-    /// Window predictions started so far.
-    windows_seq: u64,
-    /// When its samples arrive, on the node's clock.
-    liveness: Liveness,
-    /// The last estimate (for stale margins).
-    last_estimate: Option<Estimate>,
-    /// PLL angle [rad] and frequency [rad/s] of the last sample used.
-    last_pll: Option<(f64, f64)>,
-}
-
-impl Converter {
-    /// The converter's clock stepped by `step_s`: every time kept in its
-    /// old timeline moves with it (a prediction under way is dropped: it
-    /// was made in the old one).
-    fn shift_clock(&mut self, step_s: f64) {
-        self.phase.shift_clock(step_s);
-        self.last_margin_s += step_s;
-        if let Some(s) = self.normal_since_s.as_mut() {
-            *s += step_s;
-        }
-        if let Some(f) = self.fault.as_mut() {
-            f.inception_s += step_s;
-            f.last_windows_s += step_s;
-            f.pending = None;
-        }
-        self.estimator.reset();
-        self.good_streak = 0;
-    }
-}
-
-/// The monitor of many converters.
+/// The monitor of a farm: routes each measurement by converter id to that
+/// converter's state machine ([`converter`]), and keeps the tables they
+/// share ([`tables`]).
 pub struct Monitor {
-    table: Arc<TlroaTable>,
-    model: PllModel,
+    farm: Farm,
+    /// Farm-wide limits (converters tracked, tables kept).
     cfg: MonitorConfig,
-    phase_cfg: PhaseConfig,
-    observable_min_v: f64,
-    max_v: f64,
-    max_i: f64,
-    converters: HashMap<String, Converter>,
+    converters: HashMap<String, ConverterMonitor>,
+    tables: TableSet,
+    /// Keys asked for and not back yet.
+    requested: HashSet<TableKey>,
+    /// Keys whose table failed, and why (not asked for again).
+    failed: HashMap<TableKey, String>,
     stats: Stats,
     defer_windows: bool,
 }
 
 impl Monitor {
+    /// Every converter assessed with `table` (no settings: never recomputed;
+    /// a drift is reported as [`Event::TableRequested`] only).
     pub fn new(table: Arc<TlroaTable>, cfg: MonitorConfig) -> Self {
-        let base = table.params.base;
-        let v = base.voltage_peak_v;
-        let max_ramp = table
-            .scenario
-            .ramp_rates_a_per_s
-            .iter()
-            .cloned()
-            .fold(f64::INFINITY, f64::min);
-        let ramp_s =
-            (table.scenario.post_fault.i_d_a - table.scenario.fault.i_d_a).abs() / max_ramp;
-        let phase_cfg = PhaseConfig {
-            fault_enter_v: cfg.fault_enter_pu * v,
-            fault_exit_v: cfg.fault_exit_pu * v,
-            debounce_samples: cfg.debounce_samples.max(1),
-            settle_delta_rad: 0.05,
-            settle_omega_rad_s: 1.0,
-            settle_hold_s: 0.05,
-            recovery_timeout_s: ramp_s + table.scenario.settle_s + 2.0,
-            saddle_delta_rad: std::f64::consts::PI - table.entries[0].system.stable_delta_rad(),
-        };
+        let mut m = Monitor::farm(Farm::uniform(Profile::of_table(&table, cfg.clone())), cfg);
+        m.tables.insert(TableKey::given(), table);
+        m
+    }
+
+    /// Converters configured by `farm`; tables are asked for
+    /// ([`Output::table_request`], [`Monitor::prefetch`]) and given back with
+    /// [`Monitor::table_ready`]. `cfg` holds the farm-wide limits.
+    pub fn farm(farm: Farm, cfg: MonitorConfig) -> Self {
         Monitor {
-            model: PllModel::new(&table.params),
-            observable_min_v: cfg.observable_min_pu * v,
-            max_v: cfg.max_magnitude_pu * v,
-            max_i: cfg.max_magnitude_pu * base.current_peak_a,
-            table,
+            farm,
+            tables: TableSet::new(cfg.max_tables),
             cfg,
-            phase_cfg,
             converters: HashMap::new(),
+            requested: HashSet::new(),
+            failed: HashMap::new(),
             stats: Stats::default(),
             defer_windows: false,
         }
@@ -624,16 +632,212 @@ impl Monitor {
         self.defer_windows = self.cfg.windows_delay_s > 0.0;
     }
 
+    /// Process one measurement (in-line use: no arrival time, one source).
+    pub fn push(&mut self, m: &ConverterMeasurement) -> Output {
+        self.receive(m, Received::default())
+    }
+
+    /// Process one measurement that arrived as `at` says: route it to its
+    /// converter, run that converter's machine, ask for a table it drifted to.
+    pub fn receive(&mut self, m: &ConverterMeasurement, at: Received) -> Output {
+        let mut out = Output::default();
+        if !self.route(m, at, &mut out) {
+            return out;
+        }
+        let c = self
+            .converters
+            .get_mut(&m.converter_id)
+            .expect("routed above");
+        c.push(m, at, self.defer_windows, &mut self.stats, &mut out);
+        if let Some(margin) = &out.margin {
+            c.summarise(margin);
+        }
+        let drifted = out.events.iter().find_map(|e| match e {
+            Event::TableRequested { pre_fault, .. } => Some(*pre_fault),
+            _ => None,
+        });
+        if let Some(pre_fault) = drifted {
+            self.retable(&m.converter_id, pre_fault, &mut out);
+        }
+        out
+    }
+
+    /// The converter of `m` (admitted if new and there is a profile and
+    /// room for it) if `m` is well-formed for it; rejections are counted.
+    fn route(&mut self, m: &ConverterMeasurement, at: Received, out: &mut Output) -> bool {
+        let id = &m.converter_id;
+        let profile = match (self.converters.get(id), self.farm.profile(id)) {
+            (Some(c), _) => Arc::clone(&c.profile),
+            (None, Some(p)) => Arc::clone(p),
+            (None, None) => {
+                self.stats.reject(out, id, BadInput::UnknownConverter);
+                return false;
+            }
+        };
+        if let Err(b) = ConverterMonitor::check(&profile, m) {
+            self.stats.reject(out, id, b);
+            if let Some(c) = self.converters.get_mut(id) {
+                c.garbage(at);
+            }
+            return false;
+        }
+        if self.converters.contains_key(id) {
+            return true;
+        }
+        if self.converters.len() >= self.cfg.max_converters {
+            self.stats.reject(out, id, BadInput::TooManyConverters);
+            return false;
+        }
+        let key = profile
+            .settings
+            .as_ref()
+            .map_or_else(TableKey::given, TableKey::of);
+        let table = self.tables.get(&key);
+        if let (None, Some(settings)) = (&table, &profile.settings) {
+            self.request(key.clone(), settings.clone(), false, out);
+        }
+        let c = ConverterMonitor::new(profile, key, table);
+        self.converters.insert(id.clone(), c);
+        out.new_converter = true;
+        true
+    }
+
+    /// The converter `id` drifted to `pre_fault`: its table for that point
+    /// (the configured post-fault target stays), from memory or asked for.
+    /// Pre-fault currents are rounded to 0.01 pu, so that turbines at
+    /// nearly the same point share a table.
+    fn retable(&mut self, id: &str, pre_fault: OperatingPoint, out: &mut Output) {
+        let Some(c) = self.converters.get_mut(id) else {
+            return;
+        };
+        let Some(mut s) = c.profile.settings.clone() else {
+            return;
+        };
+        let ib = c.profile.model.params.base.current_peak_a;
+        let round = |x: f64| (x * 100.0).round() / 100.0;
+        s.pre_id_pu = round(pre_fault.i_d_a / ib);
+        s.pre_iq_pu = round(pre_fault.i_q_a / ib);
+        let key = TableKey::of(&s);
+        if key == c.table_key {
+            return;
+        }
+        match self.tables.get(&key) {
+            Some(t) => {
+                out.table_changed |= c.offer_table(key, t);
+            }
+            None => {
+                c.wanted = Some(key.clone());
+                self.request(key, s, true, out);
+            }
+        }
+    }
+
+    /// Ask for the table of `key` unless it was asked for already.
+    fn request(&mut self, key: TableKey, settings: Settings, drift: bool, out: &mut Output) {
+        if self.failed.contains_key(&key) || !self.requested.insert(key.clone()) {
+            return;
+        }
+        out.table_requests.push(TableRequest {
+            key,
+            settings,
+            drift,
+        });
+    }
+
+    /// The tables of every profile of the farm at its configured point that
+    /// are not in memory: ask for them at start-up, before any measurement.
+    pub fn prefetch(&mut self) -> Vec<TableRequest> {
+        let mut out = Output::default();
+        let settings: Vec<Settings> = self
+            .farm
+            .profiles()
+            .filter_map(|p| p.settings.clone())
+            .collect();
+        for s in settings {
+            let key = TableKey::of(&s);
+            if self.tables.get(&key).is_none() {
+                self.request(key, s, false, &mut out);
+            }
+        }
+        out.table_requests
+    }
+
+    /// The table of `key` is computed (or failed, with the reason): every
+    /// converter waiting for it takes it (at once in NORMAL, else at its next
+    /// NORMAL measurement). Returns the converters whose table changed now
+    /// (announce their boundaries).
+    pub fn table_ready(
+        &mut self,
+        key: &TableKey,
+        result: Result<Arc<TlroaTable>, String>,
+    ) -> Vec<String> {
+        self.requested.remove(key);
+        let table = match result {
+            Ok(t) => t,
+            Err(why) => {
+                self.failed.insert(key.clone(), why);
+                return Vec::new();
+            }
+        };
+        self.tables.insert(key.clone(), Arc::clone(&table));
+        let mut changed = Vec::new();
+        for (id, c) in &mut self.converters {
+            let waits =
+                c.wanted.as_ref() == Some(key) || (c.table().is_none() && &c.table_key == key);
+            if waits {
+                c.wanted = None;
+                if c.offer_table(key.clone(), Arc::clone(&table)) {
+                    changed.push(id.clone());
+                }
+            }
+        }
+        changed.sort();
+        changed
+    }
+
+    /// Every converter at a glance: its latest margin, condensed; publish
+    /// it every [`FarmSummary::period_s`].
+    pub fn summary(&self) -> FarmSummary {
+        let lines = self
+            .converters
+            .values()
+            .map(|c| c.summary.clone())
+            .collect();
+        let mut s = FarmSummary::of_lines(lines);
+        s.stamp = self
+            .converters
+            .values()
+            .map(|c| c.summary_stamp)
+            .max_by_key(|t| t.as_nanos())
+            .unwrap_or_default();
+        s
+    }
+
+    /// Why the table of `key` failed, if it did.
+    pub fn table_failure(&self, key: &TableKey) -> Option<&str> {
+        self.failed.get(key).map(String::as_str)
+    }
+
+    /// Tables in memory now (at most [`MonitorConfig::max_tables`] unless
+    /// more are in use).
+    pub fn tables_in_memory(&self) -> usize {
+        self.tables.len()
+    }
+
+    /// The table converter `id` is assessed with (`None`: not known).
+    pub fn table_of(&self, id: &str) -> Option<&Arc<TlroaTable>> {
+        self.converters.get(id)?.table()
+    }
+
+    /// The key of the table converter `id` uses (or waits for at start).
+    pub fn table_key_of(&self, id: &str) -> Option<&TableKey> {
+        self.converters.get(id).map(|c| &c.table_key)
+    }
+
     /// The result of a deferred [`WindowsJob`]; stale ones are dropped.
     pub fn windows_ready(&mut self, r: WindowsResult) {
-        let pending = self
-            .converters
-            .get_mut(&r.converter_id)
-            .and_then(|c| c.fault.as_mut())
-            .and_then(|f| f.pending.as_mut())
-            .filter(|p| p.seq == r.seq && p.result.is_none());
-        if let Some(p) = pending {
-            p.result = Some(r.windows);
+        if let Some(c) = self.converters.get_mut(&r.converter_id) {
+            c.windows_ready(r);
         }
     }
 
@@ -641,18 +845,9 @@ impl Monitor {
     /// come back yet: it is late, and will be applied at the first
     /// measurement after [`Monitor::windows_ready`] got it.
     pub fn waiting_for(&self, m: &ConverterMeasurement) -> Option<u64> {
-        let p = self
-            .converters
+        self.converters
             .get(&m.converter_id)?
-            .fault
-            .as_ref()?
-            .pending
-            .as_ref()?;
-        (p.result.is_none() && m.stamp.as_secs_f64() >= p.apply_at_s).then_some(p.seq)
-    }
-
-    pub fn table(&self) -> &Arc<TlroaTable> {
-        &self.table
+            .waiting_for(m.stamp.as_secs_f64())
     }
 
     pub fn stats(&self) -> &Stats {
@@ -664,117 +859,34 @@ impl Monitor {
         self.stats.count(BadInput::Undecodable);
     }
 
-    /// Swap in a table computed in the background (same ramp rates or not).
-    pub fn swap_table(&mut self, table: Arc<TlroaTable>) {
-        let cfg = self.cfg.clone();
-        let converters = std::mem::take(&mut self.converters);
-        let stats = self.stats.clone();
-        let defer = self.defer_windows;
-        *self = Monitor::new(table, cfg);
-        self.converters = converters;
-        self.stats = stats;
-        self.defer_windows = defer;
-        for c in self.converters.values_mut() {
-            c.table_requested = false;
-        }
-    }
-
     /// The converters tracked so far.
     pub fn converter_ids(&self) -> impl Iterator<Item = &str> {
         self.converters.keys().map(String::as_str)
     }
 
-    /// The boundary messages of the current table, for `converter_id`.
+    /// The boundary messages of `converter_id`'s table (none while it has none).
     pub fn boundaries(&self, converter_id: &str) -> Vec<TlroaBoundary> {
-        self.table
-            .entries
-            .iter()
-            .map(|e| TlroaBoundary {
-                converter_id: converter_id.to_string(),
-                ramp_rate: e.ramp_a_per_s,
-                settle_time: e.tlroa.settle_s,
-                level: e.tlroa.level,
-                delta: e.tlroa.vertices().iter().map(|p| p[0]).collect(),
-                omega: e.tlroa.vertices().iter().map(|p| p[1]).collect(),
-            })
-            .collect()
-    }
-
-    /// A known converter, or a new one if there is room; `false` when it
-    /// is rejected.
-    fn admit(&mut self, m: &ConverterMeasurement, out: &mut Output) -> bool {
-        if self.converters.contains_key(&m.converter_id) {
-            return true;
-        }
-        if self.converters.len() >= self.cfg.max_converters {
-            reject(
-                &mut self.stats,
-                out,
-                &m.converter_id,
-                BadInput::TooManyConverters,
-            );
-            return false;
-        }
-        let c = Converter {
-            intake: Intake::new(self.intake_config()),
-            estimator: StateEstimator::new(self.model, self.observable_min_v),
-            phase: PhaseMachine::new(self.phase_cfg),
-            good_streak: 0,
-            last_margin_s: f64::NEG_INFINITY,
-            fault: None,
-            pre_fault: None,
-            table_requested: false,
-            normal_since_s: None,
-            windows_seq: 0,
-            liveness: Liveness::default(),
-            last_estimate: None,
-            last_pll: None,
-        };
-        self.converters.insert(m.converter_id.clone(), c);
-        out.new_converter = true;
-        true
+        self.converters
+            .get(converter_id)
+            .map_or_else(Vec::new, |c| c.boundaries(converter_id))
     }
 
     /// Staleness and eviction at `now_s` on the node's clock (the clock of
     /// [`Received::at_s`]): the stale margins and events due, for every
     /// converter. Call it on a timer (the node: every few ms).
     pub fn liveness(&mut self, now_s: f64) -> Vec<Output> {
-        let period = 1.0 / self.cfg.normal_margin_rate_hz;
         let mut outs = Vec::new();
         let mut evict = Vec::new();
         for (id, c) in &mut self.converters {
-            // NaN (interval not known yet) gives the floor.
-            let stale_after = (self.cfg.stale_after_intervals * c.liveness.interval_s())
-                .max(self.cfg.stale_min_s);
-            match c
-                .liveness
-                .check(now_s, stale_after, period, self.cfg.evict_after_s)
-            {
-                Change::Nothing => {}
-                Change::BecameStale { cause, silent_s } => {
-                    self.stats.stale += 1;
-                    outs.push(Output {
-                        margin: Some(stale_margin(&self.table, id, c, now_s)),
-                        events: vec![Event::Stale {
-                            converter_id: id.clone(),
-                            cause,
-                            silent_s,
-                        }],
-                        ..Output::default()
-                    });
+            match c.liveness(id, now_s, &mut self.stats) {
+                Liveliness::Quiet => {}
+                Liveliness::Out(o) => {
+                    if let Some(margin) = &o.margin {
+                        c.summarise(margin);
+                    }
+                    outs.push(o)
                 }
-                Change::StillStale => outs.push(Output {
-                    margin: Some(stale_margin(&self.table, id, c, now_s)),
-                    ..Output::default()
-                }),
-                Change::Resumed { stale_s } => outs.push(Output {
-                    events: vec![Event::Resumed {
-                        converter_id: id.clone(),
-                        stale_s,
-                    }],
-                    ..Output::default()
-                }),
-                Change::Evict { idle_s } => evict.push((id.clone(), idle_s)),
+                Liveliness::Evict { idle_s } => evict.push((id.clone(), idle_s)),
             }
         }
         for (id, idle_s) in evict {
@@ -800,9 +912,10 @@ impl Monitor {
         }
         self.stats.stale += 1;
         let silent_s = now_s - c.liveness.last_used_s();
-        let c = &self.converters[converter_id];
+        let margin = c.stale_margin(converter_id, now_s);
+        c.summarise(&margin);
         Some(Output {
-            margin: Some(stale_margin(&self.table, converter_id, c, now_s)),
+            margin: Some(margin),
             events: vec![Event::Stale {
                 converter_id: converter_id.to_string(),
                 cause: StaleCause::FeedGone,
@@ -810,616 +923,5 @@ impl Monitor {
             }],
             ..Output::default()
         })
-    }
-
-    fn intake_config(&self) -> IntakeConfig {
-        IntakeConfig {
-            dedup_window_s: self.cfg.dedup_window_s,
-            dedup_window_samples: self.cfg.dedup_window_samples,
-            resync_samples: self.cfg.clock_resync_samples,
-            max_gap_s: self.cfg.max_gap_s,
-        }
-    }
-
-    fn check(&self, m: &ConverterMeasurement) -> Result<(), BadInput> {
-        let vals = [m.v_d, m.v_q, m.i_d, m.i_q, m.pll_angle, m.pll_frequency];
-        if !vals.iter().all(|v| v.is_finite()) {
-            return Err(BadInput::NotFinite);
-        }
-        if m.v_d.hypot(m.v_q) > self.max_v
-            || m.i_d.hypot(m.i_q) > self.max_i
-            || (m.pll_frequency - self.model.omega_g_rad_s).abs()
-                > self.cfg.max_frequency_deviation_rad_s
-            || m.pll_angle.abs() > 1e12
-        {
-            return Err(BadInput::AbsurdMagnitude);
-        }
-        Ok(())
-    }
-
-    /// Process one measurement (in-line use: no arrival time, one source).
-    pub fn push(&mut self, m: &ConverterMeasurement) -> Output {
-        self.receive(m, Received::default())
-    }
-
-    /// Process one measurement that arrived as `at` says.
-    pub fn receive(&mut self, m: &ConverterMeasurement, at: Received) -> Output {
-        let mut out = Output::default();
-        let t = m.stamp.as_secs_f64();
-        if let Err(b) = self.check(m) {
-            reject(&mut self.stats, &mut out, &m.converter_id, b);
-            // A converter sending garbage is not trusted for a while.
-            if let Some(c) = self.converters.get_mut(&m.converter_id) {
-                c.good_streak = 0;
-                c.liveness.arrived(at.at_s);
-            }
-            return out;
-        }
-        if !self.admit(m, &mut out) {
-            return out;
-        }
-        let c = self
-            .converters
-            .get_mut(&m.converter_id)
-            .expect("admitted above");
-        c.liveness.arrived(at.at_s);
-        let source = at.source.min(MAX_SOURCES - 1);
-        let (arrival, source_missing) = c.intake.classify(m.stamp.as_nanos(), source);
-        self.stats.sources[source].received += 1;
-        self.stats.sources[source].missing += source_missing;
-        // Time since the previous sample used [s] (0 for the first).
-        let dt = match arrival {
-            Arrival::Duplicate => {
-                self.stats.duplicates += 1;
-                return out;
-            }
-            Arrival::Late => {
-                reject(
-                    &mut self.stats,
-                    &mut out,
-                    &m.converter_id,
-                    BadInput::TimeBackwards,
-                );
-                return out;
-            }
-            Arrival::ClockStep { step_s } => {
-                self.stats.clock_steps += 1;
-                c.shift_clock(step_s);
-                c.last_pll = Some((m.pll_angle, m.pll_frequency));
-                out.events.push(Event::ClockStepped {
-                    converter_id: m.converter_id.clone(),
-                    step_s,
-                });
-                0.0
-            }
-            Arrival::New { dt_s, missing } => {
-                self.stats.missing += missing;
-                let dt = dt_s.unwrap_or(0.0);
-                // The PLL integrates its frequency into its angle: an angle
-                // that moved otherwise is a glitch (the next sample, measured
-                // from it, is not used either).
-                let jump = c.last_pll.is_some_and(|(a0, f0)| {
-                    dt <= self.cfg.max_gap_s
-                        && wrap_angle(m.pll_angle - a0 - 0.5 * (f0 + m.pll_frequency) * dt).abs()
-                            > MAX_ANGLE_ERROR_RAD
-                });
-                c.last_pll = Some((m.pll_angle, m.pll_frequency));
-                if jump {
-                    reject(
-                        &mut self.stats,
-                        &mut out,
-                        &m.converter_id,
-                        BadInput::AngleJump,
-                    );
-                    c.good_streak = 0;
-                    return out;
-                }
-                if dt > self.cfg.max_gap_s {
-                    reject(&mut self.stats, &mut out, &m.converter_id, BadInput::Gap);
-                    c.good_streak = 0;
-                    // Across a gap during a dip the grid angle cannot be
-                    // propagated, and a verdict at clearing not known yet.
-                    let in_fault = c.phase.phase() == Phase::Fault;
-                    if let Some(f) = c.fault.as_mut() {
-                        c.estimator.reset();
-                        if in_fault {
-                            f.at_clearing = None;
-                        }
-                    }
-                }
-                dt
-            }
-        };
-        c.good_streak = c.good_streak.saturating_add(1);
-        c.liveness.used(at.at_s);
-        self.stats.accepted += 1;
-        let est = c.estimator.update(m, t);
-        c.last_estimate = Some(est);
-        out.estimate = Some(est);
-        let trusted = c.good_streak >= self.cfg.trust_after_samples && est.delta_observed;
-        let delta_s = self.table.entries[0].system.stable_delta_rad();
-        let transition = c
-            .phase
-            .push(t, est.v_g_v, est.delta_rad, est.omega_rad_s, delta_s);
-        let id = &m.converter_id;
-        match transition {
-            Some(Transition::FaultDetected { inception_s }) => {
-                c.fault = Some(FaultContext {
-                    inception_s,
-                    inputs: Inputs::from(self.table.scenario.fault),
-                    windows: Vec::new(),
-                    horizon_s: 0.0,
-                    last_windows_s: f64::NEG_INFINITY,
-                    pending: None,
-                    at_clearing: None,
-                });
-                out.events.push(Event::FaultDetected {
-                    converter_id: id.clone(),
-                    inception_s,
-                });
-            }
-            Some(Transition::Cleared { clearing_s }) => {
-                let inception = c.fault.as_ref().map_or(clearing_s, |f| f.inception_s);
-                let stable: Vec<f64> = c
-                    .fault
-                    .as_ref()
-                    .and_then(|f| f.at_clearing.as_ref())
-                    .map(|r| {
-                        r.iter()
-                            .filter(|m| m.stable_if_cleared_now)
-                            .map(|m| m.ramp_rate)
-                            .collect()
-                    })
-                    .unwrap_or_default();
-                out.events.push(Event::FaultCleared {
-                    converter_id: id.clone(),
-                    clearing_s,
-                    fault_duration_s: clearing_s - inception,
-                    predicted_stable_ramps_a_per_s: stable,
-                });
-            }
-            Some(Transition::Settled { t_s }) => {
-                // A prediction of the fault still under way is published
-                // when it comes (late); the context goes with it.
-                if c.fault.as_ref().is_some_and(|f| f.pending.is_none()) {
-                    c.fault = None;
-                }
-                out.events.push(Event::Settled {
-                    converter_id: id.clone(),
-                    t_s,
-                });
-            }
-            Some(Transition::LostSync { t_s }) => out.events.push(Event::LostSync {
-                converter_id: id.clone(),
-                t_s,
-            }),
-            Some(Transition::Resynchronised { t_s, pole_slips }) => {
-                if c.fault.as_ref().is_some_and(|f| f.pending.is_none()) {
-                    c.fault = None;
-                }
-                out.events.push(Event::Resynchronised {
-                    converter_id: id.clone(),
-                    t_s,
-                    pole_slips,
-                });
-            }
-            None => {}
-        }
-        let phase = c.phase.phase();
-        if phase != Phase::Normal {
-            c.normal_since_s = None;
-        }
-        let table = &self.table;
-        let model = &self.model;
-        match phase {
-            Phase::Fault => {
-                let f = c.fault.as_mut().expect("a fault context exists in FAULT");
-                // The fault inputs: the configured ones while the current
-                // step's transient lasts, then the measured ones, smoothed.
-                let elapsed = t - f.inception_s;
-                if elapsed > FAULT_TRANSIENT_S {
-                    let u = est.inputs();
-                    let a = 0.05;
-                    f.inputs.v_g += a * (u.v_g - f.inputs.v_g);
-                    f.inputs.i_d += a * (u.i_d - f.inputs.i_d);
-                    f.inputs.i_q += a * (u.i_q - f.inputs.i_q);
-                }
-                refresh_windows(
-                    f,
-                    &mut c.windows_seq,
-                    Refresh {
-                        table,
-                        model,
-                        cfg: &self.cfg,
-                        defer: self.defer_windows,
-                        m,
-                        t,
-                        elapsed,
-                        state: est.state(),
-                    },
-                    &mut out,
-                );
-                let ramps = ramp_margins(
-                    model,
-                    &f.inputs,
-                    table,
-                    &est,
-                    &f.windows,
-                    elapsed,
-                    f.horizon_s,
-                    trusted,
-                );
-                // The verdict at clearing is the one of the last sample that
-                // still saw the dip: the debounce samples after the voltage
-                // returned already carry the real clearing jump.
-                if est.v_g_v < self.phase_cfg.fault_exit_v {
-                    f.at_clearing = Some(ramps.clone());
-                }
-                out.margin = Some(margin_msg(
-                    m,
-                    Phase::Fault,
-                    status(trusted),
-                    elapsed,
-                    &est,
-                    ramps,
-                ));
-                c.last_margin_s = t;
-            }
-            Phase::Recovery | Phase::LostSync => {
-                // A prediction of the fault that came back after clearing
-                // still goes out (late), for the record.
-                if let Some(f) = c.fault.as_mut() {
-                    apply_windows(f, table, id, t, &mut out);
-                }
-                let (elapsed, ramps) = match &c.fault {
-                    Some(f) => (t - f.inception_s, f.at_clearing.clone().unwrap_or_default()),
-                    None => (0.0, Vec::new()),
-                };
-                let ramps = ramps
-                    .into_iter()
-                    .map(|r| RampMargin {
-                        stable_if_cleared_now: r.stable_if_cleared_now && phase == Phase::Recovery,
-                        ..r
-                    })
-                    .collect();
-                out.margin = Some(margin_msg(m, phase, status(trusted), elapsed, &est, ramps));
-                c.last_margin_s = t;
-            }
-            Phase::Normal => {
-                if let Some(f) = c.fault.as_mut() {
-                    apply_windows(f, table, id, t, &mut out);
-                    if f.pending.is_none() {
-                        c.fault = None;
-                    }
-                }
-                // Track the operating point (a 0.5 s average, from 2 s after
-                // the last settling on) and ask for a new table when it drifts.
-                let since = *c.normal_since_s.get_or_insert(t);
-                if t - since > 2.0 {
-                    let a = dt.clamp(0.0, 0.1) / 0.5;
-                    let pf = c.pre_fault.get_or_insert((est.i_d_a, est.i_q_a));
-                    pf.0 += a * (est.i_d_a - pf.0);
-                    pf.1 += a * (est.i_q_a - pf.1);
-                    let ib = table.params.base.current_peak_a;
-                    let drift = ((pf.0 - table.scenario.post_fault.i_d_a) / ib)
-                        .hypot((pf.1 - table.scenario.pre_fault.i_q_a) / ib);
-                    if drift > self.cfg.retable_drift_pu && !c.table_requested && t - since > 4.0 {
-                        c.table_requested = true;
-                        out.events.push(Event::TableRequested {
-                            converter_id: id.clone(),
-                            pre_fault: OperatingPoint {
-                                v_g_v: table.scenario.pre_fault.v_g_v,
-                                i_d_a: pf.0,
-                                i_q_a: pf.1,
-                            },
-                        });
-                    }
-                }
-                if t - c.last_margin_s >= 1.0 / self.cfg.normal_margin_rate_hz {
-                    c.last_margin_s = t;
-                    // As if a fault with the configured currents began and was cleared now.
-                    let fault = Inputs::from(table.scenario.fault);
-                    let ramps = ramp_margins(model, &fault, table, &est, &[], 0.0, 0.0, trusted);
-                    out.margin = Some(margin_msg(
-                        m,
-                        Phase::Normal,
-                        status(trusted),
-                        0.0,
-                        &est,
-                        ramps,
-                    ));
-                }
-            }
-        }
-        out
-    }
-}
-
-/// What [`refresh_windows`] reads.
-struct Refresh<'a> {
-    table: &'a Arc<TlroaTable>,
-    model: &'a PllModel,
-    cfg: &'a MonitorConfig,
-    defer: bool,
-    m: &'a ConverterMeasurement,
-    t: f64,
-    elapsed: f64,
-    state: crate::model::Vec2,
-}
-
-/// The windows' pipeline during a fault: start a prediction when one is
-/// due, apply the one whose time has come. Out of line: rare work, kept off
-/// the code of every measurement.
-#[inline(never)]
-fn refresh_windows(f: &mut FaultContext, windows_seq: &mut u64, r: Refresh<'_>, out: &mut Output) {
-    // Start a prediction when one is due (and none runs) …
-    let due = r.t - f.last_windows_s >= r.cfg.windows_period_s
-        || (f.windows.is_empty() && f.pending.is_none());
-    if due && f.pending.is_none() {
-        f.last_windows_s = r.t;
-        *windows_seq += 1;
-        let job = WindowsJob {
-            converter_id: r.m.converter_id.clone(),
-            seq: *windows_seq,
-            table: Arc::clone(r.table),
-            model: *r.model,
-            inputs: f.inputs,
-            elapsed_s: r.elapsed,
-            state: r.state,
-            horizon_s: r.elapsed + r.cfg.horizon_ahead_s,
-        };
-        let pending = PendingWindows {
-            seq: job.seq,
-            stamp: r.m.stamp,
-            elapsed_s: r.elapsed,
-            horizon_s: job.horizon_s,
-            apply_at_s: r.t + r.cfg.windows_delay_s.max(0.0),
-            table: Arc::clone(r.table),
-            result: None,
-            late: false,
-        };
-        let result = if r.defer {
-            out.windows_job = Some(Box::new(job));
-            None
-        } else {
-            Some(job.run().windows)
-        };
-        f.pending = Some(PendingWindows { result, ..pending });
-    }
-    // … and apply the one whose time has come.
-    apply_windows(f, r.table, &r.m.converter_id, r.t, out);
-}
-
-/// Apply the pending prediction if its time has come and it is back (a
-/// deferred one that is not back yet stays pending: it is late, and
-/// applied at the first measurement after it came; counted once in
-/// [`Output::windows_late`]).
-fn apply_windows(
-    f: &mut FaultContext,
-    table: &Arc<TlroaTable>,
-    converter_id: &str,
-    t: f64,
-    out: &mut Output,
-) {
-    let Some(p) = f.pending.as_mut().filter(|p| t >= p.apply_at_s) else {
-        return;
-    };
-    if p.result.is_none() {
-        out.windows_late |= !p.late;
-        p.late = true;
-        return;
-    }
-    let p = f.pending.take().expect("checked");
-    {
-        match p.result {
-            Some(Some(fresh)) if Arc::ptr_eq(&p.table, table) => {
-                f.windows = if f.windows.is_empty() {
-                    fresh
-                } else {
-                    merge_windows(&f.windows, fresh, p.elapsed_s)
-                };
-                f.horizon_s = p.horizon_s;
-                for w in &f.windows {
-                    out.windows.push(ClearingWindows {
-                        stamp: p.stamp,
-                        converter_id: converter_id.to_string(),
-                        fault_inception: Time::from_secs_f64(f.inception_s),
-                        horizon: p.horizon_s,
-                        ramp_rate: w.ramp_a_per_s,
-                        window_start: w.stable_intervals_s.iter().map(|i| i[0]).collect(),
-                        window_end: w.stable_intervals_s.iter().map(|i| i[1]).collect(),
-                    });
-                }
-            }
-            // No prediction (it failed), or a table swapped since.
-            _ => {}
-        }
-    }
-}
-
-/// Count a bad input and say so in the output: every class, every path.
-fn reject(stats: &mut Stats, out: &mut Output, id: &str, b: BadInput) {
-    stats.count(b);
-    out.events.push(Event::Rejected {
-        converter_id: id.to_string(),
-        reason: b,
-    });
-}
-
-/// Keep the windows already lived through from `old` (up to `now`) and take
-/// the fresh prediction from `now` on; intervals that meet at `now` join.
-fn merge_windows(old: &[RampWindows], fresh: Vec<RampWindows>, now: f64) -> Vec<RampWindows> {
-    fresh
-        .into_iter()
-        .map(|mut f| {
-            let Some(o) = old.iter().find(|o| o.ramp_a_per_s == f.ramp_a_per_s) else {
-                return f;
-            };
-            let mut iv: Vec<[f64; 2]> = o
-                .stable_intervals_s
-                .iter()
-                .filter(|w| w[0] < now)
-                .map(|w| [w[0], w[1].min(now)])
-                .collect();
-            for w in f.stable_intervals_s {
-                match iv.last_mut() {
-                    Some(last) if (w[0] - last[1]).abs() < 1e-9 => last[1] = w[1],
-                    _ => iv.push(w),
-                }
-            }
-            let mut edges: Vec<f64> = o
-                .critical_clearing_times_s
-                .iter()
-                .copied()
-                .filter(|&e| e < now)
-                .collect();
-            edges.extend(
-                f.critical_clearing_times_s
-                    .iter()
-                    .copied()
-                    .filter(|&e| e >= now),
-            );
-            f.stable_intervals_s = iv;
-            f.critical_clearing_times_s = edges;
-            f
-        })
-        .collect()
-}
-
-#[allow(clippy::too_many_arguments)]
-fn ramp_margins(
-    model: &PllModel,
-    fault: &Inputs,
-    table: &TlroaTable,
-    est: &Estimate,
-    windows: &[RampWindows],
-    elapsed: f64,
-    horizon: f64,
-    trusted: bool,
-) -> Vec<RampMargin> {
-    let x = est.state();
-    table
-        .entries
-        .iter()
-        .map(|e| {
-            let p = post_clearing_point(model, fault, e, &x);
-            let d = e.tlroa.signed_distance(&p);
-            let w = windows.iter().find(|w| w.ramp_a_per_s == e.ramp_a_per_s);
-            let (close, next) = match w {
-                Some(w) => {
-                    let current = w
-                        .stable_intervals_s
-                        .iter()
-                        .find(|i| elapsed >= i[0] && elapsed <= i[1]);
-                    // A window that reaches the horizon is open: no closing time known.
-                    let close = match current {
-                        Some(i) if i[1] < horizon - 1e-9 => i[1] - elapsed,
-                        _ => f64::NAN,
-                    };
-                    let next = if current.is_some() {
-                        f64::NAN
-                    } else {
-                        w.stable_intervals_s
-                            .iter()
-                            .find(|i| i[0] > elapsed)
-                            .map_or(f64::NAN, |i| i[0] - elapsed)
-                    };
-                    (close, next)
-                }
-                None => (f64::NAN, f64::NAN),
-            };
-            RampMargin {
-                ramp_rate: e.ramp_a_per_s,
-                stable_if_cleared_now: trusted && d > 0.0,
-                boundary_distance: if trusted { d } else { f64::NAN },
-                time_to_window_close: if trusted { close } else { f64::NAN },
-                time_to_next_window: if trusted { next } else { f64::NAN },
-            }
-        })
-        .collect()
-}
-
-/// The margin of a converter whose data is stale: the phase as last known,
-/// nothing stable, stamped on the converter's clock as if it had gone on
-/// (its newest stamp plus the silence since, so stamps keep increasing).
-fn stale_margin(table: &TlroaTable, id: &str, c: &Converter, now_s: f64) -> StabilityMargin {
-    let silent_s = now_s - c.liveness.last_used_s();
-    let silent_ns = if silent_s.is_finite() {
-        (silent_s.clamp(0.0, 1e9) * 1e9) as i64
-    } else {
-        0
-    };
-    let stamp = Time::from_nanos(c.intake.newest_ns().unwrap_or(0).saturating_add(silent_ns));
-    let phase = c.phase.phase();
-    let fault_elapsed = match (&c.fault, phase) {
-        (Some(f), Phase::Fault | Phase::Recovery | Phase::LostSync) => {
-            stamp.as_secs_f64() - f.inception_s
-        }
-        _ => 0.0,
-    };
-    let (delta, omega) = c.last_estimate.map_or((f64::NAN, f64::NAN), |e| {
-        (wrap_angle(e.delta_rad), e.omega_rad_s)
-    });
-    StabilityMargin {
-        stamp,
-        converter_id: id.to_string(),
-        phase: phase.into(),
-        data_status: DataStatus::Stale.into(),
-        fault_elapsed,
-        delta,
-        omega,
-        recommended_ramp_rate: f64::NAN,
-        ramps: table
-            .entries
-            .iter()
-            .map(|e| RampMargin {
-                ramp_rate: e.ramp_a_per_s,
-                stable_if_cleared_now: false,
-                boundary_distance: f64::NAN,
-                time_to_window_close: f64::NAN,
-                time_to_next_window: f64::NAN,
-            })
-            .collect(),
-    }
-}
-
-/// The status of margins from data that is `trusted` or not.
-fn status(trusted: bool) -> DataStatus {
-    if trusted {
-        DataStatus::Ok
-    } else {
-        DataStatus::Untrusted
-    }
-}
-
-/// The margin message; nothing is stable unless the data is [`DataStatus::Ok`].
-fn margin_msg(
-    m: &ConverterMeasurement,
-    phase: Phase,
-    status: DataStatus,
-    elapsed: f64,
-    est: &Estimate,
-    mut ramps: Vec<RampMargin>,
-) -> StabilityMargin {
-    if status != DataStatus::Ok {
-        for r in &mut ramps {
-            r.stable_if_cleared_now = false;
-        }
-    }
-    let recommended = ramps
-        .iter()
-        .filter(|r| r.stable_if_cleared_now)
-        .map(|r| r.ramp_rate)
-        .fold(f64::NAN, f64::max);
-    StabilityMargin {
-        stamp: m.stamp,
-        converter_id: m.converter_id.clone(),
-        phase: phase.into(),
-        data_status: status.into(),
-        fault_elapsed: elapsed,
-        delta: wrap_angle(est.delta_rad),
-        omega: est.omega_rad_s,
-        recommended_ramp_rate: recommended,
-        ramps,
     }
 }

@@ -1,0 +1,109 @@
+//! What one converter is configured as: its parameters (per-unit, the
+//! settings its tables are keyed by) and what the monitor derives from them
+//! once, in SI (the PLL model, the phase thresholds, the input limits).
+//!
+//! A converter's model does not depend on its table: a converter whose
+//! table is not ready yet is still estimated and phased, only not assessed.
+
+use super::phase::PhaseConfig;
+use super::MonitorConfig;
+use crate::model::pll::{PllModel, PostFault};
+use crate::model::{Scenario, Settings, SystemParams};
+use crate::table::TlroaTable;
+use crate::Error;
+
+/// A converter's configuration, shared by every converter it matches.
+#[derive(Debug, Clone)]
+pub struct Profile {
+    /// The per-unit settings its tables are computed from (the table key is
+    /// their hash); `None` when the monitor was given one table and no
+    /// settings ([`super::Monitor::new`]): it is never recomputed.
+    pub settings: Option<Settings>,
+    pub model: ConverterModel,
+}
+
+impl Profile {
+    /// A profile from settings and monitor thresholds; impossible
+    /// parameters (no equilibrium) are an error here, not at the first sample.
+    pub fn new(settings: Settings, cfg: MonitorConfig) -> Result<Profile, Error> {
+        settings.validate()?;
+        let (params, scenario) = (settings.system(), settings.scenario());
+        let first = *scenario
+            .ramp_rates_a_per_s
+            .first()
+            .ok_or_else(|| Error::Config("at least one ramp rate is needed".into()))?;
+        let stable = PostFault::new(&params, &scenario, first)?.stable_delta_rad();
+        Ok(Profile {
+            model: ConverterModel::new(params, scenario, stable, cfg),
+            settings: Some(settings),
+        })
+    }
+
+    /// The profile of a given table (no settings: never recomputed).
+    pub fn of_table(table: &TlroaTable, cfg: MonitorConfig) -> Profile {
+        let stable = table.first_system().stable_delta_rad();
+        Profile {
+            settings: None,
+            model: ConverterModel::new(table.params, table.scenario.clone(), stable, cfg),
+        }
+    }
+}
+
+/// What the monitor derives once from a converter's parameters, SI.
+#[derive(Debug, Clone)]
+pub struct ConverterModel {
+    pub params: SystemParams,
+    /// The configured scenario (pre-fault point, fault, post-fault target,
+    /// ramp rates) before any drift.
+    pub scenario: Scenario,
+    pub pll: PllModel,
+    pub cfg: MonitorConfig,
+    pub(super) phase: PhaseConfig,
+    /// Below this |v_g| δ is propagated, not read from the voltage [V].
+    pub(super) observable_min_v: f64,
+    /// Largest |v| [V] and |i| [A] accepted.
+    pub(super) max_v: f64,
+    pub(super) max_i: f64,
+    /// The post-fault stable equilibrium [rad].
+    pub(super) stable_delta_rad: f64,
+}
+
+impl ConverterModel {
+    fn new(
+        params: SystemParams,
+        scenario: Scenario,
+        stable_delta_rad: f64,
+        cfg: MonitorConfig,
+    ) -> Self {
+        let base = params.base;
+        let v = base.voltage_peak_v;
+        // The slowest ramp takes longest to reach the target.
+        let slowest_ramp = scenario
+            .ramp_rates_a_per_s
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min);
+        let ramp_s = (scenario.post_fault.i_d_a - scenario.fault.i_d_a).abs() / slowest_ramp;
+        let phase = PhaseConfig {
+            fault_enter_v: cfg.fault_enter_pu * v,
+            fault_exit_v: cfg.fault_exit_pu * v,
+            debounce_samples: cfg.debounce_samples.max(1),
+            settle_delta_rad: 0.05,
+            settle_omega_rad_s: 1.0,
+            settle_hold_s: 0.05,
+            recovery_timeout_s: ramp_s + scenario.settle_s + 2.0,
+            saddle_delta_rad: std::f64::consts::PI - stable_delta_rad,
+        };
+        ConverterModel {
+            pll: PllModel::new(&params),
+            observable_min_v: cfg.observable_min_pu * v,
+            max_v: cfg.max_magnitude_pu * v,
+            max_i: cfg.max_magnitude_pu * base.current_peak_a,
+            params,
+            scenario,
+            cfg,
+            phase,
+            stable_delta_rad,
+        }
+    }
+}

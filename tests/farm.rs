@@ -1,0 +1,410 @@
+//! A wind farm in one monitor, in process: converters with their own
+//! parameters and operating points, tables per key shared where identical,
+//! one grid fault seen by all (the bench's farm scenarios, reduced-order
+//! plant: exactly the engine's model).
+
+use std::collections::HashMap;
+use std::sync::Arc;
+use tlroa::assessment::{all_windows, FaultOnPrediction, RampWindows};
+use tlroa::bench::farm::{FarmScenario, FarmSimulation};
+use tlroa::model::Settings;
+use tlroa::monitor::farm::Farm;
+use tlroa::monitor::profile::Profile;
+use tlroa::monitor::tables::{TableKey, TableRequest};
+use tlroa::monitor::{Event, Monitor, MonitorConfig, Output};
+use tlroa::table::TlroaTable;
+use tlroa::wire::{DataStatus, StabilityMargin};
+
+/// The tables asked for, computed as the node would, counted per key.
+#[derive(Default)]
+struct Tables {
+    computed: HashMap<TableKey, usize>,
+    keep: HashMap<TableKey, Arc<TlroaTable>>,
+}
+
+impl Tables {
+    fn serve(&mut self, monitor: &mut Monitor, requests: Vec<TableRequest>) {
+        for r in requests {
+            let t = Arc::new(
+                TlroaTable::compute(&r.settings.system(), &r.settings.scenario(), &|_| {}).unwrap(),
+            );
+            *self.computed.entry(r.key.clone()).or_default() += 1;
+            self.keep.insert(r.key.clone(), Arc::clone(&t));
+            monitor.table_ready(&r.key, Ok(t));
+        }
+    }
+}
+
+fn profile(preset: &str, f: impl FnOnce(&mut Settings)) -> Arc<Profile> {
+    let mut s = Settings::preset(preset).unwrap();
+    f(&mut s);
+    Arc::new(Profile::new(s, MonitorConfig::default()).unwrap())
+}
+
+/// Stream the farm through the monitor, serving every table request at
+/// once (in line, as if computed in no time); each converter's outputs.
+fn stream(
+    monitor: &mut Monitor,
+    tables: &mut Tables,
+    farm: &FarmScenario,
+) -> (HashMap<String, Vec<Output>>, Vec<tlroa::bench::Outcome>) {
+    let mut outs: HashMap<String, Vec<Output>> = HashMap::new();
+    let mut sim = FarmSimulation::new(farm).unwrap();
+    for (_, r) in sim.by_ref() {
+        let m = r.unwrap().sample.to_measurement();
+        let mut out = monitor.push(&m);
+        tables.serve(monitor, std::mem::take(&mut out.table_requests));
+        outs.entry(m.converter_id.clone()).or_default().push(out);
+    }
+    (outs, sim.outcomes())
+}
+
+fn offline(t: &TlroaTable) -> Vec<RampWindows> {
+    let pred = FaultOnPrediction::from_pre_fault(&t.params, &t.scenario, 1.0).unwrap();
+    all_windows(&pred, t)
+}
+
+fn margins(outs: &[Output]) -> Vec<&StabilityMargin> {
+    outs.iter().filter_map(|o| o.margin.as_ref()).collect()
+}
+
+/// Two converters on feeders of different SCR through one monitor: each
+/// one's windows agree with `tlroa windows` for its own parameters within
+/// 1 ms; then one drifts and the other's table and margins stay as they
+/// were.
+#[test]
+fn two_converters_of_different_scr_each_get_their_own_windows() {
+    let farm = Farm {
+        default: None,
+        entries: vec![
+            ("wt-a".into(), profile("paper-eq19", |_| {})),
+            ("wt-b".into(), profile("paper-eq19", |s| s.scr = 1.08)),
+        ],
+    };
+    let mut monitor = Monitor::farm(farm, MonitorConfig::default());
+    let mut tables = Tables::default();
+    let startup = monitor.prefetch();
+    assert_eq!(startup.len(), 2);
+    tables.serve(&mut monitor, startup);
+    let scenario = FarmScenario::from_toml_str(
+        r#"
+        duration_s = 1.2
+        [system]
+        preset = "paper-eq19"
+        [[fault]]
+        inception_s = 0.1
+        clearing_s = 1.0
+        ramp_ka_per_s = 28.4
+        [[converter]]
+        id = "wt-a"
+        [[converter]]
+        id = "wt-b"
+        [converter.system]
+        scr = 1.08
+        "#,
+    )
+    .unwrap();
+    let (outs, _) = stream(&mut monitor, &mut tables, &scenario);
+    let mut first_edges = Vec::new();
+    for id in ["wt-a", "wt-b"] {
+        let t = monitor.table_of(id).unwrap();
+        let off = offline(t);
+        let first: Vec<_> = outs[id]
+            .iter()
+            .flat_map(|o| o.windows.iter())
+            .take(t.entries.len())
+            .collect();
+        assert_eq!(first.len(), 2, "{id}");
+        first_edges.push(off[0].stable_intervals_s[0][0]);
+        for (w, off) in first.iter().zip(&off) {
+            assert_eq!(w.converter_id, id);
+            assert_eq!(
+                w.window_start.len(),
+                off.stable_intervals_s.len(),
+                "{id}: {w:?} vs {off:?}"
+            );
+            for (k, iv) in off.stable_intervals_s.iter().enumerate() {
+                if iv[0] > 0.0 {
+                    assert!((w.window_start[k] - iv[0]).abs() < 1e-3, "{id} start {k}");
+                }
+                if iv[1] < 0.99 {
+                    assert!((w.window_end[k] - iv[1]).abs() < 1e-3, "{id} end {k}");
+                }
+            }
+        }
+    }
+    // Different grids, different answers: the test would not see a shared table.
+    assert!(
+        (first_edges[0] - first_edges[1]).abs() > 0.01,
+        "{first_edges:?}"
+    );
+    assert_eq!(tables.computed.len(), 2);
+    assert!(tables.computed.values().all(|&n| n == 1));
+}
+
+/// A converter whose operating point drifts asks for its own table (the
+/// pre-fault point measured, the configured post-fault target kept); the
+/// other converter's table is the same `Arc` and its margins are exactly
+/// those of a monitor that never saw the drifting one. A configured
+/// post-fault target that differs from the pre-fault point is no drift
+/// (i_d is compared with the pre-fault i_d).
+#[test]
+fn a_drift_retables_that_converter_only() {
+    let entries = || {
+        vec![
+            (
+                "wt-a".to_string(),
+                profile("paper-eq19", |s| s.post_id_pu = 0.9),
+            ),
+            ("wt-b".to_string(), profile("paper-eq19", |_| {})),
+        ]
+    };
+    let scenario = |ids: &str| {
+        let mut text = String::from(
+            "duration_s = 6.5\noutput_rate_hz = 2000\n[system]\npreset = \"paper-eq19\"\n",
+        );
+        if ids.contains('a') {
+            text += "[[converter]]\nid = \"wt-a\"\n";
+        }
+        if ids.contains('b') {
+            // Runs at 0.8 pu where the farm file says 1.0.
+            text += "[[converter]]\nid = \"wt-b\"\n[converter.system]\npre_id_pu = 0.8\npost_id_pu = 0.8\n";
+        }
+        FarmScenario::from_toml_str(&text).unwrap()
+    };
+    let run = |ids: &str| {
+        let farm = Farm {
+            default: None,
+            entries: entries(),
+        };
+        let mut monitor = Monitor::farm(farm, MonitorConfig::default());
+        let mut tables = Tables::default();
+        let startup = monitor.prefetch();
+        tables.serve(&mut monitor, startup);
+        let a_key = TableKey::of(entries()[0].1.settings.as_ref().unwrap());
+        let before = Arc::clone(&tables.keep[&a_key]);
+        let (outs, _) = stream(&mut monitor, &mut tables, &scenario(ids));
+        (monitor, tables, outs, before)
+    };
+    let (monitor, tables, outs, a_before) = run("ab");
+    let drifts: Vec<&str> = outs
+        .values()
+        .flatten()
+        .flat_map(|o| &o.events)
+        .filter_map(|e| match e {
+            Event::TableRequested { converter_id, .. } => Some(converter_id.as_str()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(drifts, ["wt-b"], "wt-a runs at its configured point");
+    let b_key = monitor.table_key_of("wt-b").unwrap();
+    let b_table = monitor.table_of("wt-b").unwrap();
+    let drifted = tables
+        .computed
+        .keys()
+        .find(|k| *k == b_key)
+        .expect("wt-b's new table was computed");
+    assert_eq!(tables.computed[drifted], 1);
+    assert!(
+        (b_table.scenario.pre_fault.i_d_a / b_table.params.base.current_peak_a - 0.8).abs() < 0.011,
+        "the measured pre-fault point"
+    );
+    assert!(
+        (b_table.scenario.post_fault.i_d_a / b_table.params.base.current_peak_a - 1.0).abs()
+            < 1e-12,
+        "the configured post-fault target stays"
+    );
+    assert_eq!(
+        tables.computed.len(),
+        3,
+        "wt-a, wt-b configured, wt-b drifted"
+    );
+    assert!(Arc::ptr_eq(monitor.table_of("wt-a").unwrap(), &a_before));
+    let (_, _, alone, _) = run("a");
+    let (with_b, without_b) = (margins(&outs["wt-a"]), margins(&alone["wt-a"]));
+    assert!(!without_b.is_empty());
+    assert_eq!(with_b.len(), without_b.len());
+    // Debug strings: NaN distances compare equal as text.
+    let text = |m: &StabilityMargin| format!("{m:?}");
+    if let Some(k) = (0..with_b.len()).find(|&k| text(with_b[k]) != text(without_b[k])) {
+        panic!(
+            "wt-a's margin {k} differs:\n{:?}\n{:?}",
+            with_b[k], without_b[k]
+        );
+    }
+}
+
+/// 100 converters from 10 parameter sets, one grid fault hitting all with
+/// the residual voltage of their feeder: every converter's verdict at
+/// clearing matches the bench's truth; one table per distinct key.
+#[test]
+fn a_hundred_converters_from_ten_sets_share_ten_tables() {
+    // Ten sets (SCR, kp, ki) on five feeders (two with a residual voltage).
+    let sets = [
+        (1.1097, 0.025, 1.5),
+        (1.1097, 0.02, 1.5),
+        (1.1097, 0.025, 1.2),
+        (1.13, 0.025, 1.5),
+        (1.05, 0.025, 1.5),
+        (1.05, 0.03, 1.5),
+        (1.12, 0.025, 1.5),
+        (1.05, 0.025, 1.2),
+        (1.05, 0.025, 1.8),
+        (1.1097, 0.02, 1.8),
+    ];
+    let (inception_s, clearing_s) = (0.1, 0.37);
+    let mut text = format!(
+        "duration_s = 3.0\noutput_rate_hz = 2000\n[system]\npreset = \"paper-eq19\"\n[[fault]]\ninception_s = {inception_s}\nclearing_s = {clearing_s}\nramp_ka_per_s = 28.4\n"
+    );
+    let mut farm_file = String::new();
+    for f in 0..5 {
+        let residual = if f % 3 == 1 { 0.1 } else { 0.0 };
+        text += &format!("[[feeder]]\nname = \"f{f}\"\nresidual_vg_pu = {residual}\n");
+    }
+    for (k, (scr, kp, ki)) in sets.iter().enumerate() {
+        let f = k / 2;
+        let residual = if f % 3 == 1 { 0.1 } else { 0.0 };
+        let id = format!("wt-{k}");
+        let fields = format!("scr = {scr}\nkp = {kp}\nki = {ki}\n");
+        text += &format!(
+            "[[converter]]\nid = \"{id}\"\ncount = 10\nfeeder = \"f{f}\"\n[converter.system]\n{fields}"
+        );
+        farm_file += &format!("[[converter]]\nid = \"{id}-*\"\n{fields}fault_vg_pu = {residual}\n");
+        // The clearing time is well away from every critical clearing time
+        // (else the test would hang on a millisecond either way).
+        let mut s = Settings::preset("paper-eq19").unwrap();
+        (s.scr, s.kp, s.ki, s.fault_vg_pu) = (*scr, *kp, *ki, residual);
+        let t = TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}).unwrap();
+        let after = clearing_s - inception_s;
+        for e in &offline(&t)[0].critical_clearing_times_s {
+            assert!((e - after).abs() > 3e-3, "set {k}: an edge at {e} s");
+        }
+    }
+    let scenario = FarmScenario::from_toml_str(&text).unwrap();
+    assert_eq!(scenario.converters.len(), 100);
+    let base = Settings::preset("paper-eq19").unwrap();
+    let farm = Farm::from_toml_str(
+        &format!("unmatched = \"reject\"\n{farm_file}"),
+        &base,
+        &MonitorConfig::default(),
+    )
+    .unwrap();
+    let mut monitor = Monitor::farm(farm, MonitorConfig::default());
+    let mut tables = Tables::default();
+    let (outs, truths) = stream(&mut monitor, &mut tables, &scenario);
+    assert_eq!(tables.computed.len(), 10, "one table per distinct key");
+    assert!(
+        tables.computed.values().all(|&n| n == 1),
+        "each computed once"
+    );
+    let mut verdicts = [0, 0];
+    for (sc, truth) in scenario.converters.iter().zip(&truths) {
+        let id = &sc.converter_id;
+        let cleared = outs[id]
+            .iter()
+            .flat_map(|o| &o.events)
+            .find_map(|e| match e {
+                Event::FaultCleared {
+                    predicted_stable_ramps_a_per_s,
+                    ..
+                } => Some(predicted_stable_ramps_a_per_s.contains(&28.4e3)),
+                _ => None,
+            })
+            .unwrap_or_else(|| panic!("{id}: no clearing seen"));
+        let stable = truth.faults[0].time_limited_stable();
+        assert_eq!(cleared, stable, "{id}: predicted {cleared}, truth {stable}");
+        verdicts[usize::from(stable)] += 1;
+        // Before its table came it was not known, never stable.
+        for m in margins(&outs[id]) {
+            if m.data_status == DataStatus::NotKnown as u8 {
+                assert!(m.ramps.iter().all(|r| !r.stable_if_cleared_now));
+            }
+        }
+    }
+    eprintln!("verdicts: {} stable, {} not", verdicts[1], verdicts[0]);
+    let summary = monitor.summary();
+    assert_eq!(summary.converters.len(), 100);
+    assert_eq!((summary.in_fault, summary.not_known), (0, 0));
+    assert!(
+        verdicts[0] > 0 && verdicts[1] > 0,
+        "both verdicts occur: {verdicts:?}"
+    );
+}
+
+/// A converter whose table is not ready is not known, and one that matches
+/// no entry of a farm without defaults is rejected (counted).
+#[test]
+fn no_table_is_not_known_and_an_unknown_id_is_rejected() {
+    let farm = Farm {
+        default: None,
+        entries: vec![("wt-*".into(), profile("paper-eq19", |_| {}))],
+    };
+    let mut monitor = Monitor::farm(farm, MonitorConfig::default());
+    let scenario = FarmScenario::from_toml_str(
+        "duration_s = 0.5\noutput_rate_hz = 2000\n[system]\npreset = \"paper-eq19\"\n[[converter]]\nid = \"wt-1\"\n[[converter]]\nid = \"pv-1\"\n",
+    )
+    .unwrap();
+    let mut asked = Vec::new();
+    let mut margins = Vec::new();
+    for (_, r) in FarmSimulation::new(&scenario).unwrap() {
+        let mut out = monitor.push(&r.unwrap().sample.to_measurement());
+        asked.append(&mut out.table_requests);
+        margins.extend(out.margin);
+    }
+    assert_eq!(asked.len(), 1, "asked once, not per sample");
+    assert!(margins.len() >= 4);
+    for m in &margins {
+        assert_eq!(m.converter_id, "wt-1");
+        assert_eq!(m.data_status, DataStatus::NotKnown as u8);
+        assert!(m
+            .ramps
+            .iter()
+            .all(|r| !r.stable_if_cleared_now && r.boundary_distance.is_nan()));
+        assert_eq!(m.ramps.len(), 2);
+    }
+    assert_eq!(monitor.stats().unknown_converters, 1001);
+    let summary = monitor.summary();
+    assert_eq!((summary.not_known, summary.converters.len()), (1, 1));
+    assert!(summary.converters[0]
+        .stable_if_cleared_now
+        .iter()
+        .all(|s| !s));
+    // A failed table: its converters stay not known, it is not asked again.
+    monitor.table_ready(&asked[0].key, Err("no ramp rate converged".into()));
+    assert_eq!(
+        monitor.table_failure(&asked[0].key),
+        Some("no ramp rate converged")
+    );
+    assert!(monitor.prefetch().is_empty());
+}
+
+/// The commented example farm file reads as it says.
+#[test]
+fn the_example_farm_file_reads_as_documented() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("launch-scripts/farm.example.toml");
+    let base = Settings::preset("paper-table1").unwrap();
+    let farm = Farm::from_toml_file(&path, &base, &MonitorConfig::default()).unwrap();
+    let s = |id: &str| farm.profile(id).unwrap().settings.clone().unwrap();
+    assert_eq!(s("wt-a3").scr, 1.08);
+    assert_eq!(
+        (s("wt-b07").ki, s("wt-b07").kp),
+        (1.2, 0.025),
+        "the exact id first"
+    );
+    assert_eq!(s("wt-b01").kp, 0.02);
+    assert_eq!(s("wt-c01").post_id_pu, 0.8);
+    let other = s("wt-z9");
+    assert_eq!(
+        other.scr,
+        tlroa::model::params::PAPER_EQ19_SCR,
+        "the defaults' preset"
+    );
+    let c = &farm.profile("wt-c01").unwrap().model.cfg;
+    assert_eq!((c.fault_enter_pu, c.fault_exit_pu), (0.75, 0.8));
+    // Identical turbines share a key; the others have their own.
+    let key = |id: &str| TableKey::of(&s(id));
+    assert_eq!(key("wt-a1"), key("wt-a2"));
+    assert_ne!(key("wt-a1"), key("wt-b01"));
+    assert_ne!(key("wt-b01"), key("wt-b07"));
+}
