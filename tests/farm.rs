@@ -408,3 +408,32 @@ fn the_example_farm_file_reads_as_documented() {
     assert_ne!(key("wt-a1"), key("wt-b01"));
     assert_ne!(key("wt-b01"), key("wt-b07"));
 }
+
+/// The documented farm scenario reads as it says and runs (a short stretch).
+#[test]
+fn the_farm_scenario_example_runs() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("launch-scripts/scenarios/farm-feeders.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(tlroa::bench::farm::is_farm(&text));
+    let mut farm = FarmScenario::from_toml_str(&text).unwrap();
+    assert_eq!(farm.converters.len(), 20);
+    let vb = farm.converters[0].system.base.voltage_peak_v;
+    let residual: Vec<f64> = [0, 8, 16]
+        .iter()
+        .map(|&k| farm.converters[k].faults[0].during.v_g_v / vb)
+        .collect();
+    assert!((residual[1] - 0.1).abs() < 1e-12 && (residual[2] - 0.05).abs() < 1e-12);
+    assert_eq!(residual[0], 0.0);
+    for sc in &mut farm.converters {
+        (sc.duration_s, sc.output_rate_hz) = (0.8, 100.0);
+    }
+    let dir = std::env::temp_dir().join(format!("tlroa-farm-out-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("farm.jsonl");
+    let outcomes = tlroa::bench::write_farm_samples_to_file(&farm, &out, false).unwrap();
+    assert_eq!(outcomes.len(), 20);
+    let lines = std::fs::read_to_string(&out).unwrap();
+    assert_eq!(lines.lines().count(), 20 * 81);
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -17,6 +17,7 @@
 //! clearing time: edit `scenario.faults[k].clearing_s` and call it again),
 //! [`write_samples_to_file`] (CSV or JSON lines).
 
+pub mod edges;
 pub mod farm;
 mod outcome;
 mod output;
@@ -26,7 +27,10 @@ mod schedule;
 mod sim;
 
 pub use outcome::{FaultOutcome, Outcome, Verdict, RUNAWAY_RAD_S};
-pub use output::{write_samples, write_samples_to_file, Format, CSV_HEADER, CSV_TRUTH_HEADER};
+pub use output::{
+    write_farm_samples_to_file, write_samples, write_samples_to_file, Format, CSV_HEADER,
+    CSV_TRUTH_HEADER,
+};
 pub use scenario::{
     AveragedConfig, Fault, FaultFile, Noise, NoiseFile, OutcomeCriteria, OutcomeFile, PlantConfig,
     PlantFile, PlantKind, Scenario, ScenarioFile, Solver, SolverKind, DEFAULT_CURRENT_BANDWIDTH_HZ,

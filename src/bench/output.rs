@@ -118,6 +118,45 @@ pub fn write_samples<W: Write>(
     Ok(sim.outcome())
 }
 
+/// Run a farm and write every converter's samples to a file, interleaved
+/// in time order (the format follows the extension); each converter's
+/// outcome, in the farm's order.
+pub fn write_farm_samples_to_file(
+    farm: &super::farm::FarmScenario,
+    path: &Path,
+    truth: bool,
+) -> Result<Vec<Outcome>, BenchError> {
+    let format = Format::from_path(path)?;
+    if format == Format::Csv
+        && farm
+            .converters
+            .iter()
+            .any(|s| s.converter_id.contains([',', '\n', '"']))
+    {
+        return Err(BenchError::Invalid(
+            "converter ids must not contain ',', '\"' or a newline in CSV output".into(),
+        ));
+    }
+    let file = std::fs::File::create(path).map_err(|e| BenchError::Io {
+        path: path.display().to_string(),
+        source: e,
+    })?;
+    let mut w = BufWriter::new(file);
+    if format == Format::Csv {
+        if truth {
+            writeln!(w, "{CSV_HEADER},{CSV_TRUTH_HEADER}").map_err(write_err)?;
+        } else {
+            writeln!(w, "{CSV_HEADER}").map_err(write_err)?;
+        }
+    }
+    let mut sim = super::farm::FarmSimulation::new(farm)?;
+    for (_, r) in sim.by_ref() {
+        write_record(&mut w, &r?, format, truth)?;
+    }
+    w.flush().map_err(write_err)?;
+    Ok(sim.outcomes())
+}
+
 /// [`write_samples`] to a file; the format follows the extension.
 pub fn write_samples_to_file(
     scenario: &Scenario,

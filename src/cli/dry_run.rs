@@ -89,6 +89,19 @@ pub fn check(command: &Command) -> Result<String> {
 }
 
 fn scenario(path: &Path) -> Result<String> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))?;
+    if tlroa::bench::farm::is_farm(&text) {
+        let farm =
+            tlroa::bench::farm::FarmScenarioFile::from_toml_str(&text, &path.display().to_string())
+                .and_then(|f| f.resolve())
+                .map_err(|e| anyhow::anyhow!("{}", bench::one_line(&e)))?;
+        return Ok(format!(
+            "farm scenario {}: {} converters",
+            path.display(),
+            farm.converters.len()
+        ));
+    }
     let sc = tlroa::bench::Scenario::from_toml_file(path)
         .map_err(|e| anyhow::anyhow!("{}", bench::one_line(&e)))?;
     Ok(format!(
