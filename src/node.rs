@@ -66,6 +66,8 @@ pub struct NodeReport {
     pub before_table: u64,
     /// Converters whose table changed after their first one.
     pub tables_swapped: u64,
+    /// Farm summaries published.
+    pub summaries_published: u64,
     /// Distinct tables computed (one per key).
     pub tables_computed: u64,
     /// Distinct tables loaded from the cache.
@@ -236,6 +238,7 @@ pub async fn run(
         tables_asked: 0,
         tables_done: 0,
         startup_tables: 0,
+        next_summary_s: 0.0,
         report: NodeReport {
             tables_ready_s: f64::NAN,
             ..NodeReport::default()
@@ -264,7 +267,9 @@ pub async fn run(
                     Ok(Control::Stop) | Err(mpsc::RecvTimeoutError::Disconnected) => break,
                     Err(mpsc::RecvTimeoutError::Timeout) => {}
                 }
-                lock(&control).liveness();
+                let mut w = lock(&control);
+                w.liveness();
+                w.summary();
             }
             let _ = done_tx.send(lock(&control).finish());
         })?;
@@ -369,6 +374,8 @@ struct Worker {
     tables_done: u64,
     /// Jobs asked for at start-up, before any measurement.
     startup_tables: u64,
+    /// When the next farm summary is due [s on the node's clock].
+    next_summary_s: f64,
     report: NodeReport,
     /// The node's clock starts here (arrival times, staleness).
     started: Instant,
@@ -438,6 +445,20 @@ impl Worker {
         for out in outs {
             self.status_output(out);
         }
+    }
+
+    /// The farm summary when it is due: 10 Hz, 100 Hz while any converter
+    /// is in a fault (kept on a schedule, so the control thread's 5 ms tick
+    /// does not stretch the period).
+    fn summary(&mut self) {
+        let now = self.started.elapsed().as_secs_f64();
+        if now < self.next_summary_s || self.monitor.converter_ids().next().is_none() {
+            return;
+        }
+        let s = self.monitor.summary();
+        self.next_summary_s = (self.next_summary_s + s.period_s()).max(now);
+        self.report.summaries_published += 1;
+        self.publish(Outbound::Summary(s));
     }
 
     /// Publish and announce an output made between measurements.

@@ -428,6 +428,10 @@ fn check_report(r: &NodeReport, sent: usize, absurd: u64) {
         "measurements the node received"
     );
     assert_eq!(r.before_table, 0);
+    // One converter profile: one table, computed or loaded once; the farm
+    // summary went out while the converter was known.
+    assert_eq!(r.tables_computed + r.tables_loaded, 1);
+    assert!(r.summaries_published > 0);
     assert!(r.monitor.absurd <= absurd, "{:?}", r.monitor);
     assert_eq!(r.monitor.rejected(), r.monitor.absurd, "{:?}", r.monitor);
     assert_eq!(r.monitor.gaps, 0, "{:?}", r.monitor);

@@ -308,6 +308,7 @@ fn print_report(r: &NodeReport, json: bool) -> Result<()> {
                 "evicted": m.evicted,
                 "before_table": r.before_table,
                 "tables_swapped": r.tables_swapped,
+                "summaries_published": r.summaries_published,
                 "tables_computed": r.tables_computed,
                 "tables_loaded": r.tables_loaded,
                 "tables_failed": r.tables_failed,

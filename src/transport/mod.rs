@@ -30,7 +30,9 @@ use std::sync::{
 
 use tokio::sync::mpsc;
 
-use crate::wire::{ClearingWindows, ConverterMeasurement, StabilityMargin, TlroaBoundary};
+use crate::wire::{
+    ClearingWindows, ConverterMeasurement, FarmSummary, StabilityMargin, TlroaBoundary,
+};
 
 pub mod feed;
 #[cfg(feature = "ros2")]
@@ -83,26 +85,37 @@ pub enum Outbound {
     /// Also kept per (converter, ramp rate) to answer Zenoh queries and, over
     /// DDS, to late joiners (transient-local).
     Boundary(TlroaBoundary),
+    /// Every converter at a glance (one key, one topic for the monitor).
+    Summary(FarmSummary),
 }
 
 impl Outbound {
     /// The kinds, in the order of [`Outbound::kind`].
-    pub const KINDS: [&'static str; 3] = ["stability_margin", "clearing_windows", "boundary"];
+    pub const KINDS: [&'static str; 4] = [
+        "stability_margin",
+        "clearing_windows",
+        "boundary",
+        "farm_summary",
+    ];
 
-    /// 0 margin, 1 windows, 2 boundary (an index into [`Outbound::KINDS`]).
+    /// 0 margin, 1 windows, 2 boundary, 3 farm summary (an index into
+    /// [`Outbound::KINDS`]).
     pub fn kind(&self) -> usize {
         match self {
             Outbound::Margin(_) => 0,
             Outbound::Windows(_) => 1,
             Outbound::Boundary(_) => 2,
+            Outbound::Summary(_) => 3,
         }
     }
 
+    /// The converter a message is about (empty for the farm summary).
     pub fn converter_id(&self) -> &str {
         match self {
             Outbound::Margin(m) => &m.converter_id,
             Outbound::Windows(w) => &w.converter_id,
             Outbound::Boundary(b) => &b.converter_id,
+            Outbound::Summary(_) => "",
         }
     }
 }
@@ -187,7 +200,7 @@ pub struct Stats {
     pub outbound_dropped: AtomicU64,
     /// The same, per publisher: `[transport][kind]` ([`Source::index`],
     /// [`Outbound::kind`]).
-    pub outbound_lost: [[AtomicU64; 3]; 2],
+    pub outbound_lost: [[AtomicU64; Outbound::KINDS.len()]; 2],
     /// Outbound messages that failed to encode or send (logged).
     pub outbound_failed: AtomicU64,
     /// Inbound samples dropped because the monitor's queue was full or closed.
@@ -201,7 +214,7 @@ pub struct Stats {
 pub struct StatsSnapshot {
     pub outbound_dropped: u64,
     /// Per publisher: `[transport][kind]` ([`Source::index`], [`Outbound::kind`]).
-    pub outbound_lost: [[u64; 3]; 2],
+    pub outbound_lost: [[u64; Outbound::KINDS.len()]; 2],
     pub outbound_failed: u64,
     pub inbound_dropped: u64,
     pub inbound_undecodable: u64,

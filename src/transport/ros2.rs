@@ -6,6 +6,7 @@
 //! | `<ns>/tlroa/stability_margin` | out       | `tlroa_msgs/msg/StabilityMargin`      | reliable, volatile, keep last 64; a full send window drops (counted) |
 //! | `<ns>/tlroa/clearing_windows` | out       | `tlroa_msgs/msg/ClearingWindows`      | reliable, volatile, keep last 64; waits       |
 //! | `<ns>/tlroa/boundary`         | out       | `tlroa_msgs/msg/TlroaBoundary`        | reliable, transient local, keep last 256; waits |
+//! | `<ns>/tlroa/farm_summary`     | out       | `tlroa_msgs/msg/FarmSummary`          | reliable, volatile, keep last 64; waits       |
 //!
 //! Three tasks, so that nothing one waits for holds another up: the reader
 //! does nothing but hand measurements on (a reader that also published
@@ -40,7 +41,8 @@ use tokio::sync::mpsc;
 
 use super::{Config, InboundSink, Lane, Outbound, Source, Stats, TransportError};
 use crate::wire::{
-    ClearingWindows, ConverterMeasurement, Message, StabilityMargin, TlroaBoundary, PACKAGE,
+    ClearingWindows, ConverterMeasurement, FarmSummary, Message, StabilityMargin, TlroaBoundary,
+    PACKAGE,
 };
 
 /// The transport's name in [`super::Inbound::Undecodable`].
@@ -134,6 +136,7 @@ pub(crate) fn start(
     let t_margin = topic("stability_margin", StabilityMargin::NAME, &margin_qos)?;
     let t_windows = topic("clearing_windows", ClearingWindows::NAME, &windows_qos)?;
     let t_boundary = topic("boundary", TlroaBoundary::NAME, &boundary_qos)?;
+    let t_summary = topic("farm_summary", FarmSummary::NAME, &windows_qos)?;
 
     let subscription = node
         .create_subscription::<ConverterMeasurement>(&t_in, None)
@@ -147,6 +150,9 @@ pub(crate) fn start(
     let boundary = node
         .create_publisher::<TlroaBoundary>(&t_boundary, None)
         .map_err(|e| rerr("publisher boundary", e))?;
+    let summary = node
+        .create_publisher::<FarmSummary>(&t_summary, None)
+        .map_err(|e| rerr("publisher farm_summary", e))?;
     // The spinner publishes the ROS graph (ros_discovery_info); it ends when
     // the node is dropped.
     let spinner = spin(&mut node)?;
@@ -156,7 +162,7 @@ pub(crate) fn start(
     let (stop_reading, stopped) = tokio::sync::oneshot::channel();
     let reader = tokio::spawn(read(subscription, sink, stopped));
     let margin_task = tokio::spawn(write_margins(margin, margins_rx, Arc::clone(&stats)));
-    let others_task = tokio::spawn(write_others(windows, boundary, others_rx, stats));
+    let others_task = tokio::spawn(write_others(windows, boundary, summary, others_rx, stats));
     let task = tokio::spawn(async move {
         // Both queues closed (the lane dropped): the writers have sent
         // everything; then the reader stops and the node goes, in that order.
@@ -253,10 +259,12 @@ fn failure<D>(e: ros2_client::WriteError<D>) -> Option<String> {
     }
 }
 
-/// Windows and boundaries out; each waits for room in the send window.
+/// Windows, boundaries and farm summaries out; each waits for room in the
+/// send window.
 async fn write_others(
     windows: Publisher<ClearingWindows>,
     boundary: Publisher<TlroaBoundary>,
+    summary: Publisher<FarmSummary>,
     mut rx: mpsc::Receiver<Arc<Outbound>>,
     stats: Arc<Stats>,
 ) {
@@ -265,6 +273,7 @@ async fn write_others(
         let result = match &*msg {
             Outbound::Windows(w) => windows.async_publish(w.clone()).await.map_err(failure),
             Outbound::Boundary(b) => boundary.async_publish(b.clone()).await.map_err(failure),
+            Outbound::Summary(s) => summary.async_publish(s.clone()).await.map_err(failure),
             Outbound::Margin(_) => continue,
         };
         match result {

@@ -6,6 +6,7 @@
 //! | `tlroa/<id>/stability_margin`    | out       | `StabilityMargin`      |
 //! | `tlroa/<id>/clearing_windows`    | out       | `ClearingWindows`      |
 //! | `tlroa/<id>/boundary`            | out + get | `TlroaBoundary`        |
+//! | `tlroa/farm_summary`             | out       | `FarmSummary`          |
 //!
 //! The boundary key is also a queryable: a `get` on `tlroa/<id>/boundary`
 //! (or `tlroa/*/boundary`) replies with the latest boundary of every ramp
@@ -51,6 +52,8 @@ pub fn clearing_windows_key(converter_id: &str) -> String {
 pub fn boundary_key(converter_id: &str) -> String {
     format!("tlroa/{converter_id}/boundary")
 }
+/// Every converter of the monitor at a glance.
+pub const FARM_SUMMARY_KEY: &str = "tlroa/farm_summary";
 
 /// Whether `converter_id` can stand as one key chunk: non-empty, no `/` and
 /// none of Zenoh's wildcard or reserved characters.
@@ -289,6 +292,7 @@ impl Sender {
                 Outbound::Margin(_) => (stability_margin_key(id), MARGIN_PRIORITY),
                 Outbound::Windows(_) => (clearing_windows_key(id), Priority::Data),
                 Outbound::Boundary(_) => (boundary_key(id), Priority::Data),
+                Outbound::Summary(_) => (FARM_SUMMARY_KEY.to_string(), Priority::Data),
             };
             // Margins on a Zenoh priority of their own, batched: from their
             // sender thread, batched margins measured p50 99–115 µs, p99
@@ -317,7 +321,7 @@ impl Sender {
 
     fn put(&mut self, msg: &Outbound) -> Result<(), String> {
         let id = msg.converter_id();
-        if !is_key_chunk(id) {
+        if !matches!(msg, Outbound::Summary(_)) && !is_key_chunk(id) {
             return Err(format!(
                 "converter id {id:?} cannot be a key chunk; not sent"
             ));
@@ -326,6 +330,7 @@ impl Sender {
             Outbound::Margin(m) => wire::encode(m),
             Outbound::Windows(w) => wire::encode(w),
             Outbound::Boundary(b) => wire::encode(b),
+            Outbound::Summary(s) => wire::encode(s),
         }
         .map_err(|e| format!("{id}: {e}"))?;
         let store = self.store.clone();
