@@ -437,3 +437,84 @@ fn the_farm_scenario_example_runs() {
     assert_eq!(lines.lines().count(), 20 * 81);
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// A converter's new table that comes during a fault waits for its next
+/// NORMAL measurement: every margin and window of the fault is from the old
+/// table (as if the new one never came), and then the new one is in use.
+#[test]
+fn a_table_that_comes_during_a_fault_waits_for_normal() {
+    let scenario = FarmScenario::from_toml_str(
+        r#"
+        duration_s = 9.0
+        output_rate_hz = 2000
+        [system]
+        preset = "paper-eq19"
+        pre_id_pu = 0.8
+        [[fault]]
+        inception_s = 6.6
+        clearing_s = 6.8
+        ramp_ka_per_s = 28.4
+        [[converter]]
+        id = "wt-1"
+        "#,
+    )
+    .unwrap();
+    // Configured at 1 pu: it drifts at ~4 s, long before the fault.
+    let run = |serve_in_fault: bool| {
+        let farm = Farm::uniform((*profile("paper-eq19", |_| {})).clone());
+        let mut monitor = Monitor::farm(farm, MonitorConfig::default());
+        let mut tables = Tables::default();
+        let startup = monitor.prefetch();
+        tables.serve(&mut monitor, startup);
+        let first = monitor.prefetch();
+        assert!(first.is_empty());
+        let mut held = Vec::new();
+        let mut outs = Vec::new();
+        let mut swapped_at = None;
+        for (_, r) in FarmSimulation::new(&scenario).unwrap() {
+            let m = r.unwrap().sample.to_measurement();
+            let t = m.stamp.as_secs_f64();
+            let mut out = monitor.push(&m);
+            held.append(&mut out.table_requests);
+            if serve_in_fault && (6.7..6.7005).contains(&t) {
+                assert_eq!(held.len(), 1, "the drift's table was asked for");
+                let before = Arc::clone(monitor.table_of("wt-1").unwrap());
+                tables.serve(&mut monitor, std::mem::take(&mut held));
+                assert!(
+                    Arc::ptr_eq(&before, monitor.table_of("wt-1").unwrap()),
+                    "staged"
+                );
+            }
+            if out.table_changed {
+                swapped_at = Some(t);
+            }
+            outs.push(out);
+        }
+        (monitor, outs, swapped_at)
+    };
+    let (monitor, served, swapped_at) = run(true);
+    let (_, never, _) = run(false);
+    let swapped_at = swapped_at.expect("the new table went in");
+    let settled = served
+        .iter()
+        .flat_map(|o| &o.events)
+        .find_map(|e| match e {
+            Event::Settled { t_s, .. } => Some(*t_s),
+            _ => None,
+        })
+        .expect("settled");
+    assert!(
+        swapped_at >= settled,
+        "in at {swapped_at} s, settled at {settled} s"
+    );
+    let text = |o: &Output| format!("{:?} {:?}", o.margin, o.windows);
+    let until = served.iter().position(|o| o.table_changed).unwrap();
+    assert!(served[..until]
+        .iter()
+        .map(text)
+        .eq(never[..until].iter().map(text)));
+    assert!(served[..until].iter().any(|o| !o.windows.is_empty()));
+    let t = monitor.table_of("wt-1").unwrap();
+    let ib = t.params.base.current_peak_a;
+    assert!((t.scenario.pre_fault.i_d_a / ib - 0.8).abs() < 0.011);
+}
