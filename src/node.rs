@@ -64,7 +64,8 @@ pub struct NodeReport {
     pub windows_published: u64,
     /// Margins of measurements whose converter had no table yet (not known).
     pub before_table: u64,
-    /// Converters whose table changed after their first one.
+    /// Converters that took a table from the background (a first one, or
+    /// a new one after a drift).
     pub tables_swapped: u64,
     /// Farm summaries published.
     pub summaries_published: u64,
