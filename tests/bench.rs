@@ -415,6 +415,13 @@ fn files_round_trip_and_the_examples_run() {
     for entry in std::fs::read_dir(&examples).unwrap() {
         let path = entry.unwrap().path();
         if path.extension().and_then(|e| e.to_str()) == Some("toml") {
+            // A farm scenario resolves here; tests/farm.rs runs it.
+            let text = std::fs::read_to_string(&path).unwrap();
+            if bench::farm::is_farm(&text) {
+                bench::farm::FarmScenario::from_toml_str(&text)
+                    .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                continue;
+            }
             let sc = Scenario::from_toml_file(&path).unwrap_or_else(|e| panic!("{e}"));
             let o = bench::run(&sc).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
             assert_eq!(o.faults.len(), sc.faults.len());
