@@ -25,8 +25,8 @@ use serde_json::Value;
 use tlroa::{
     transport::{self, Config, Inbound, Outbound},
     wire::{
-        ClearingWindows, ConverterMeasurement, Message, RampMargin, StabilityMargin, Time,
-        TlroaBoundary,
+        ClearingWindows, ConverterMeasurement, ConverterSummary, FarmSummary, Message, RampMargin,
+        StabilityMargin, Time, TlroaBoundary,
     },
 };
 use tokio::sync::mpsc;
@@ -91,7 +91,40 @@ fn fixtures() -> Vec<Outbound> {
         Outbound::Windows(windows()),
         Outbound::Boundary(boundary(10.0)),
         Outbound::Boundary(boundary(20.0)),
+        Outbound::Summary(summary()),
     ]
+}
+
+fn summary() -> FarmSummary {
+    FarmSummary {
+        stamp: Time::from_secs_f64(1000.25),
+        in_fault: 1,
+        lost_sync: 0,
+        stale: 1,
+        not_known: 0,
+        converters: vec![
+            ConverterSummary {
+                converter_id: CONVERTER.into(),
+                phase: 1,
+                data_status: 0,
+                min_boundary_distance: 0.125,
+                stable_if_cleared_now: vec![true, false],
+                ramp_rates: vec![10.0, 20.0],
+                recommended_ramp_rate: 10.0,
+                time_to_next_change: 0.0625,
+            },
+            ConverterSummary {
+                converter_id: "wt2".into(),
+                phase: 0,
+                data_status: 1,
+                min_boundary_distance: f64::NAN,
+                stable_if_cleared_now: vec![false, false],
+                ramp_rates: vec![10.0, 20.0],
+                recommended_ramp_rate: f64::NAN,
+                time_to_next_change: f64::NAN,
+            },
+        ],
+    }
 }
 
 fn json<T: serde::Serialize>(v: &T) -> Value {
@@ -207,6 +240,7 @@ fn check_common(ex: &Exchange) {
             Outbound::Margin(m) => (StabilityMargin::NAME, json(m)),
             Outbound::Windows(w) => (ClearingWindows::NAME, json(w)),
             Outbound::Boundary(b) => (TlroaBoundary::NAME, json(b)),
+            Outbound::Summary(f) => (FarmSummary::NAME, json(f)),
         };
         let got = received(ty);
         assert!(
@@ -242,10 +276,14 @@ fn zenoh_python_peer_round_trip() {
     });
     check_common(&ex);
 
-    // Keys carry the converter id.
+    // Keys carry the converter id; the farm summary is the monitor's.
     for e in ex.of("received") {
         let key = e["key"].as_str().unwrap_or_default();
-        assert!(key.starts_with("tlroa/wt1/"), "key {key}");
+        if e["type"] == FarmSummary::NAME {
+            assert_eq!(key, "tlroa/farm_summary");
+        } else {
+            assert!(key.starts_with("tlroa/wt1/"), "key {key}");
+        }
     }
     // Garbage on the measurement key: Undecodable, never a panic.
     let garbage = ex.of("sent_garbage").count();
@@ -392,6 +430,8 @@ fn rosidl_parser_agrees_with_wire() {
         rust::<StabilityMargin>(),
         rust::<ClearingWindows>(),
         rust::<TlroaBoundary>(),
+        rust::<ConverterSummary>(),
+        rust::<FarmSummary>(),
     ]
     .into_iter()
     .collect();

@@ -108,12 +108,13 @@ def zenoh_peer(args) -> int:
     session = open_zenoh(args.endpoint)
 
     expect = Expect(
-        {"StabilityMargin": args.margins, "ClearingWindows": args.windows, "TlroaBoundary": args.boundaries}
+        {"StabilityMargin": args.margins, "ClearingWindows": args.windows, "TlroaBoundary": args.boundaries, "FarmSummary": args.summaries}
     )
     keys = {
         "StabilityMargin": "tlroa/*/stability_margin",
         "ClearingWindows": "tlroa/*/clearing_windows",
         "TlroaBoundary": "tlroa/*/boundary",
+        "FarmSummary": "tlroa/farm_summary",
     }
     subs = []
     for name, key in keys.items():
@@ -189,6 +190,7 @@ def dds_peer(args) -> int:
             ("StabilityMargin", "stability_margin"),
             ("ClearingWindows", "clearing_windows"),
             ("TlroaBoundary", "boundary"),
+            ("FarmSummary", "farm_summary"),
         ]
     }
     writer = DataWriter(dp, topic["ConverterMeasurement"], qos=Qos(*reliable))
@@ -196,9 +198,10 @@ def dds_peer(args) -> int:
         "StabilityMargin": DataReader(dp, topic["StabilityMargin"], qos=Qos(*reliable)),
         "ClearingWindows": DataReader(dp, topic["ClearingWindows"], qos=Qos(*reliable)),
         "TlroaBoundary": DataReader(dp, topic["TlroaBoundary"], qos=Qos(*latched)),
+        "FarmSummary": DataReader(dp, topic["FarmSummary"], qos=Qos(*reliable)),
     }
     expect = Expect(
-        {"StabilityMargin": args.margins, "ClearingWindows": args.windows, "TlroaBoundary": args.boundaries}
+        {"StabilityMargin": args.margins, "ClearingWindows": args.windows, "TlroaBoundary": args.boundaries, "FarmSummary": args.summaries}
     )
     deadline = time.monotonic() + args.timeout
     k = 0
@@ -651,6 +654,7 @@ def main() -> int:
         sp.add_argument("--margins", type=int, default=1)
         sp.add_argument("--windows", type=int, default=1)
         sp.add_argument("--boundaries", type=int, default=1)
+        sp.add_argument("--summaries", type=int, default=1)
 
     z = sub.add_parser("zenoh")
     z.add_argument("--endpoint", required=True, help="tcp/127.0.0.1:PORT of the Rust side")
