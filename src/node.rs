@@ -192,6 +192,14 @@ impl InboundQueue for ToMonitor {
             _ => false,
         }
     }
+
+    fn feed_gone(&self, converter_id: &str) {
+        if let Ok(mut w) = self.0.lock() {
+            if !w.stopped {
+                w.feed_gone(converter_id);
+            }
+        }
+    }
 }
 
 /// Run until `shutdown` resolves; returns what happened.
@@ -460,6 +468,15 @@ impl Worker {
         self.next_summary_s = (self.next_summary_s + s.period_s()).max(now);
         self.report.summaries_published += 1;
         self.publish(Outbound::Summary(s));
+    }
+
+    /// A feed said it is gone: its converter is stale now, not after its
+    /// silence timeout.
+    fn feed_gone(&mut self, converter_id: &str) {
+        let now_s = self.started.elapsed().as_secs_f64();
+        if let Some(out) = self.monitor.mark_stale(converter_id, now_s) {
+            self.status_output(out);
+        }
     }
 
     /// Publish and announce an output made between measurements.

@@ -93,6 +93,18 @@ pub struct RunArgs {
     /// Zenoh endpoint to listen on (repeatable; default none).
     #[arg(long = "zenoh-listen", value_name = "ENDPOINT", conflicts_with = "out")]
     pub zenoh_listen: Vec<String>,
+    /// Zenoh's own configuration file (JSON5); the flags here are applied
+    /// on top, and with a file there is no default endpoint. Default: the
+    /// file named by ZENOH_CONFIG, if set.
+    #[arg(
+        long = "zenoh-config",
+        value_name = "FILE.json5",
+        conflicts_with = "out"
+    )]
+    pub zenoh_config: Option<PathBuf>,
+    /// Zenoh mode [default: the config file's, else peer].
+    #[arg(long = "zenoh-mode", value_parser = ["peer", "client"], conflicts_with = "out")]
+    pub zenoh_mode: Option<String>,
     /// Wait this long after opening the transports before the first sample,
     /// so that subscribers can discover the publisher [s].
     #[arg(long = "start-delay-s", default_value_t = 0.0, conflicts_with = "out")]
@@ -356,15 +368,20 @@ fn publish(sc: &Scenario, args: &RunArgs) -> Result<(Outcome, u64, bool)> {
             "--no-zenoh and --no-dds leave nothing to publish on; use --out FILE to write a file"
         );
     }
-    let zenoh_connect = if args.zenoh_connect.is_empty() && args.zenoh_listen.is_empty() {
-        vec!["tcp/127.0.0.1:7447".to_string()]
-    } else {
-        args.zenoh_connect.clone()
-    };
+    let from_file = args.zenoh_config.is_some()
+        || std::env::var_os("ZENOH_CONFIG").is_some_and(|v| !v.is_empty());
+    let zenoh_connect =
+        if args.zenoh_connect.is_empty() && args.zenoh_listen.is_empty() && !from_file {
+            vec!["tcp/127.0.0.1:7447".to_string()]
+        } else {
+            args.zenoh_connect.clone()
+        };
     let config = Config {
         zenoh: !args.no_zenoh,
         zenoh_listen: args.zenoh_listen.clone(),
         zenoh_connect,
+        zenoh_config_file: args.zenoh_config.clone(),
+        zenoh_mode: args.zenoh_mode.clone(),
         dds: !args.no_dds,
         ..Config::default()
     };

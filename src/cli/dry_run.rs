@@ -27,7 +27,19 @@ pub fn check(command: &Command) -> Result<String> {
             let t = m.transport.config();
             let mut on = Vec::new();
             if t.zenoh {
-                on.push(format!("Zenoh (listen {:?})", t.zenoh_listen));
+                #[cfg(feature = "zenoh")]
+                if let Some(f) = tlroa::transport::zenoh::config_file(&t) {
+                    // Read as the node would (a bad file is an error here).
+                    tlroa::transport::zenoh::session_config(&t)?;
+                    on.push(format!("Zenoh (config {})", f.display()));
+                }
+                on.push(format!(
+                    "Zenoh (mode {}, listen {:?}, connect {:?}, converters {})",
+                    t.zenoh_mode.as_deref().unwrap_or("from config"),
+                    t.zenoh_listen,
+                    t.zenoh_connect,
+                    t.converters
+                ));
             }
             if t.dds {
                 on.push(format!("ROS 2 DDS (namespace {})", t.ros_namespace));

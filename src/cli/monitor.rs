@@ -23,16 +23,31 @@ use tlroa::wire::ConverterMeasurement;
 /// Transport flags. Defaults are loopback-only; a LAN is an explicit choice.
 #[derive(Debug, Clone, Args)]
 pub struct TransportArgs {
-    /// Zenoh endpoint to listen on (repeatable).
-    #[arg(
-        long = "zenoh-listen",
-        value_name = "ENDPOINT",
-        default_value = "tcp/127.0.0.1:7447"
-    )]
+    /// Zenoh endpoint to listen on (repeatable) [default: tcp/127.0.0.1:7447
+    /// in peer mode without a config file].
+    #[arg(long = "zenoh-listen", value_name = "ENDPOINT")]
     pub zenoh_listen: Vec<String>,
     /// Zenoh endpoint to connect to (repeatable): other peers or a router.
     #[arg(long = "zenoh-connect", value_name = "ENDPOINT")]
     pub zenoh_connect: Vec<String>,
+    /// Zenoh's own configuration file (JSON5: TLS, authentication,
+    /// timeouts…); the flags here are applied on top. Default: the file
+    /// named by ZENOH_CONFIG, if set. Multicast scouting stays off.
+    #[arg(long = "zenoh-config", value_name = "FILE.json5")]
+    pub zenoh_config: Option<PathBuf>,
+    /// Zenoh mode [default: the config file's, else peer].
+    #[arg(long = "zenoh-mode", value_parser = ["peer", "client"])]
+    pub zenoh_mode: Option<String>,
+    /// The converters this monitor serves: one key chunk, `*` for any run
+    /// of characters (e.g. wt-0*). Monitors with disjoint patterns split a
+    /// farm; monitors with the same pattern are one shard, one publishing
+    /// and the others its hot standbys.
+    #[arg(long = "converters", value_name = "PATTERN", default_value = "*")]
+    pub converters: transport::Shard,
+    /// This monitor's name: the attachment of its Zenoh outputs and its
+    /// rank among its shard's monitors [default: <hostname>-<pid>].
+    #[arg(long = "node-id", value_name = "NAME")]
+    pub node_id: Option<String>,
     /// Do not run the Zenoh transport.
     #[arg(long = "no-zenoh")]
     pub no_zenoh: bool,
@@ -56,10 +71,28 @@ pub struct TransportArgs {
 
 impl TransportArgs {
     pub fn config(&self) -> transport::Config {
+        let from_file = self.zenoh_config.is_some()
+            || std::env::var_os("ZENOH_CONFIG").is_some_and(|v| !v.is_empty());
+        // Loopback unless told otherwise: a file or a client has its own.
+        let zenoh_listen = if self.zenoh_listen.is_empty()
+            && !from_file
+            && self.zenoh_mode.as_deref() != Some("client")
+        {
+            transport::Config::default().zenoh_listen
+        } else {
+            self.zenoh_listen.clone()
+        };
         transport::Config {
             zenoh: !self.no_zenoh,
-            zenoh_listen: self.zenoh_listen.clone(),
+            zenoh_listen,
             zenoh_connect: self.zenoh_connect.clone(),
+            zenoh_config_file: self.zenoh_config.clone(),
+            zenoh_mode: self.zenoh_mode.clone(),
+            converters: self.converters.clone(),
+            node_id: self
+                .node_id
+                .clone()
+                .unwrap_or_else(transport::default_node_id),
             dds: !self.no_dds,
             ros_namespace: self.ros_namespace.clone(),
             ros_domain_id: self.ros_domain_id,
@@ -324,7 +357,8 @@ fn print_report(r: &NodeReport, json: bool) -> Result<()> {
                 "sources": r.sources.iter().map(|(name, c)| (name.to_string(), serde_json::json!({"received": c.received, "missing": c.missing}))).collect::<serde_json::Map<_, _>>(),
                 "transport": {"inbound_dropped": r.transport.inbound_dropped, "inbound_undecodable": r.transport.inbound_undecodable,
                               "outbound_dropped": r.transport.outbound_dropped, "outbound_failed": r.transport.outbound_failed,
-                              "outbound_lost": lost},
+                              "outbound_lost": lost, "inbound_outside_shard": r.transport.inbound_outside_shard,
+                              "outbound_standby": r.transport.outbound_standby, "takeovers": r.transport.takeovers},
                 "observer_dropped": r.observer_dropped,
                 "residence_us": {"count": r.residence.count, "p50": r.residence.p50_us, "p99": r.residence.p99_us, "max": r.residence.max_us},
             })

@@ -2,21 +2,34 @@
 //! does (`tlroa bench`, `tlroa demo`, `tlroa replay --republish`).
 //!
 //! Same keys, topics, payloads and loopback defaults as the monitor's side:
-//! Zenoh `tlroa/<id>/measurement` (peer, scouting off, explicit endpoints),
-//! ROS 2 `<ns>/tlroa/measurement` from a node `<ns>/tlroa_bench`.
+//! Zenoh `tlroa/<id>/measurement` (the same session configuration: Zenoh's
+//! file if given, scouting off, explicit endpoints), ROS 2
+//! `<ns>/tlroa/measurement` from a node `<ns>/tlroa_bench`.
+//!
+//! Over Zenoh the feed declares a liveliness token `tlroa/<id>/feed` per
+//! converter with its publisher: when the feed ends, or its process dies
+//! and its session with it, the token vanishes and the monitor marks the
+//! converter stale at once instead of after its silence timeout.
 
 use std::collections::HashMap;
 
 use super::{Config, TransportError};
 use crate::wire::{self, ConverterMeasurement};
 
+/// One converter's Zenoh publisher and its liveliness token.
+#[cfg(feature = "zenoh")]
+struct ZenohFeed {
+    publisher: zenoh::pubsub::Publisher<'static>,
+    _token: zenoh::liveliness::LivelinessToken,
+}
+
 /// Publishes measurements on every transport `Config` enables.
 pub struct Feed {
     #[cfg(feature = "zenoh")]
-    zenoh: Option<(
-        zenoh::Session,
-        HashMap<String, zenoh::pubsub::Publisher<'static>>,
-    )>,
+    zenoh: Option<(zenoh::Session, HashMap<String, ZenohFeed>)>,
+    /// Block in peer mode, Drop as a client of a router (see `zenoh_publisher`).
+    #[cfg(feature = "zenoh")]
+    congestion: zenoh::qos::CongestionControl,
     #[cfg(feature = "ros2")]
     dds: Option<FeedDds>,
     #[cfg(not(feature = "zenoh"))]
@@ -34,16 +47,26 @@ impl Feed {
         if config.dds {
             return Err(TransportError::NotCompiled("ros2"));
         }
+        #[cfg(feature = "zenoh")]
+        let (zenoh, congestion) = if config.zenoh {
+            let c = super::zenoh::session_config(config)?;
+            let congestion = if super::zenoh::session_mode(&c) == "client" {
+                zenoh::qos::CongestionControl::Drop
+            } else {
+                zenoh::qos::CongestionControl::Block
+            };
+            let session = zenoh::open(c)
+                .await
+                .map_err(|e| TransportError::Zenoh(format!("open: {e}")))?;
+            (Some((session, HashMap::new())), congestion)
+        } else {
+            (None, zenoh::qos::CongestionControl::Block)
+        };
         Ok(Feed {
             #[cfg(feature = "zenoh")]
-            zenoh: if config.zenoh {
-                let session = zenoh::open(super::zenoh::session_config(config)?)
-                    .await
-                    .map_err(|e| TransportError::Zenoh(format!("open: {e}")))?;
-                Some((session, HashMap::new()))
-            } else {
-                None
-            },
+            zenoh,
+            #[cfg(feature = "zenoh")]
+            congestion,
             #[cfg(feature = "ros2")]
             dds: if config.dds {
                 Some(open_dds(config)?)
@@ -100,6 +123,7 @@ impl Feed {
         &mut self,
         converter_id: &str,
     ) -> Result<&zenoh::pubsub::Publisher<'static>, TransportError> {
+        let congestion = self.congestion;
         let Some((session, pubs)) = &mut self.zenoh else {
             return Err(TransportError::Config("zenoh is not open".into()));
         };
@@ -109,18 +133,35 @@ impl Feed {
             )));
         }
         if !pubs.contains_key(converter_id) {
-            // Block, not Drop (the default for puts): a bench streaming
-            // faster than the link drains must wait, not lose samples
-            // silently; a lost run of them is a gap to the monitor.
+            // Peer to peer, Block, not Drop (the default for puts): a bench
+            // streaming faster than the link drains must wait, not lose
+            // samples silently; a lost run of them is a gap to the monitor.
+            // Through a router, Drop: the router forwards with the sample's
+            // own congestion control, and with Block one monitor whose link
+            // died silently held the whole stream up for every monitor until
+            // its lease expired, and the bench's own session with it
+            // (tests/deploy.rs, a link cut); with Drop only the dead link's
+            // copies are dropped.
             let p = session
                 .declare_publisher(super::zenoh::measurement_key(converter_id))
                 .encoding(zenoh::bytes::Encoding::APPLICATION_CDR)
-                .congestion_control(zenoh::qos::CongestionControl::Block)
+                .congestion_control(congestion)
                 .await
                 .map_err(|e| TransportError::Zenoh(format!("declare publisher: {e}")))?;
-            pubs.insert(converter_id.to_owned(), p);
+            let token = session
+                .liveliness()
+                .declare_token(super::zenoh::feed_token_key(converter_id))
+                .await
+                .map_err(|e| TransportError::Zenoh(format!("declare liveliness token: {e}")))?;
+            pubs.insert(
+                converter_id.to_owned(),
+                ZenohFeed {
+                    publisher: p,
+                    _token: token,
+                },
+            );
         }
-        Ok(&pubs[converter_id])
+        Ok(&pubs[converter_id].publisher)
     }
 
     /// Send one measurement on every open transport.

@@ -24,7 +24,7 @@
 //! [`Publisher::close`]) shuts the transports down.
 
 use std::sync::{
-    atomic::{AtomicU64, Ordering},
+    atomic::{AtomicBool, AtomicU64, Ordering},
     Arc,
 };
 
@@ -37,8 +37,11 @@ use crate::wire::{
 pub mod feed;
 #[cfg(feature = "ros2")]
 pub mod ros2;
+pub mod shard;
 #[cfg(feature = "zenoh")]
 pub mod zenoh;
+
+pub use shard::Shard;
 
 /// Which transport a message came over.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -131,6 +134,19 @@ pub struct Config {
     pub zenoh_listen: Vec<String>,
     /// Zenoh endpoints to connect to (other peers or a router).
     pub zenoh_connect: Vec<String>,
+    /// Zenoh's own configuration (JSON5, read by the zenoh crate): the base
+    /// that the fields here are applied on top of. `None`: the file named by
+    /// `ZENOH_CONFIG` if that is set, else Zenoh's defaults with this
+    /// crate's loopback ones.
+    pub zenoh_config_file: Option<std::path::PathBuf>,
+    /// `"peer"` or `"client"` (a client talks to one router only); `None`:
+    /// the file's mode, else peer.
+    pub zenoh_mode: Option<String>,
+    /// The converters this node serves (sharding; see [`Shard`]).
+    pub converters: Shard,
+    /// This node's name: the attachment of every output it puts on Zenoh,
+    /// and its rank among the monitors of its shard (hot standby).
+    pub node_id: String,
     /// Run the ROS 2 / DDS transport (needs feature `ros2`).
     pub dds: bool,
     /// ROS namespace of the node; topics are `<ns>/tlroa/...`.
@@ -154,6 +170,10 @@ impl Default for Config {
             zenoh: true,
             zenoh_listen: vec!["tcp/127.0.0.1:7447".into()],
             zenoh_connect: vec![],
+            zenoh_config_file: None,
+            zenoh_mode: None,
+            converters: Shard::default(),
+            node_id: default_node_id(),
             dds: true,
             ros_namespace: "/".into(),
             ros_domain_id: 0,
@@ -177,6 +197,26 @@ impl Config {
             ..Config::default()
         }
     }
+}
+
+/// `<hostname>-<pid>`, each character that cannot stand in a key chunk
+/// written `_`.
+pub fn default_node_id() -> String {
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .map(|h| h.trim().to_owned())
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "tlroa".into());
+    let id = format!("{host}-{}", std::process::id());
+    id.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || "-_.".contains(c) {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
 }
 
 /// Why a transport could not start.
@@ -207,6 +247,15 @@ pub struct Stats {
     pub inbound_dropped: AtomicU64,
     /// Inbound payloads that did not decode.
     pub inbound_undecodable: AtomicU64,
+    /// Inbound measurements of converters outside this node's shard (DDS
+    /// carries them all; Zenoh delivers only the shard's), not taken.
+    pub inbound_outside_shard: AtomicU64,
+    /// Outputs not put because another monitor of the shard publishes
+    /// (hot standby; boundaries are still kept for queries after a takeover).
+    pub outbound_standby: AtomicU64,
+    /// Times this node became the publishing monitor of its shard after
+    /// having followed.
+    pub takeovers: AtomicU64,
 }
 
 /// A snapshot of [`Stats`].
@@ -218,6 +267,9 @@ pub struct StatsSnapshot {
     pub outbound_failed: u64,
     pub inbound_dropped: u64,
     pub inbound_undecodable: u64,
+    pub inbound_outside_shard: u64,
+    pub outbound_standby: u64,
+    pub takeovers: u64,
 }
 
 impl Stats {
@@ -237,6 +289,9 @@ impl Stats {
             outbound_failed: self.outbound_failed.load(Ordering::Relaxed),
             inbound_dropped: self.inbound_dropped.load(Ordering::Relaxed),
             inbound_undecodable: self.inbound_undecodable.load(Ordering::Relaxed),
+            inbound_outside_shard: self.inbound_outside_shard.load(Ordering::Relaxed),
+            outbound_standby: self.outbound_standby.load(Ordering::Relaxed),
+            takeovers: self.takeovers.load(Ordering::Relaxed),
         }
     }
 }
@@ -248,6 +303,11 @@ pub trait InboundQueue: Send + Sync + 'static {
     /// Queues `msg`, which came over `from`; `false` when it could not be
     /// queued (full or closed).
     fn offer(&self, msg: Inbound, from: Source) -> bool;
+
+    /// `converter_id`'s feed said it is gone (its Zenoh liveliness token
+    /// vanished): no more measurements are coming. Runs on a transport's
+    /// thread, like [`InboundQueue::offer`].
+    fn feed_gone(&self, _converter_id: &str) {}
 }
 
 impl InboundQueue for mpsc::Sender<Inbound> {
@@ -261,12 +321,19 @@ impl InboundQueue for mpsc::Sender<Inbound> {
 pub(crate) struct InboundSink {
     queue: Arc<dyn InboundQueue>,
     stats: Arc<Stats>,
+    shard: Shard,
 }
 
 impl InboundSink {
     /// Non-blocking: callable from a transport's own callback threads.
     pub(crate) fn deliver(&self, decoded: Result<ConverterMeasurement, String>, from: Source) {
         let msg = match decoded {
+            Ok(m) if !self.shard.matches(&m.converter_id) => {
+                self.stats
+                    .inbound_outside_shard
+                    .fetch_add(1, Ordering::Relaxed);
+                return;
+            }
             Ok(m) => Inbound::Measurement(m),
             Err(error) => {
                 self.stats
@@ -281,6 +348,14 @@ impl InboundSink {
             self.stats.inbound_dropped.fetch_add(1, Ordering::Relaxed);
         }
     }
+
+    /// A feed's liveliness token vanished (only for converters of the shard).
+    #[cfg_attr(not(feature = "zenoh"), allow(dead_code))]
+    pub(crate) fn feed_gone(&self, converter_id: &str) {
+        if self.shard.matches(converter_id) {
+            self.queue.feed_gone(converter_id);
+        }
+    }
 }
 
 /// One transport's outbound side.
@@ -291,6 +366,9 @@ pub(crate) trait Lane: Send + Sync {
     fn send(&self, msg: &Arc<Outbound>, stats: &Stats);
     /// Forget what is kept for `converter_id` (its publishers, boundaries).
     fn forget(&self, _converter_id: &str) {}
+    /// Keep `msg` without sending it (a standby's boundaries, to answer
+    /// queries and republish once it takes over).
+    fn keep(&self, _msg: &Arc<Outbound>) {}
 }
 
 /// A lane that only queues (for the tests of `Publisher`).
@@ -315,6 +393,10 @@ impl Lane for QueueLane {
 struct Inner {
     lanes: Vec<Box<dyn Lane>>,
     stats: Arc<Stats>,
+    /// Whether this node publishes (false while another monitor of its
+    /// shard does: hot standby). Set by the Zenoh lane's watch of the
+    /// shard's monitors; always true without Zenoh.
+    active: Arc<AtomicBool>,
     tasks: std::sync::Mutex<Vec<tokio::task::JoinHandle<()>>>,
     /// The Zenoh session, for its own counters.
     #[cfg(feature = "zenoh")]
@@ -334,9 +416,27 @@ impl Publisher {
     /// [`Stats::outbound_dropped`]. Callable from any thread.
     pub fn publish(&self, msg: Outbound) {
         let msg = Arc::new(msg);
+        if !self.is_active() {
+            self.inner
+                .stats
+                .outbound_standby
+                .fetch_add(1, Ordering::Relaxed);
+            if matches!(*msg, Outbound::Boundary(_)) {
+                for lane in &self.inner.lanes {
+                    lane.keep(&msg);
+                }
+            }
+            return;
+        }
         for lane in &self.inner.lanes {
             lane.send(&msg, &self.inner.stats);
         }
+    }
+
+    /// Whether this node publishes: false while it is the standby of
+    /// another monitor of its shard.
+    pub fn is_active(&self) -> bool {
+        self.inner.active.load(Ordering::Acquire)
     }
 
     /// Forget what the transports keep for `converter_id` (it was evicted:
@@ -401,7 +501,9 @@ pub async fn start(
     let sink = InboundSink {
         queue: Arc::new(inbound),
         stats: Arc::clone(&stats),
+        shard: config.converters.clone(),
     };
+    let active = Arc::new(AtomicBool::new(true));
     let mut lanes: Vec<Box<dyn Lane>> = Vec::new();
     let mut tasks = Vec::new();
     #[cfg(feature = "zenoh")]
@@ -410,7 +512,13 @@ pub async fn start(
     if config.zenoh {
         #[cfg(feature = "zenoh")]
         {
-            let (lane, task) = zenoh::start(config, sink.clone(), Arc::clone(&stats)).await?;
+            let (lane, task) = zenoh::start(
+                config,
+                sink.clone(),
+                Arc::clone(&stats),
+                Arc::clone(&active),
+            )
+            .await?;
             zenoh_session = Some(lane.session.clone());
             tasks.push(task);
             lanes.push(Box::new(lane));
@@ -432,6 +540,7 @@ pub async fn start(
         inner: Arc::new(Inner {
             lanes,
             stats,
+            active,
             tasks: std::sync::Mutex::new(tasks),
             #[cfg(feature = "zenoh")]
             zenoh: zenoh_session,
@@ -451,6 +560,7 @@ mod tests {
             inner: Arc::new(Inner {
                 lanes: vec![Box::new(QueueLane { tx })],
                 stats: Arc::default(),
+                active: Arc::new(AtomicBool::new(true)),
                 tasks: std::sync::Mutex::new(vec![]),
                 #[cfg(feature = "zenoh")]
                 zenoh: None,
@@ -463,6 +573,31 @@ mod tests {
         assert_eq!(publisher.stats().outbound_lost[Source::Ros2.index()][2], 3);
         assert!(rx.try_recv().is_ok() && rx.try_recv().is_ok() && rx.try_recv().is_err());
         assert_eq!(publisher.transports(), vec!["test"]);
+    }
+
+    /// Over any transport, a monitor takes only its shard's converters.
+    #[test]
+    fn measurements_outside_the_shard_are_counted_not_taken() {
+        let (tx, mut rx) = mpsc::channel(8);
+        let stats = Arc::new(Stats::default());
+        let sink = InboundSink {
+            queue: Arc::new(tx),
+            stats: Arc::clone(&stats),
+            shard: Shard::parse("wt-a*").unwrap(),
+        };
+        for id in ["wt-a1", "wt-b1", "wt-a22", "xwt-a1"] {
+            let m = ConverterMeasurement {
+                converter_id: id.into(),
+                ..ConverterMeasurement::default()
+            };
+            sink.deliver(Ok(m), Source::Ros2);
+        }
+        let mut got = Vec::new();
+        while let Ok(Inbound::Measurement(m)) = rx.try_recv() {
+            got.push(m.converter_id);
+        }
+        assert_eq!(got, ["wt-a1", "wt-a22"]);
+        assert_eq!(stats.snapshot().inbound_outside_shard, 2);
     }
 
     #[test]

@@ -56,6 +56,20 @@ pub fn msgs_overlay() -> &'static PathBuf {
     OVERLAY.get_or_init(|| PathBuf::from(last_line_of("build-msgs.sh")))
 }
 
+/// The Zenoh router, zenohd 1.10.2: `$TLROA_ZENOHD`, else what
+/// `launch-scripts/setup-zenohd.sh` installs (idempotent: the cached binary
+/// once it is there; needs the registry only the first time, so call it
+/// outside the network namespace first).
+pub fn zenohd() -> &'static PathBuf {
+    static ZENOHD: OnceLock<PathBuf> = OnceLock::new();
+    ZENOHD.get_or_init(|| {
+        if let Some(p) = std::env::var_os("TLROA_ZENOHD") {
+            return PathBuf::from(p);
+        }
+        PathBuf::from(last_line_of("setup-zenohd.sh"))
+    })
+}
+
 /// A running `peer.py`; its stdout JSON events arrive on `events`.
 pub struct Peer {
     pub child: Child,
@@ -131,7 +145,7 @@ pub fn free_port() -> u16 {
 /// Runs the calling test's body in a private network namespace: outside one,
 /// re-executes this test binary (only `name`) under `netns-run.sh` and
 /// returns false; inside (`TLROA_NETNS=1`) returns true.
-#[cfg(feature = "ros2")]
+#[cfg(any(feature = "ros2", feature = "zenoh"))]
 pub fn in_private_netns(name: &str) -> bool {
     if std::env::var("TLROA_NETNS").as_deref() == Ok("1") {
         return true;
