@@ -1173,13 +1173,10 @@ fn load_run(dir: &Path, via_router: bool, converters: usize, seconds: f64) -> Lo
         p.wait_ready();
         monitors.push(p);
     }
-    let session_cfg = |connect: Vec<String>| {
-        let cfg = tlroa::transport::Config {
-            zenoh_mode: Some(if via_router { "client" } else { "peer" }.into()),
-            zenoh_connect: connect,
-            ..tlroa::transport::Config::zenoh_only(vec![], vec![])
-        };
-        cfg
+    let session_cfg = |connect: Vec<String>| tlroa::transport::Config {
+        zenoh_mode: Some(if via_router { "client" } else { "peer" }.into()),
+        zenoh_connect: connect,
+        ..tlroa::transport::Config::zenoh_only(vec![], vec![])
     };
     let cpu0 = |monitors: &[Proc], router: &Option<Proc>| {
         (

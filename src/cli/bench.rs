@@ -96,6 +96,7 @@ pub struct RunArgs {
     /// Zenoh's own configuration file (JSON5); the flags here are applied
     /// on top, and with a file there is no default endpoint. Default: the
     /// file named by ZENOH_CONFIG, if set.
+    #[cfg(any(feature = "zenoh", feature = "ros2"))]
     #[arg(
         long = "zenoh-config",
         value_name = "FILE.json5",
@@ -103,6 +104,7 @@ pub struct RunArgs {
     )]
     pub zenoh_config: Option<PathBuf>,
     /// Zenoh mode [default: the config file's, else peer].
+    #[cfg(any(feature = "zenoh", feature = "ros2"))]
     #[arg(long = "zenoh-mode", value_parser = ["peer", "client"], conflicts_with = "out")]
     pub zenoh_mode: Option<String>,
     /// Wait this long after opening the transports before the first sample,
