@@ -837,3 +837,105 @@ fn soak_60s_memory_stays_flat() {
     let growth_kb = soak["growth_kb"].as_i64().expect("growth");
     assert!(growth_kb < 4 * 1024, "{growth_kb} kB in 60 s: {doc}");
 }
+
+/// A farm on the bench, published by one process over both default
+/// transports, through one farm monitor: every turbine's prediction at
+/// clearing is what the bench's truth says of it, every table was
+/// computed once per distinct parameter set, nothing was lost, and farm
+/// summaries were published.
+#[test]
+fn a_farm_bench_streams_every_turbine_to_a_farm_monitor() {
+    let _one = serial();
+    if !in_private_netns("a_farm_bench_streams_every_turbine_to_a_farm_monitor") {
+        return;
+    }
+    let dir = scratch("farm");
+    // Five parameter sets, two turbines each (tests/farm.rs: clearing
+    // 0.27 s after inception is far from every set's critical times).
+    let sets = [
+        (1.1097, 0.025, 1.5),
+        (1.1097, 0.02, 1.5),
+        (1.13, 0.025, 1.5),
+        (1.05, 0.03, 1.5),
+        (1.05, 0.025, 1.8),
+    ];
+    let mut scenario = String::from(
+        // 1 kHz: ten converters over both transports from one bench, 10,000
+        // messages a second on each (at 2 kHz the DDS reader fell more than
+        // the 0.5 s dedup window behind Zenoh in a debug build); 3.5 s:
+        // past every TLRoA horizon, so the truth is decided.
+        "duration_s = 3.5\noutput_rate_hz = 1000\n[system]\npreset = \"paper-eq19\"\n\
+         [plant]\nkind = \"reduced-order\"\n\
+         [[fault]]\ninception_s = 0.2\nclearing_s = 0.47\nramp_ka_per_s = 28.4\n",
+    );
+    let mut farm = String::from("unmatched = \"reject\"\n[defaults]\npreset = \"paper-eq19\"\n");
+    for (k, (scr, kp, ki)) in sets.iter().enumerate() {
+        let fields = format!("scr = {scr}\nkp = {kp}\nki = {ki}\n");
+        scenario +=
+            &format!("[[converter]]\nid = \"wt-{k}\"\ncount = 2\n[converter.system]\n{fields}");
+        farm += &format!("[[converter]]\nid = \"wt-{k}-*\"\n{fields}");
+    }
+    let (scenario_path, farm_path) = (dir.join("farm.toml"), dir.join("farm-monitor.toml"));
+    std::fs::write(&scenario_path, scenario).unwrap();
+    std::fs::write(&farm_path, farm).unwrap();
+    let mut monitor = MonitorProc::spawn(&["--farm", farm_path.to_str().unwrap()], &dir);
+    monitor.wait_for("TLRoA table ready (5 of 5)", Duration::from_secs(180));
+    let out = bench(&["--scenario", scenario_path.to_str().unwrap()]);
+    assert!(
+        out.contains("farm of 10 converters: 35010 samples published on zenoh + ros2"),
+        "{out}"
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    let (r, lines) = monitor.stop();
+    assert_eq!(r["tables_computed"], 5, "{r}");
+    // Every copy arrived over both transports; one of each was used, the
+    // other was a duplicate. (A turbine that loses synchronism spins its
+    // PLL beyond any plausible frequency: those samples are `absurd`.)
+    assert_eq!(r["measurements"], 70020, "{r}");
+    assert_eq!(r["duplicates"], r["accepted"], "{r}");
+    assert_eq!(r["rejected"]["time_backwards"], 0, "{r}");
+    assert!(r["summaries_published"].as_u64() > Some(20), "{r}");
+    let mut verdicts = [0, 0];
+    for (k, (scr, kp, ki)) in sets.iter().enumerate() {
+        // The offline verdict for this turbine's own parameters (`tlroa
+        // windows`: the engine's definition, which brute force checks).
+        let mut st = Settings::preset("paper-eq19").expect("preset");
+        (st.scr, st.kp, st.ki) = (*scr, *kp, *ki);
+        let t = TlroaTable::compute(&st.system(), &st.scenario(), &|_| {}).expect("table");
+        let horizon = MonitorConfig::default().horizon_ahead_s;
+        let pred =
+            FaultOnPrediction::from_pre_fault(&t.params, &t.scenario, horizon).expect("pred");
+        let want: Vec<String> = all_windows(&pred, &t)
+            .iter()
+            .filter(|w| w.stable_at(0.27))
+            .map(|w| format!("{:.1} kA/s", w.ramp_a_per_s / 1e3))
+            .collect();
+        let want = if want.is_empty() {
+            "no ramp rate".to_string()
+        } else {
+            want.join(", ")
+        };
+        for n in 1..=2 {
+            let id = format!("wt-{k}-{n:02}");
+            let predicted = lines
+                .iter()
+                .find(|l| l.contains(&format!("{id}: fault CLEARED")))
+                .unwrap_or_else(|| panic!("{id}: no clearing in {lines:#?}"));
+            assert!(
+                predicted.ends_with(&format!("predicted stable with: {want}")),
+                "{predicted}; offline: {want}"
+            );
+            // The bench's own "settled" (a band around the equilibrium, not
+            // the Lyapunov level the TLRoA ends in) is looser: shown only.
+            let truth = out
+                .lines()
+                .find(|l| l.starts_with(&format!("{id}: fault 0")));
+            eprintln!("{predicted}\n  bench: {}", truth.unwrap_or("-"));
+            verdicts[usize::from(want != "no ramp rate")] += 1;
+        }
+    }
+    eprintln!(
+        "farm over the transports: {} stable, {} not",
+        verdicts[1], verdicts[0]
+    );
+}

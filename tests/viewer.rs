@@ -115,10 +115,17 @@ fn rgb(c: style::Rgb) -> String {
 /// Pixel counts and lane-like bands of each match: `green`, `red` (a hue,
 /// at any shade) or `rgb:R,G,B` (tests/peers/screenshot.py).
 fn colours(png: &Path, matches: &[String]) -> Value {
+    colours_with(png, matches, &[])
+}
+
+/// [`colours`] with more arguments of tests/peers/screenshot.py (e.g.
+/// `--min-run` for shapes smaller than a lane).
+fn colours_with(png: &Path, matches: &[String], args: &[&str]) -> Value {
     let mut cmd = Command::new(common::python());
     cmd.arg(common::repo().join("tests/peers/screenshot.py"))
         .arg("--file")
-        .arg(png);
+        .arg(png)
+        .args(args);
     for m in matches {
         cmd.args(["--match", m]);
     }
@@ -330,5 +337,112 @@ fn the_event_log_summarises_repeated_rejections() {
         })
         .sum();
     assert_eq!(counted, sent, "{summaries:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A farm recording (11 turbines, one grid fault) opens on the farm
+/// overview: a lane per turbine in its verdict's colour over time. Lanes
+/// of all three colours show in the overview on top: green (before the
+/// fault, and after a clearing inside a stable window), red (during the
+/// fault, once no ramp rate would still be stable), and grey all along for
+/// the turbine whose data the monitor does not trust yet (its profile asks
+/// for more samples than the run has).
+#[test]
+fn the_farm_overview_shows_every_turbine_in_its_verdicts_colour() {
+    let dir = scratch("farm");
+    // Ten parameter sets on five feeders (tests/farm.rs: both verdicts
+    // occur when cleared 0.27 s after inception).
+    let sets = [
+        (1.1097, 0.025, 1.5),
+        (1.1097, 0.02, 1.5),
+        (1.1097, 0.025, 1.2),
+        (1.13, 0.025, 1.5),
+        (1.05, 0.025, 1.5),
+        (1.05, 0.03, 1.5),
+        (1.12, 0.025, 1.5),
+        (1.05, 0.025, 1.2),
+        (1.05, 0.025, 1.8),
+        (1.1097, 0.02, 1.8),
+    ];
+    let mut scenario = String::from(
+        // Short and at 1 kHz: the viewer takes its screenshot once it has
+        // read the file, and a long file is read after it.
+        "duration_s = 0.4\noutput_rate_hz = 1000\n[system]\npreset = \"paper-eq19\"\n\
+         [plant]\nkind = \"reduced-order\"\n\
+         [[fault]]\ninception_s = 0.03\nclearing_s = 0.3\nramp_ka_per_s = 28.4\n",
+    );
+    let mut farm = String::from("unmatched = \"reject\"\n[defaults]\npreset = \"paper-eq19\"\n");
+    for f in 0..5 {
+        let residual = if f % 3 == 1 { 0.1 } else { 0.0 };
+        scenario += &format!("[[feeder]]\nname = \"f{f}\"\nresidual_vg_pu = {residual}\n");
+    }
+    let entry = |id: &str, k: usize, extra: &str| {
+        let (scr, kp, ki) = sets[k];
+        let residual = if (k / 2) % 3 == 1 { 0.1 } else { 0.0 };
+        (
+            format!(
+                "[[converter]]\nid = \"{id}\"\nfeeder = \"f{}\"\n[converter.system]\nscr = {scr}\nkp = {kp}\nki = {ki}\n",
+                k / 2
+            ),
+            format!("[[converter]]\nid = \"{id}\"\nscr = {scr}\nkp = {kp}\nki = {ki}\nfault_vg_pu = {residual}\n{extra}"),
+        )
+    };
+    for k in 0..sets.len() {
+        let (sc, fm) = entry(&format!("wt-{k}"), k, "");
+        scenario += &sc;
+        farm += &fm;
+    }
+    let (sc, fm) = entry(
+        // Sorted second: in view without scrolling.
+        "wt-0-untrusted",
+        0,
+        "monitor = { trust_after_samples = 100000 }\n",
+    );
+    scenario += &sc;
+    farm += &fm;
+    let (scenario_path, farm_path) = (dir.join("farm.toml"), dir.join("farm-monitor.toml"));
+    std::fs::write(&scenario_path, scenario).unwrap();
+    std::fs::write(&farm_path, farm).unwrap();
+    let rrd = dir.join("farm.rrd");
+    let out = Command::new(env!("CARGO_BIN_EXE_tlroa"))
+        .args(["record", "--scenario"])
+        .arg(&scenario_path)
+        .arg("--farm")
+        .arg(&farm_path)
+        .arg("--out")
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("11 converters, 10 distinct tables (0 failed)"),
+        "{stdout}"
+    );
+    // (That each verdict is the bench's is tests/farm.rs's: this run ends
+    // before the turbines settle.)
+    check_screenshots(&rrd, &dir, |png| {
+        let doc = colours_with(
+            png,
+            &["green".into(), "red".into(), "grey".into()],
+            &["--min-run", "60", "--min-height", "10"],
+        );
+        let height = doc["height"].as_i64().unwrap();
+        // Lanes in the overview (the top 40 % of the window).
+        let lanes = |k: usize| -> usize {
+            bands(&doc, k)
+                .iter()
+                .filter(|b| b[1] <= height * 45 / 100)
+                .count()
+        };
+        let (g, r, u) = (lanes(0), lanes(1), lanes(2));
+        ensure(g >= 1 && r >= 1 && u >= 1, || {
+            format!("green {g}, red {r}, grey {u} lane bands in the overview; {doc}")
+        })
+    });
     let _ = std::fs::remove_dir_all(&dir);
 }

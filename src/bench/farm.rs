@@ -83,6 +83,45 @@ impl FarmScenarioFile {
 
     /// Every converter's own scenario.
     pub fn resolve(&self) -> Result<FarmScenario, BenchError> {
+        let mut converters = Vec::new();
+        for (id, system, faults) in self.expanded()? {
+            let file = ScenarioFile {
+                converter_id: Some(id),
+                duration_s: self.duration_s,
+                output_rate_hz: self.output_rate_hz,
+                system,
+                faults,
+                plant: self.plant.clone(),
+                noise: self.noise.clone(),
+                outcome: self.outcome.clone(),
+            };
+            converters.push(file.resolve()?);
+        }
+        Ok(FarmScenario { converters })
+    }
+
+    /// What a monitor of this farm is configured with, per converter id:
+    /// its parameters over the feeder's grid, with the residual voltage its
+    /// feeder sees during the (first) fault as the configured fault. (A
+    /// monitor only knows what its farm file says; this is the farm file
+    /// that matches the bench exactly.)
+    pub fn monitor_overrides(&self) -> Result<Vec<(String, Overrides)>, BenchError> {
+        Ok(self
+            .expanded()?
+            .into_iter()
+            .map(|(id, system, faults)| {
+                let fault = Overrides {
+                    fault_vg_pu: faults.first().and_then(|f| f.residual_vg_pu),
+                    ..Overrides::default()
+                };
+                (id, system.then(&fault))
+            })
+            .collect())
+    }
+
+    /// Each converter: its id, its system over its feeder's grid, the
+    /// faults as its feeder sees them.
+    fn expanded(&self) -> Result<Vec<(String, Overrides, Vec<FaultFile>)>, BenchError> {
         let bad = |message: String| BenchError::Parse {
             origin: "farm scenario".into(),
             message,
@@ -90,7 +129,8 @@ impl FarmScenarioFile {
         if self.converters.is_empty() {
             return Err(bad("a farm needs at least one [[converter]]".into()));
         }
-        let mut converters = Vec::new();
+        let mut out = Vec::new();
+        let mut seen = std::collections::HashSet::new();
         for c in &self.converters {
             let feeder = match &c.feeder {
                 None => None,
@@ -107,7 +147,7 @@ impl FarmScenarioFile {
                 ..Overrides::default()
             };
             let system = self.system.then(&grid).then(&c.system);
-            let faults = self
+            let faults: Vec<FaultFile> = self
                 .faults
                 .iter()
                 .map(|f| FaultFile {
@@ -120,27 +160,13 @@ impl FarmScenarioFile {
                 Some(n) => (1..=n).map(|k| format!("{}-{k:02}", c.id)).collect(),
             };
             for id in ids {
-                let file = ScenarioFile {
-                    converter_id: Some(id),
-                    duration_s: self.duration_s,
-                    output_rate_hz: self.output_rate_hz,
-                    system: system.clone(),
-                    faults: Clone::clone(&faults),
-                    plant: self.plant.clone(),
-                    noise: self.noise.clone(),
-                    outcome: self.outcome.clone(),
-                };
-                converters.push(file.resolve()?);
+                if !seen.insert(id.clone()) {
+                    return Err(bad(format!("converter id '{id}' twice")));
+                }
+                out.push((id, system.clone(), faults.clone()));
             }
         }
-        let mut seen = std::collections::HashSet::new();
-        if let Some(dup) = converters
-            .iter()
-            .find(|s| !seen.insert(s.converter_id.clone()))
-        {
-            return Err(bad(format!("converter id '{}' twice", dup.converter_id)));
-        }
-        Ok(FarmScenario { converters })
+        Ok(out)
     }
 }
 

@@ -299,18 +299,25 @@ fn run_farm(args: &RunArgs, path: &std::path::Path, text: &str) -> Result<()> {
                 .map_err(|e| anyhow::anyhow!("--rate-hz: {}", one_line(&e)))?;
         }
     }
-    let Some(out_path) = args.out.as_deref() else {
-        bail!("a farm scenario is written with --out FILE.csv|FILE.jsonl (one bench process publishes one converter)");
-    };
     let started = std::time::Instant::now();
-    let outcomes =
-        bench::write_farm_samples_to_file(&farm, out_path, args.truth).map_err(bench_err)?;
+    let (outcomes, sent, interrupted) = match args.out.as_deref() {
+        Some(out_path) => {
+            let o = bench::write_farm_samples_to_file(&farm, out_path, args.truth)
+                .map_err(bench_err)?;
+            let samples: u64 = farm
+                .converters
+                .iter()
+                .map(|sc| (sc.duration_s * sc.output_rate_hz + 1e-9).floor() as u64 + 1)
+                .sum();
+            (o, samples, false)
+        }
+        None => publish_farm(&farm, args)?,
+    };
     let wall_s = started.elapsed().as_secs_f64();
-    let samples: u64 = farm
-        .converters
-        .iter()
-        .map(|sc| (sc.duration_s * sc.output_rate_hz + 1e-9).floor() as u64 + 1)
-        .sum();
+    let target = match args.out.as_deref() {
+        Some(p) => format!("written to {}", p.display()),
+        None => format!("published on {}", transport_names(args).join(" + ")),
+    };
     let mut out = std::io::stdout().lock();
     if args.json {
         let per: serde_json::Map<String, serde_json::Value> = farm
@@ -321,9 +328,11 @@ fn run_farm(args: &RunArgs, path: &std::path::Path, text: &str) -> Result<()> {
             .collect::<Result<_, serde_json::Error>>()?;
         let doc = json!({
             "scenario": path,
-            "out": out_path,
+            "out": args.out,
+            "transports": args.out.is_none().then(|| transport_names(args)),
             "converters": farm.converters.len(),
-            "samples": samples,
+            "samples": sent,
+            "interrupted": interrupted,
             "wall_s": wall_s,
             "outcomes": per,
         });
@@ -332,9 +341,13 @@ fn run_farm(args: &RunArgs, path: &std::path::Path, text: &str) -> Result<()> {
     }
     writeln!(
         out,
-        "farm of {} converters: {samples} samples written to {} in {wall_s:.2} s",
+        "farm of {} converters: {sent} samples {target} in {wall_s:.2} s{}",
         farm.converters.len(),
-        out_path.display()
+        if interrupted {
+            " (interrupted: the outcome so far)"
+        } else {
+            ""
+        }
     )?;
     for (sc, o) in farm.converters.iter().zip(&outcomes) {
         for line in outcome_words(o) {
@@ -361,8 +374,48 @@ fn transport_names(args: &RunArgs) -> Vec<&'static str> {
 /// samples sent, interrupted).
 #[cfg(any(feature = "zenoh", feature = "ros2"))]
 fn publish(sc: &Scenario, args: &RunArgs) -> Result<(Outcome, u64, bool)> {
+    let mut sim = tlroa::bench::Simulation::new(sc).map_err(bench_err)?;
+    let ids = [sc.converter_id.clone()];
+    let (sent, interrupted) =
+        publish_samples(args, &ids, &mut sim.by_ref().map(|r| r.map(|r| r.sample)))?;
+    Ok((sim.outcome(), sent, interrupted))
+}
+
+/// Publish a farm's converters from one process: each on its own key,
+/// interleaved in time order, paced as [`publish`] paces one.
+#[cfg(any(feature = "zenoh", feature = "ros2"))]
+fn publish_farm(
+    farm: &bench::farm::FarmScenario,
+    args: &RunArgs,
+) -> Result<(Vec<Outcome>, u64, bool)> {
+    let mut sim = bench::farm::FarmSimulation::new(farm).map_err(bench_err)?;
+    let ids: Vec<String> = farm
+        .converters
+        .iter()
+        .map(|c| c.converter_id.clone())
+        .collect();
+    let (sent, interrupted) = publish_samples(
+        args,
+        &ids,
+        &mut sim.by_ref().map(|(_, r)| r.map(|r| r.sample)),
+    )?;
+    Ok((sim.outcomes(), sent, interrupted))
+}
+
+#[cfg(not(any(feature = "zenoh", feature = "ros2")))]
+fn publish_farm(_: &bench::farm::FarmScenario, _: &RunArgs) -> Result<(Vec<Outcome>, u64, bool)> {
+    bail!("this tlroa is built without the zenoh and ros2 features: nothing to publish on; use --out FILE.csv|FILE.jsonl")
+}
+
+/// Publish `samples` (of the converters `ids`) on the transports the flags
+/// say; returns (samples sent, interrupted).
+#[cfg(any(feature = "zenoh", feature = "ros2"))]
+fn publish_samples(
+    args: &RunArgs,
+    ids: &[String],
+    samples: &mut dyn Iterator<Item = Result<tlroa::bench::Sample, BenchError>>,
+) -> Result<(u64, bool)> {
     use std::time::{Duration, SystemTime, UNIX_EPOCH};
-    use tlroa::bench::Simulation;
     use tlroa::transport::{feed::Feed, Config};
     use tlroa::wire::{ConverterMeasurement, Time};
     if args.no_zenoh && args.no_dds {
@@ -402,16 +455,21 @@ fn publish(sc: &Scenario, args: &RunArgs) -> Result<(Outcome, u64, bool)> {
     rt.block_on(async {
         let mut feed = Feed::open(&config).await?;
         let wait = Duration::from_secs_f64(args.wait_subscribers_s);
-        let alone = feed.wait_for_subscribers(&sc.converter_id, wait).await?;
-        if !alone.is_empty() {
-            eprintln!(
-                "tlroa: no subscriber on {} after {:.1} s; streaming anyway",
-                alone.join(", "),
-                args.wait_subscribers_s
-            );
+        // Every converter's publishers declared (and matched) before the
+        // first sample; the wait is shared.
+        let until = tokio::time::Instant::now() + wait;
+        for id in ids {
+            let left = until.saturating_duration_since(tokio::time::Instant::now());
+            let alone = feed.wait_for_subscribers(id, left).await?;
+            if !alone.is_empty() {
+                eprintln!(
+                    "tlroa: {id}: no subscriber on {} after {:.1} s; streaming anyway",
+                    alone.join(", "),
+                    args.wait_subscribers_s
+                );
+            }
         }
         tokio::time::sleep(Duration::from_secs_f64(args.start_delay_s)).await;
-        let mut sim = Simulation::new(sc).map_err(bench_err)?;
         let epoch = SystemTime::now()
             .duration_since(UNIX_EPOCH)
             .unwrap_or_default();
@@ -419,8 +477,8 @@ fn publish(sc: &Scenario, args: &RunArgs) -> Result<(Outcome, u64, bool)> {
         let ctrl_c = tokio::signal::ctrl_c();
         tokio::pin!(ctrl_c);
         let (mut sent, mut interrupted) = (0u64, false);
-        for r in sim.by_ref() {
-            let s = r.map_err(bench_err)?.sample;
+        for r in samples {
+            let s = r.map_err(bench_err)?;
             let at = Duration::from_secs_f64(s.time.max(0.0));
             if !args.as_fast_as_possible {
                 tokio::select! {
@@ -440,7 +498,7 @@ fn publish(sc: &Scenario, args: &RunArgs) -> Result<(Outcome, u64, bool)> {
             sent += 1;
         }
         feed.close().await;
-        Ok((sim.outcome(), sent, interrupted))
+        Ok((sent, interrupted))
     })
 }
 

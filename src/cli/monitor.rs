@@ -219,6 +219,7 @@ pub struct MonitorCmd {
 #[cfg(feature = "rerun")]
 mod rerun_observer {
     use anyhow::Result;
+    pub use tlroa::logging::Layout;
     use tlroa::logging::RerunLogger;
     use tlroa::monitor::{MonitorConfig, Observer, Output};
     use tlroa::wire::ConverterMeasurement;
@@ -252,12 +253,13 @@ mod rerun_observer {
         args: &crate::cli::record::RerunArgs,
         settings: &tlroa::model::Settings,
         cfg: &MonitorConfig,
+        layout: Layout,
     ) -> Result<Option<Box<dyn Observer>>> {
         let sinks = args.sinks();
         if !sinks.any() {
             return Ok(None);
         }
-        let mut logger = RerunLogger::new("tlroa-monitor", &sinks)?;
+        let mut logger = RerunLogger::with_layout("tlroa-monitor", &sinks, layout)?;
         logger.log_settings(settings, cfg);
         Ok(Some(Box::new(RerunObserver(logger))))
     }
@@ -411,6 +413,12 @@ pub fn monitor(cmd: &MonitorCmd) -> Result<()> {
     let settings = cmd.params.resolve()?;
     let cfg = cmd.monitor.config()?;
     let farm = cmd.farm(&settings, &cfg)?;
+    #[cfg(feature = "rerun")]
+    let layout = if farm.is_some() {
+        rerun_observer::Layout::Farm
+    } else {
+        rerun_observer::Layout::Converter
+    };
     let duration = run_for(cmd.duration_s)?;
     let opts = NodeOptions {
         settings: settings.clone(),
@@ -421,7 +429,7 @@ pub fn monitor(cmd: &MonitorCmd) -> Result<()> {
         observer_queue: 1 << 16,
     };
     #[cfg(feature = "rerun")]
-    let obs = rerun_observer::observer(&cmd.rerun, &settings, &cfg)?;
+    let obs = rerun_observer::observer(&cmd.rerun, &settings, &cfg, layout)?;
     #[cfg(not(feature = "rerun"))]
     let obs: Option<Box<dyn tlroa::monitor::Observer>> = None;
     let rt = runtime()?;
@@ -558,7 +566,12 @@ pub fn demo(cmd: &DemoCmd) -> Result<()> {
     #[cfg(feature = "rerun")]
     let rerun_args = cmd.rerun.args();
     #[cfg(feature = "rerun")]
-    let recorder = rerun_observer::observer(&rerun_args, &settings, &cfg)?;
+    let recorder = rerun_observer::observer(
+        &rerun_args,
+        &settings,
+        &cfg,
+        rerun_observer::Layout::Converter,
+    )?;
     #[cfg(not(feature = "rerun"))]
     let recorder: Option<Box<dyn tlroa::monitor::Observer>> = None;
     let status = StatusLine::new();

@@ -10,7 +10,7 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use tlroa::bench::{ScenarioFile, Simulation};
-use tlroa::logging::{RerunLogger, Sinks};
+use tlroa::logging::{Layout, RerunLogger, Sinks};
 use tlroa::model::{Overrides, Settings};
 use tlroa::monitor::{Monitor, MonitorConfig};
 use tlroa::wire::ConverterMeasurement;
@@ -47,6 +47,10 @@ pub struct RecordArgs {
     /// The .rrd file to write (same as --rerun-save).
     #[arg(long, value_name = "FILE.rrd")]
     pub out: Option<PathBuf>,
+    /// A farm scenario's monitor profiles (launch-scripts/farm.example.toml);
+    /// default: each converter exactly as the bench simulates it.
+    #[arg(long, value_name = "FILE.toml")]
+    pub farm: Option<PathBuf>,
     #[command(flatten)]
     pub rerun: RerunArgs,
 }
@@ -98,6 +102,12 @@ pub fn record(args: &RecordArgs) -> Result<()> {
     let origin = args.scenario.display().to_string();
     let text =
         std::fs::read_to_string(&args.scenario).with_context(|| format!("cannot read {origin}"))?;
+    if tlroa::bench::farm::is_farm(&text) {
+        return record_farm(args, &text, &origin, &sinks);
+    }
+    if args.farm.is_some() {
+        anyhow::bail!("--farm is for farm scenarios (with [[converter]] entries); {origin} is one converter's");
+    }
     let file = ScenarioFile::from_toml_str(&text, &origin)?;
     let scenario = file.resolve()?;
     // The monitor's table for the same system the bench simulates (the bench
@@ -141,6 +151,120 @@ pub fn record(args: &RecordArgs) -> Result<()> {
             f.clearing_s - f.inception_s,
             serde_json::to_string(&f.verdict)?
         );
+    }
+    if let Some(p) = &sinks.save {
+        let bytes = std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
+        println!("{}: {:.2} MB", p.display(), bytes as f64 / 1e6);
+    }
+    if stop.load(Ordering::SeqCst) {
+        std::process::exit(130);
+    }
+    Ok(())
+}
+
+/// A farm scenario through one farm monitor: every converter its own
+/// profile (the farm file's, or exactly the bench's), the tables of the
+/// distinct profiles computed first (in parallel, with a progress bar),
+/// the farm overview on top of the recording.
+fn record_farm(args: &RecordArgs, text: &str, origin: &str, sinks: &Sinks) -> Result<()> {
+    use rayon::prelude::*;
+    use tlroa::bench::farm::{FarmScenarioFile, FarmSimulation};
+    use tlroa::monitor::farm::Farm;
+    use tlroa::monitor::profile::Profile;
+    use tlroa::table::TlroaTable;
+
+    let stop = stop_flag();
+    let file = FarmScenarioFile::from_toml_str(text, origin)?;
+    let scenario = file.resolve()?;
+    let cfg = MonitorConfig::default();
+    let base = Settings::resolve("paper-table1", Some(&file.system), &Overrides::default())?;
+    let farm = match &args.farm {
+        Some(path) => Farm::from_toml_file(path, &base, &cfg)?,
+        None => {
+            let mut entries = Vec::new();
+            for (id, o) in file.monitor_overrides()? {
+                let s = Settings::resolve("paper-table1", Some(&o), &Overrides::default())
+                    .with_context(|| format!("converter {id}"))?;
+                let p = Profile::new(s, cfg.clone()).with_context(|| format!("converter {id}"))?;
+                entries.push((id, Arc::new(p)));
+            }
+            Farm {
+                default: None,
+                entries,
+            }
+        }
+    };
+    let mut monitor = Monitor::farm(farm, cfg.clone());
+    let requests = monitor.prefetch();
+    let bar = super::progress::bar(requests.len() as u64, "TLRoA tables");
+    let results: Vec<_> = requests
+        .into_par_iter()
+        .map(|r| {
+            let t = TlroaTable::compute(&r.settings.system(), &r.settings.scenario(), &|_| {});
+            bar.inc(1);
+            (r.key, t)
+        })
+        .collect();
+    bar.finish_and_clear();
+    let name = args
+        .scenario
+        .file_stem()
+        .map_or("tlroa-farm".into(), |s| s.to_string_lossy().into_owned());
+    let mut logger = RerunLogger::with_layout(&name, sinks, Layout::Farm)?;
+    logger.log_settings(&base, &cfg);
+    logger.log_scenario(text);
+    let (mut ok, mut failed) = (0usize, 0usize);
+    for (key, t) in results {
+        match t {
+            Ok(t) => {
+                ok += 1;
+                monitor.table_ready(&key, Ok(Arc::new(t)));
+            }
+            Err(e) => {
+                failed += 1;
+                eprintln!("tlroa: a table failed (its converters are not known): {e}");
+                monitor.table_ready(&key, Err(e.to_string()));
+            }
+        }
+    }
+    println!(
+        "{} converters, {ok} distinct tables ({failed} failed)",
+        scenario.converters.len()
+    );
+    let mut sim = FarmSimulation::new(&scenario)?;
+    let (mut samples, mut events) = (0u64, Vec::new());
+    for (_, r) in sim.by_ref() {
+        if stop.load(Ordering::SeqCst) {
+            eprintln!("tlroa: interrupted; the recording so far is flushed");
+            break;
+        }
+        let m = measurement(&r?.sample);
+        let mut out = monitor.push(&m);
+        // A drift's table, in line (a recording has time).
+        for r in std::mem::take(&mut out.table_requests) {
+            let t = TlroaTable::compute(&r.settings.system(), &r.settings.scenario(), &|_| {});
+            monitor.table_ready(&r.key, t.map(Arc::new).map_err(|e| e.to_string()));
+        }
+        logger.log(&m, &out);
+        samples += 1;
+        events.extend(out.events.iter().map(tlroa::logging::record::event_line));
+    }
+    logger.flush()?;
+    drop(logger);
+    println!("{samples} measurements recorded");
+    for e in &events {
+        println!("  {}: {}", e.converter_id, e.text);
+    }
+    for (sc, o) in scenario.converters.iter().zip(sim.outcomes()) {
+        for f in &o.faults {
+            println!(
+                "  bench truth, {} fault {}: cleared {:.4} s after inception: {}",
+                sc.converter_id,
+                f.fault,
+                f.clearing_s - f.inception_s,
+                serde_json::to_string(&f.verdict)?
+            );
+        }
     }
     if let Some(p) = &sinks.save {
         let bytes = std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);

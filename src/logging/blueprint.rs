@@ -15,6 +15,32 @@ use rerun::blueprint::{
 /// Margins over time, phase/stability lanes, the event log | the phase plane,
 /// the window lanes, the raw measurements and the estimate.
 pub fn default_blueprint() -> Blueprint {
+    with_panels(Blueprint::new(detail()))
+}
+
+/// A farm: the overview on top (every turbine in its verdict's colour, the
+/// turbines per verdict over time), every converter's detail below (the
+/// default layout; one turbine is picked in the viewer's entity tree).
+pub fn farm_blueprint() -> Blueprint {
+    let overview: ContainerLike = Horizontal::new([
+        StateTimelineView::new(
+            "Farm: a lane per turbine, green = stable if cleared now, red = not, grey = stale or not known",
+        )
+        .with_origin(format!("/{}", paths::FARM_TURBINES))
+        .into(),
+        TimeSeriesView::new("Turbines per verdict")
+            .with_origin(format!("/{}", paths::FARM_COUNT))
+            .into(),
+    ])
+    .with_column_shares([0.65, 0.35])
+    .into();
+    with_panels(Blueprint::new(
+        Vertical::new([overview, detail()]).with_row_shares([0.4, 0.6]),
+    ))
+}
+
+/// The views of the converters (all of them, or the one picked).
+fn detail() -> ContainerLike {
     let left: ContainerLike = Vertical::new([
         TimeSeriesView::new(
             "Boundary distance per ramp [rad]: > 0 stable if cleared now (green), < 0 not (red)",
@@ -53,8 +79,11 @@ pub fn default_blueprint() -> Blueprint {
     ])
     .with_row_shares([0.5, 0.2, 0.3])
     .into();
-    Blueprint::new(Horizontal::new([left, right]))
-        .with_auto_views(false)
+    Horizontal::new([left, right]).into()
+}
+
+fn with_panels(bp: Blueprint) -> Blueprint {
+    bp.with_auto_views(false)
         .with_auto_layout(false)
         // The operator's views fill the window; the side panels are one click away.
         .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))

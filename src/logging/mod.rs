@@ -15,6 +15,7 @@
 
 pub mod blueprint;
 pub mod converter;
+pub mod farm;
 pub mod paths;
 pub mod readback;
 pub mod record;
@@ -93,11 +94,32 @@ pub struct RerunLogger {
     max_views: usize,
     /// Converters with rejections not summarised yet.
     rejecting: BTreeSet<String>,
+    /// The farm overview ([`Layout::Farm`] only).
+    farm: Option<farm::FarmView>,
+}
+
+/// What a recording is laid out for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Layout {
+    /// One converter (or a few): its detail fills the window.
+    #[default]
+    Converter,
+    /// A farm: the overview of every turbine on top, the detail below.
+    Farm,
 }
 
 impl RerunLogger {
     /// Open the sinks and send the default blueprint.
     pub fn new(recording_name: &str, sinks: &Sinks) -> Result<Self, LoggingError> {
+        Self::with_layout(recording_name, sinks, Layout::Converter)
+    }
+
+    /// Open the sinks and send the blueprint of `layout`.
+    pub fn with_layout(
+        recording_name: &str,
+        sinks: &Sinks,
+        layout: Layout,
+    ) -> Result<Self, LoggingError> {
         let mut out: Vec<Box<dyn LogSink>> = Vec::new();
         if let Some(path) = &sinks.save {
             let sink = FileSink::new(path).map_err(|e| LoggingError::File {
@@ -135,10 +157,18 @@ impl RerunLogger {
         }
         let rec = RecordingStreamBuilder::new(APP_ID)
             .recording_name(recording_name)
-            .with_default_blueprint(blueprint::default_blueprint())
+            .with_default_blueprint(match layout {
+                Layout::Converter => blueprint::default_blueprint(),
+                Layout::Farm => blueprint::farm_blueprint(),
+            })
             .set_sinks(out)
             .map_err(|e| LoggingError::Stream(e.to_string()))?;
-        Ok(Self::from_stream(rec))
+        let mut logger = Self::from_stream(rec);
+        if layout == Layout::Farm {
+            logger.farm = Some(farm::FarmView::new(logger.max_views));
+            farm::FarmView::log_styles(&logger.scene);
+        }
+        Ok(logger)
     }
 
     /// Wrap a stream made elsewhere (tests use a memory sink).
@@ -161,6 +191,7 @@ impl RerunLogger {
             converters: HashMap::new(),
             max_views: MonitorConfig::default().max_converters,
             rejecting: BTreeSet::new(),
+            farm: None,
         }
     }
 
@@ -183,6 +214,9 @@ impl RerunLogger {
     /// Record the parameters the run used, so replay can use them too.
     pub fn log_settings(&mut self, settings: &Settings, monitor: &MonitorConfig) {
         self.max_views = monitor.max_converters;
+        if let Some(f) = &mut self.farm {
+            f.set_max(monitor.max_converters);
+        }
         let json = serde_json::to_string_pretty(settings).unwrap_or_default();
         self.static_text(paths::SETTINGS, &json, "application/json");
         let cfg = serde_json::to_string_pretty(&monitor_config_json(monitor)).unwrap_or_default();
@@ -257,6 +291,9 @@ impl RerunLogger {
                 paths::replay(&margin.converter_id, ReplayKind::Margin),
                 &record::margin_values(seq, margin),
             ));
+            if let Some(f) = &mut self.farm {
+                f.margin(s, margin);
+            }
         }
         for w in &out.windows {
             s.ok(s.rec.log(
@@ -306,12 +343,18 @@ impl RerunLogger {
             {
                 view.status(&self.scene, out);
             }
+            if let Some(f) = &mut self.farm {
+                f.margin(&self.scene, margin);
+            }
         }
         let lines: Vec<EventLine> = out.events.iter().map(record::event_line).collect();
         self.log_events(stamp_s, &out.events, &lines);
         for e in &out.events {
             if let Event::Evicted { converter_id, .. } = e {
                 self.converters.remove(converter_id);
+                if let Some(f) = &mut self.farm {
+                    f.forget(&self.scene, converter_id);
+                }
             }
         }
     }

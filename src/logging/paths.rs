@@ -21,6 +21,8 @@
 //! | `windows/{id}/lanes`, `windows/{id}/names` | latest predicted clearing windows per ramp (green), the rest of the horizon (red) | `LineStrips2D`, `Points2D` |
 //! | `events/{id}` | fault detected, cleared, settled, lost sync; rejections counted per second | `TextLog` |
 //! | `replay/{id}/{measurement,margin,windows,events}` | machine-readable copy for replay | `AnyValues` |
+//! | `farm/turbines/{id}` | farm recordings: a lane per turbine, its verdict if cleared now | `StateChange` |
+//! | `farm/count/{stable,unstable,unknown}` | farm recordings: turbines per verdict | `Scalars` |
 //!
 //! The phase plane is a 2D view whose y axis points *down*, and δ [rad] and
 //! ω [rad/s] differ by an order of magnitude, so points are logged at
@@ -41,6 +43,20 @@ pub const TIMELINE_SAMPLE: &str = "sample";
 pub const EPOCH_STAMP_MIN_S: i64 = 1_000_000_000;
 
 pub const SETTINGS: &str = "config/settings";
+/// The farm overview's lanes (farm recordings only).
+pub const FARM_TURBINES: &str = "farm/turbines";
+
+/// `farm/turbines/{id}`: one turbine's lane in the farm overview.
+pub fn farm_turbine(converter_id: &str) -> EntityPath {
+    path(&["farm", "turbines", converter_id])
+}
+/// Its counts' parent.
+pub const FARM_COUNT: &str = "farm/count";
+
+/// `farm/count/stable`: turbines whose verdict is `word` ([`crate::style::Verdict::word`]).
+pub fn farm_count(word: &str) -> String {
+    format!("{FARM_COUNT}/{word}")
+}
 pub const MONITOR_CONFIG: &str = "config/monitor";
 pub const SCENARIO: &str = "config/scenario";
 

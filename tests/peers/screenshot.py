@@ -48,7 +48,7 @@ def bands_of(mask, min_run, min_height):
 def main():
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--file", required=True)
-    p.add_argument("--match", action="append", default=[], help="green, red or rgb:R,G,B")
+    p.add_argument("--match", action="append", default=[], help="green, red, grey or rgb:R,G,B")
     p.add_argument("--tolerance", type=int, default=40)
     p.add_argument("--min-run", type=int, default=150)
     p.add_argument("--min-height", type=int, help="rows (default: the image height / 60)")
@@ -64,11 +64,15 @@ def main():
         elif spec == "red":
             # Red dominates: not orange (r = 2 g), not a dark purple-red.
             mask = (r >= 100) & (r > 2.5 * g) & (r > 2.5 * b)
+        elif spec == "grey":
+            # Neutral mid grey, at whatever shade (not the dark background,
+            # not white text).
+            mask = (np.abs(r - g) <= 8) & (np.abs(g - b) <= 8) & (g >= 90) & (g <= 175)
         elif spec.startswith("rgb:"):
             c = np.array([int(v) for v in spec[4:].split(",")], dtype=np.int16)
             mask = np.abs(img - c).sum(axis=2) <= a.tolerance
         else:
-            p.error(f"--match {spec!r}: want green, red or rgb:R,G,B")
+            p.error(f"--match {spec!r}: want green, red, grey or rgb:R,G,B")
         counts.append(int(mask.sum()))
         bands.append(bands_of(mask, a.min_run, min_height))
     print(json.dumps({"width": img.shape[1], "height": img.shape[0], "counts": counts, "bands": bands}))
