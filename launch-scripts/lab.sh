@@ -132,8 +132,10 @@ wait_for monitor "$monitor_pid" 300 table_ready
 
 echo "lab.sh: starting the bench ($scenario)" >&2
 "$here/bench.sh" --scenario "$scenario" "${bench_tx[@]}" --start-delay-s 1
-# Margins of the last samples out, then the report.
-sleep 0.5
+# Margins of the last samples out, then the report: what the monitor
+# received is worked off before it is stopped (on a busy machine it runs up
+# to a second behind the stream; 0.5 s lost 7 % of it once).
+sleep 2
 stop "$monitor_pid"
 status=0
 wait "$monitor_pid" || status=$?
