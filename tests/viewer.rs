@@ -25,6 +25,10 @@ fn scratch(name: &str) -> PathBuf {
 /// A screenshot of the viewer showing `rrd` (1280×800 logical pixels; the
 /// viewer may render at 2× scale).
 fn screenshot(rrd: &Path, dir: &Path) -> PathBuf {
+    // One viewer at a time: on two cores, viewers side by side take their
+    // screenshots before they have read their files.
+    static ONE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _one = ONE.lock().unwrap_or_else(|p| p.into_inner());
     let rerun = common::python().with_file_name("rerun");
     let png = dir.join("viewer.png");
     // Rerun's usage analytics off, in a config of the test's own (the tests
@@ -369,9 +373,13 @@ fn the_farm_overview_shows_every_turbine_in_its_verdicts_colour() {
         // read the file, and a long file is read after it.
         "duration_s = 0.4\noutput_rate_hz = 1000\n[system]\npreset = \"paper-eq19\"\n\
          [plant]\nkind = \"reduced-order\"\n\
-         [[fault]]\ninception_s = 0.03\nclearing_s = 0.3\nramp_ka_per_s = 28.4\n",
+         [[fault]]\ninception_s = 0.01\nclearing_s = 0.28\nramp_ka_per_s = 28.4\n",
     );
-    let mut farm = String::from("unmatched = \"reject\"\n[defaults]\npreset = \"paper-eq19\"\n");
+    // Trusted from the first sample: the viewer takes its screenshot
+    // before it has read the whole file, so the colours come early.
+    let mut farm = String::from(
+        "unmatched = \"reject\"\n[defaults]\npreset = \"paper-eq19\"\n[defaults.monitor]\ntrust_after_samples = 1\n",
+    );
     for f in 0..5 {
         let residual = if f % 3 == 1 { 0.1 } else { 0.0 };
         scenario += &format!("[[feeder]]\nname = \"f{f}\"\nresidual_vg_pu = {residual}\n");

@@ -374,11 +374,87 @@ fn transport_names(args: &RunArgs) -> Vec<&'static str> {
 /// samples sent, interrupted).
 #[cfg(any(feature = "zenoh", feature = "ros2"))]
 fn publish(sc: &Scenario, args: &RunArgs) -> Result<(Outcome, u64, bool)> {
-    let mut sim = tlroa::bench::Simulation::new(sc).map_err(bench_err)?;
-    let ids = [sc.converter_id.clone()];
-    let (sent, interrupted) =
-        publish_samples(args, &ids, &mut sim.by_ref().map(|r| r.map(|r| r.sample)))?;
-    Ok((sim.outcome(), sent, interrupted))
+    use std::time::{Duration, SystemTime, UNIX_EPOCH};
+    use tlroa::bench::Simulation;
+    use tlroa::transport::{feed::Feed, Config};
+    use tlroa::wire::{ConverterMeasurement, Time};
+    if args.no_zenoh && args.no_dds {
+        bail!(
+            "--no-zenoh and --no-dds leave nothing to publish on; use --out FILE to write a file"
+        );
+    }
+    let from_file = args.zenoh_config.is_some()
+        || std::env::var_os("ZENOH_CONFIG").is_some_and(|v| !v.is_empty());
+    let zenoh_connect =
+        if args.zenoh_connect.is_empty() && args.zenoh_listen.is_empty() && !from_file {
+            vec!["tcp/127.0.0.1:7447".to_string()]
+        } else {
+            args.zenoh_connect.clone()
+        };
+    let config = Config {
+        zenoh: !args.no_zenoh,
+        zenoh_listen: args.zenoh_listen.clone(),
+        zenoh_connect,
+        zenoh_config_file: args.zenoh_config.clone(),
+        zenoh_mode: args.zenoh_mode.clone(),
+        dds: !args.no_dds,
+        ..Config::default()
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    for (flag, v) in [
+        ("--start-delay-s", args.start_delay_s),
+        ("--wait-subscribers-s", args.wait_subscribers_s),
+    ] {
+        if !(v.is_finite() && (0.0..=3600.0).contains(&v)) {
+            bail!("{flag} must be a number of seconds in [0, 3600], got {v}");
+        }
+    }
+    rt.block_on(async {
+        let mut feed = Feed::open(&config).await?;
+        let wait = Duration::from_secs_f64(args.wait_subscribers_s);
+        let alone = feed.wait_for_subscribers(&sc.converter_id, wait).await?;
+        if !alone.is_empty() {
+            eprintln!(
+                "tlroa: no subscriber on {} after {:.1} s; streaming anyway",
+                alone.join(", "),
+                args.wait_subscribers_s
+            );
+        }
+        tokio::time::sleep(Duration::from_secs_f64(args.start_delay_s)).await;
+        let mut sim = Simulation::new(sc).map_err(bench_err)?;
+        let epoch = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .unwrap_or_default();
+        let t0 = tokio::time::Instant::now();
+        let ctrl_c = tokio::signal::ctrl_c();
+        tokio::pin!(ctrl_c);
+        let (mut sent, mut interrupted) = (0u64, false);
+        for r in sim.by_ref() {
+            let s = r.map_err(bench_err)?.sample;
+            let at = Duration::from_secs_f64(s.time.max(0.0));
+            if !args.as_fast_as_possible {
+                tokio::select! {
+                    _ = tokio::time::sleep_until(t0 + at) => {}
+                    _ = &mut ctrl_c => { interrupted = true; break; }
+                }
+            }
+            let stamp = epoch + at;
+            let m = ConverterMeasurement {
+                stamp: Time {
+                    sec: i32::try_from(stamp.as_secs()).unwrap_or(i32::MAX),
+                    nanosec: stamp.subsec_nanos(),
+                },
+                ..s.to_measurement()
+            };
+            feed.send(&m).await?;
+            sent += 1;
+        }
+        feed.close().await;
+        Ok((sim.outcome(), sent, interrupted))
+    })
 }
 
 /// Publish a farm's converters from one process: each on its own key,
