@@ -1,17 +1,21 @@
 //! Speed targets of the engine and the monitor (release, this 2-core machine):
-//! - one TLRoA (paper-eq19, 28.4 kA/s, tolerance 0.02), one core: ≤ 20 ms;
-//! - clearing windows over a 1 s horizon for two ramp rates, given the TLRoAs: ≤ 0.5 ms;
+//! - one TLRoA (tolerance 0.02), one core: ≤ 20 ms on paper-eq19, paper-table1
+//!   and six draws of the realistic space (`per_set`), median ≤ 10 ms;
+//! - clearing windows over a 1 s horizon for two ramp rates, given the TLRoAs:
+//!   ≤ 0.5 ms on each of them;
 //! - a table over many ramp rates uses both cores (rayon);
 //! - monitor cost per measurement, transport excluded: ≤ 2 µs median;
 //! - sustained ≥ 200 000 measurements/s across many converters.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
+use rand::SeedableRng;
 use std::hint::black_box;
 use std::sync::Arc;
 use tlroa::assessment::{all_windows, FaultOnPrediction};
 use tlroa::bench::{Scenario as BenchScenario, Simulation};
 use tlroa::lyapunov::QuadraticLyapunov;
 use tlroa::model::pll::PostFault;
+use tlroa::model::space::random_settings;
 use tlroa::model::{Mat2, Settings};
 use tlroa::monitor::{Monitor, MonitorConfig};
 use tlroa::table::TlroaTable;
@@ -22,6 +26,29 @@ fn paper() -> Settings {
     Settings::preset("paper-eq19").unwrap()
 }
 
+/// Draws of `model::space` benchmarked besides the presets: the first six
+/// of seed 20261215 (the seed of tests/engine_space.rs) that have a TLRoA
+/// within the caps (draw 2 exceeds them today), taken in order, not chosen
+/// for speed.
+const SPACE_SEED: u64 = 20261215;
+const SPACE_DRAWS: [usize; 6] = [0, 1, 3, 4, 5, 6];
+
+/// The parameter sets of the per-set benchmarks, named.
+fn parameter_sets() -> Vec<(String, Settings)> {
+    let mut sets: Vec<(String, Settings)> = ["paper-eq19", "paper-table1"]
+        .iter()
+        .map(|p| (p.to_string(), Settings::preset(p).unwrap()))
+        .collect();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(SPACE_SEED);
+    let draws: Vec<Settings> = (0..=SPACE_DRAWS[SPACE_DRAWS.len() - 1])
+        .map(|_| random_settings(&mut rng))
+        .collect();
+    for k in SPACE_DRAWS {
+        sets.push((format!("space-{k}"), draws[k].clone()));
+    }
+    sets
+}
+
 fn one_tlroa(c: &mut Criterion) {
     let s = paper();
     let (p, sc) = (s.system(), s.scenario());
@@ -30,7 +57,7 @@ fn one_tlroa(c: &mut Criterion) {
     let opts = TlroaOptions::new(0.001, 2.25, 0.02, sc.omega_scale_rad_s);
     let mut g = c.benchmark_group("tlroa");
     g.sample_size(10);
-    g.bench_function("one_paper_eq19_28.4kA_per_s_tol_0.02", |b| {
+    g.bench_function("one_paper_eq19_28.4kA_per_s_tol_0.02_whole_plane", |b| {
         b.iter(|| Tlroa::compute(black_box(&sys), &v, &opts).unwrap())
     });
     let mut many = sc.clone();
@@ -38,6 +65,32 @@ fn one_tlroa(c: &mut Criterion) {
     g.bench_function("table_6_ramp_rates_14_to_50_kA_per_s_both_cores", |b| {
         b.iter(|| TlroaTable::compute(&p, black_box(&many), &|_| {}).unwrap())
     });
+    g.finish();
+}
+
+/// Per parameter set: one TLRoA as the monitor computes it (its first ramp
+/// rate, its settle time and covered band, tolerance 0.02, one core: a
+/// table of one ramp rate), and the clearing windows of both ramp rates
+/// over a 1 s horizon from the pre-fault state.
+fn per_parameter_set(c: &mut Criterion) {
+    let mut g = c.benchmark_group("per_set");
+    g.sample_size(10);
+    for (name, s) in parameter_sets() {
+        let (p, mut sc) = (s.system(), s.scenario());
+        sc.boundary_tol = 0.02;
+        let mut one = sc.clone();
+        one.ramp_rates_a_per_s.truncate(1);
+        g.bench_function(format!("{name}/one_tlroa_tol_0.02"), |b| {
+            b.iter(|| TlroaTable::compute(&p, black_box(&one), &|_| {}).unwrap())
+        });
+        let table = TlroaTable::compute(&p, &sc, &|_| {}).unwrap();
+        g.bench_function(format!("{name}/windows_2_ramps_1s_horizon"), |b| {
+            b.iter(|| {
+                let pred = FaultOnPrediction::from_pre_fault(&p, &sc, 1.0).unwrap();
+                all_windows(black_box(&pred), &table)
+            })
+        });
+    }
     g.finish();
 }
 
@@ -136,5 +189,5 @@ fn monitor(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, one_tlroa, windows, monitor);
+criterion_group!(benches, one_tlroa, per_parameter_set, windows, monitor);
 criterion_main!(benches);

@@ -12,6 +12,7 @@ use tlroa::table::TlroaTable;
 use tlroa::validate::validate;
 
 fn main() {
+    env_logger::init();
     let args: Vec<String> = std::env::args().skip(1).collect();
     let flag = |f: &str| args.iter().any(|a| a == f);
     let nums: Vec<u64> = args.iter().filter_map(|a| a.parse().ok()).collect();
@@ -55,17 +56,20 @@ fn main() {
                     .map(|e| {
                         let st = &e.tlroa.stats;
                         format!(
-                            "{:.1} kA/s {:.0} ms {} pts (max {}, {} fam, {} splits, settle {:.2}/{:.2} s, retries {}, idx {})",
+                            "{:.1} kA/s {:.0} ms {} pts (max {}, {} fam, {} splits, {} coarsened, settle {:.2}/{:.2} s, retries {}, idx {}, work {}, rhs {})",
                             e.ramp_a_per_s / 1e3,
                             e.tlroa.compute_ms,
                             e.tlroa.samples(),
                             st.points_max,
                             st.families,
                             st.family_splits,
+                            st.points_coarsened,
                             st.settle_integrated_s,
                             s.settle_s,
                             st.convergence_retries,
                             e.tlroa.indexed_segments(),
+                            st.work,
+                            st.rhs_evaluations,
                         )
                     })
                     .collect();

@@ -218,7 +218,10 @@ pub mod cache {
     // now (found by replaying a live recording made with a cached table).
     // 3: front tracking on the current front, the covered ω band (which
     // depends on the horizon).
-    const ENGINE_VERSION: u32 = 3;
+    // 4: the settling phase cut short on a Hausdorff test of the in-band
+    // front (the normal-speed test never passed on fast PLLs); crowded
+    // points near the band dropped.
+    const ENGINE_VERSION: u32 = 4;
 
     #[derive(serde::Serialize, serde::Deserialize)]
     struct Stored {

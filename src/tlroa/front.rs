@@ -60,17 +60,26 @@ const FREEZE_MIN: f64 = 4.0;
 /// Far family points closer than this fraction of the local tolerance to
 /// their neighbours' chord are dropped.
 const THIN_FRACTION: f64 = 0.2;
+/// Crowded points near the band: the longest chord dropped points may sit
+/// under, and how close to it they must lie, as fractions of the tolerance.
+const CROWDED_CHORD: f64 = 0.25;
+const CROWDED_DEVIATION: f64 = 1e-3;
 /// Fewest consecutive far points that form a family.
 const MIN_FAMILY: usize = 3;
-/// Settling-phase convergence check period [s] and checks in a row.
+/// Settling-phase convergence check period [s], the fewest earlier
+/// checks' fronts a skip is judged on, and the most kept.
 const CHECK_EVERY_S: f64 = 0.05;
 const CONVERGED_CHECKS: usize = 3;
+const KEPT_FRONTS: usize = 8;
 /// Convergence threshold as a fraction of the tolerance.
 const CONVERGED_FRACTION: f64 = 0.05;
 /// ... and as a fraction of the in-band front's extent.
 const STILL_RELATIVE: f64 = 2e-3;
 /// Traces with a wider margin after a skip that may have mattered.
 const NEAR_RETRIES: usize = 2;
+/// After a skip that mattered, the compared region reaches this many times
+/// as far beyond the band as the farthest point that mattered.
+const SKIP_REACH_FACTOR: f64 = 1.5;
 /// Refinement passes per interval before giving up.
 const MAX_PASSES: usize = 48;
 
@@ -90,7 +99,9 @@ struct Point {
     y: Vec2,
     h: Option<f64>,
     fam: Option<(Rc<Family>, f64)>,
-    far_at_skip: bool,
+    /// How far beyond the compared region it was when the settling phase
+    /// was skipped (0: inside it, or no skip).
+    far_at_skip: f64,
 }
 
 /// The reachable ω band in scaled units and the tolerance that goes with it.
@@ -99,6 +110,9 @@ struct Band {
     lo: f64,
     hi: f64,
     margin: f64,
+    /// Beyond the band by at most this, the front must be still before the
+    /// settling phase is skipped (at least the margin).
+    compare: f64,
     tol: f64,
     /// Beyond the band by more than this, segments are not refined.
     freeze: f64,
@@ -131,14 +145,18 @@ struct Tracer<'a, S: PlanarSystem + ?Sized> {
     metric: Metric,
     x_eq: Vec2,
     band: Band,
+    /// Counted as it goes (`work` too: the cap is checked against it, and
+    /// it is the statistics' however the trace ends).
     stats: TraceStats,
-    work: usize,
+    /// Vector-field evaluations (what the time goes into).
+    rhs: Cell<usize>,
 }
 
 /// Outcome of one trace: the curve at t = 0 (plane units) or a retry.
 enum Trace {
     Done(Vec<Vec2>),
-    SkipMattered,
+    /// ... how far beyond the band the farthest point that mattered was.
+    SkipMattered(f64),
 }
 
 /// The closed boundary curve at t = 0 in plane coordinates, and statistics.
@@ -155,11 +173,15 @@ pub(super) fn trace<S: PlanarSystem + ?Sized>(
         None => (f64::NEG_INFINITY, f64::INFINITY),
     };
     let mut stats = TraceStats::default();
+    let mut compare = NEAR_MARGIN;
     for attempt in 0..=NEAR_RETRIES {
+        let margin = NEAR_MARGIN * 3f64.powi(attempt as i32);
+        compare = compare.max(margin);
         let band = Band {
             lo,
             hi,
-            margin: NEAR_MARGIN * 3f64.powi(attempt as i32),
+            margin,
+            compare,
             tol: opts.boundary_tol,
             freeze: if hi - lo < f64::INFINITY {
                 (FREEZE_BANDS * (hi - lo)).max(FREEZE_MIN)
@@ -175,16 +197,21 @@ pub(super) fn trace<S: PlanarSystem + ?Sized>(
             band,
             stats: TraceStats {
                 convergence_retries: attempt,
+                // Retries add to the work of the tries before.
+                work: stats.work,
                 ..TraceStats::default()
             },
-            work: stats.work,
+            rhs: Cell::new(stats.rhs_evaluations),
         };
         let allow_skip = attempt < NEAR_RETRIES;
         let out = tr.run(lyap, t_end, allow_skip)?;
         stats = tr.stats;
-        stats.work = tr.work;
-        if let Trace::Done(curve) = out {
-            return Ok((curve, stats));
+        stats.rhs_evaluations = tr.rhs.get();
+        match out {
+            Trace::Done(curve) => return Ok((curve, stats)),
+            // Compare, next time, as far out as the farthest point that
+            // the ramp carried into the band, and a half more.
+            Trace::SkipMattered(d) => compare = compare.max(SKIP_REACH_FACTOR * d),
         }
     }
     unreachable!("the last attempt does not skip")
@@ -198,7 +225,10 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
 
     fn advance(&self, y: Vec2, h: Option<f64>, t_a: f64, t_b: f64) -> Result<(Vec2, f64), Error> {
         Ok(integrate_resuming(
-            |t, y| self.sys.derivative(t, &(y + self.x_eq)),
+            |t, y| {
+                self.rhs.set(self.rhs.get() + 1);
+                self.sys.derivative(t, &(y + self.x_eq))
+            },
             t_a,
             y,
             t_b,
@@ -227,7 +257,8 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         let mut t = t_end;
         let mut dt = MAX_INTERVAL_S;
         let mut next_check = t_end - CHECK_EVERY_S;
-        let mut converged_in_a_row = 0;
+        let mut fronts: std::collections::VecDeque<(f64, NearFront)> =
+            std::collections::VecDeque::new();
         let mut skipped = false;
         while t > 0.0 {
             let mut t_b = (t - dt).max(0.0);
@@ -246,7 +277,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                 p.y = y;
                 p.h = Some(h);
             }
-            self.work += moved.len();
+            self.stats.work += moved.len();
             // The longest resolved segment, in tolerances, after the interval.
             let stretch = self.worst_resolved(&moved, t_b);
             if stretch > REDO_STRETCH && t - t_b > MIN_INTERVAL_S {
@@ -269,35 +300,61 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             self.refine(&mut pts, t)?;
             self.make_families(&mut pts, t);
             self.thin(&mut pts, t);
+            self.coarsen(&mut pts, t);
             self.stats.points_max = self.stats.points_max.max(pts.len());
+            if log::log_enabled!(log::Level::Trace) {
+                let near = pts
+                    .iter()
+                    .filter(|p| !self.band.far(self.band.excess(&self.scaled(t, &p.y))))
+                    .count();
+                log::trace!(
+                    "t {t:.4} s, next interval {dt:.5} s: {} points ({near} near the band), work {}",
+                    pts.len(),
+                    self.stats.work
+                );
+            }
             self.check_caps(pts.len())?;
             // Settling phase: skip the rest once the in-band front is still.
-            if allow_skip && !skipped && t > ramp_end && t <= next_check {
+            if allow_skip && !skipped && t > ramp_end + CHECK_EVERY_S && t <= next_check {
+                // How far the in-band front moved, as a set (Hausdorff,
+                // against a finely interpolated copy of the other front).
+                // Not the normal speed f·n: where the flow runs fast along
+                // the front (hundreds of units/s at high ω) a chord's
+                // tangent error alone makes f·n look far from zero.
+                let front = NearFront::new(self, &pts, t);
                 next_check = t - CHECK_EVERY_S;
-                // The front is invariant once the flow runs along it: the
-                // largest normal speed of its in-band points, times the
-                // check period, is then a small fraction of the tolerance
-                // (and of its size: a tiny ellipse near a focus moves
-                // slowly in absolute terms long before it has converged).
-                let (speed, extent) = self.normal_speed(&pts, t);
-                // At this speed the front could still move this far in the
-                // settling time that would be skipped: that must be small.
-                let limit = (CONVERGED_FRACTION * self.band.tol).min(STILL_RELATIVE * extent)
-                    / (t - ramp_end).max(CHECK_EVERY_S);
-                let still = speed <= limit;
+                let remaining = t - ramp_end;
+                let allowed =
+                    (CONVERGED_FRACTION * self.band.tol).min(STILL_RELATIVE * front.extent);
+                // Still if, at its pace over a span of earlier checks, the
+                // front would move less than `allowed` in the skipped time:
+                // over the longest span kept (the points' integration
+                // error, which does not add up, then weighs little) or a
+                // shorter one (a transient has just left the band).
+                let n = fronts.len();
+                let still = n >= CONVERGED_CHECKS
+                    && [CONVERGED_CHECKS, (CONVERGED_CHECKS + n) / 2, n]
+                        .iter()
+                        .any(|&back| {
+                            let (t_old, old) = &fronts[n - back];
+                            front.within(old, allowed * (t_old - t) / remaining)
+                        });
                 log::trace!(
-                    "t {t:.3} s: {} points, normal speed {speed:.4} (limit {limit:.4})",
+                    "t {t:.3} s: {} points, in-band front still: {still}",
                     pts.len()
                 );
-                converged_in_a_row = if still { converged_in_a_row + 1 } else { 0 };
-                if converged_in_a_row >= CONVERGED_CHECKS {
+                if fronts.len() == KEPT_FRONTS {
+                    fronts.pop_front();
+                }
+                fronts.push_back((t, front));
+                if still {
                     // Autonomous after the ramp: the front at backward time
                     // t_end − t is, in the band, the front at the ramp's end.
                     let shift = t - ramp_end;
                     let mut seen: Vec<*const Family> = Vec::new();
                     for p in pts.iter_mut() {
                         let d = self.band.excess(&self.scaled(t, &p.y));
-                        p.far_at_skip = self.band.far(d);
+                        p.far_at_skip = if d > self.band.compare { d } else { 0.0 };
                         if let Some((f, _)) = &p.fam {
                             if !seen.contains(&Rc::as_ptr(f)) {
                                 seen.push(Rc::as_ptr(f));
@@ -321,9 +378,13 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             let mattered = pts
                 .iter()
                 .zip(&curve)
-                .any(|(p, c)| p.far_at_skip && self.band.excess(&self.metric.scale(c)) < tol);
-            if mattered {
-                return Ok(Trace::SkipMattered);
+                .filter(|(p, c)| {
+                    p.far_at_skip > 0.0 && self.band.excess(&self.metric.scale(c)) < tol
+                })
+                .map(|(p, _)| p.far_at_skip)
+                .fold(0.0f64, f64::max);
+            if mattered > 0.0 {
+                return Ok(Trace::SkipMattered(mattered));
             }
         }
         Ok(Trace::Done(curve))
@@ -366,7 +427,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                         y,
                         h: None,
                         fam: None,
-                        far_at_skip: false,
+                        far_at_skip: 0.0,
                     })
                     .collect());
             }
@@ -441,12 +502,12 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                 let t_s = fa.t_s.get();
                 let (y, h) = self.advance(y_s, None, t_s, t)?;
                 self.stats.family_splits += 1;
-                self.work += ((t_s - t) / MAX_INTERVAL_S).ceil() as usize + 1;
+                self.stats.work += ((t_s - t) / MAX_INTERVAL_S).ceil() as usize + 1;
                 return Ok(Point {
                     y,
                     h: Some(h),
                     fam: Some((fa.clone(), s)),
-                    far_at_skip: pts[i].far_at_skip && pts[j].far_at_skip,
+                    far_at_skip: pts[i].far_at_skip.min(pts[j].far_at_skip),
                 });
             }
         }
@@ -464,7 +525,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             y,
             h,
             fam: None,
-            far_at_skip: pts[i].far_at_skip && pts[j].far_at_skip,
+            far_at_skip: pts[i].far_at_skip.min(pts[j].far_at_skip),
         })
     }
 
@@ -540,6 +601,49 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         self.stats.points_thinned += before - pts.len();
     }
 
+    /// Near the band, points that the flow has crowded together (it
+    /// compresses the front along itself where it slows down, e.g. towards
+    /// a saddle) are dropped while the chord over them stays within
+    /// [`CROWDED_CHORD`] of the tolerance and each lies within
+    /// [`CROWDED_DEVIATION`] of it, about the points' own integration
+    /// error: should the front stretch there again, Catmull–Rom puts the
+    /// point back as closely. Measured: 17 times the points the tolerance
+    /// needs on a fast, overdamped PLL, all integrated every interval.
+    fn coarsen(&mut self, pts: &mut Vec<Point>, t: f64) {
+        let n = pts.len();
+        if n < 8 {
+            return;
+        }
+        let plane: Vec<Vec2> = pts.iter().map(|p| self.scaled(t, &p.y)).collect();
+        let near: Vec<bool> = plane
+            .iter()
+            .zip(pts.iter())
+            .map(|(q, p)| p.far_at_skip == 0.0 && !self.band.far(self.band.excess(q)))
+            .collect();
+        let chord = CROWDED_CHORD * self.band.tol;
+        let deviation = CROWDED_DEVIATION * self.band.tol;
+        let mut keep = vec![true; n];
+        let mut anchor = 0usize;
+        for k in 1..n - 1 {
+            let next = k + 1;
+            let (a, b) = (plane[anchor], plane[next]);
+            if near[anchor]
+                && near[k]
+                && near[next]
+                && (b - a).norm() <= chord
+                && super::index::point_segment_distance(plane[k], a, b) <= deviation
+            {
+                keep[k] = false;
+            } else {
+                anchor = k;
+            }
+        }
+        let before = pts.len();
+        let mut it = keep.iter();
+        pts.retain(|_| *it.next().expect("one flag per point"));
+        self.stats.points_coarsened += before - pts.len();
+    }
+
     fn check_caps(&self, points: usize) -> Result<(), Error> {
         if points > self.opts.max_samples {
             return Err(Error::Boundary(format!(
@@ -547,7 +651,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                 self.opts.max_samples, self.opts.boundary_tol
             )));
         }
-        if self.work > self.opts.max_work {
+        if self.stats.work > self.opts.max_work {
             return Err(Error::Boundary(format!(
                 "more than {} point-intervals of backward integration for tolerance {} (raise --boundary-tol or shorten --settle-s)",
                 self.opts.max_work, self.opts.boundary_tol
@@ -555,38 +659,113 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         }
         Ok(())
     }
+}
 
-    /// Largest speed normal to the front of its points inside the band
-    /// (scaled units per second, the final autonomous system), and the
-    /// extent of those points.
-    fn normal_speed(&self, pts: &[Point], t: f64) -> (f64, f64) {
+/// The front near the band at one instant, as a fine polyline (each
+/// segment subdivided on its Catmull–Rom curve, so the chord's sagitta
+/// does not pass for movement), bucketed for nearest-distance queries.
+struct NearFront {
+    /// Vertices inside the band and the compared region beyond it.
+    inside: Vec<Vec2>,
+    /// Fine segments within twice the compared region of the band.
+    segs: Vec<(Vec2, Vec2)>,
+    cell: f64,
+    grid: std::collections::HashMap<(i64, i64), Vec<u32>>,
+    /// Diagonal of the compared vertices' bounding box.
+    extent: f64,
+}
+
+/// Subdivisions of each segment of a [`NearFront`].
+const FRONT_SUBDIVISIONS: usize = 4;
+
+impl NearFront {
+    fn new<S: PlanarSystem + ?Sized>(tr: &Tracer<'_, S>, pts: &[Point], t: f64) -> NearFront {
         let n = pts.len();
-        let plane: Vec<Vec2> = pts.iter().map(|p| self.scaled(t, &p.y)).collect();
+        let plane: Vec<Vec2> = pts.iter().map(|p| tr.scaled(t, &p.y)).collect();
+        let excess: Vec<f64> = plane.iter().map(|p| tr.band.excess(p)).collect();
+        // The band and beyond it the compared region: a point beyond that
+        // at the skip that the ramp then carries into the band makes the
+        // trace retry with the region widened to reach it.
+        let inside: Vec<Vec2> = (0..n)
+            .filter(|&k| excess[k] <= tr.band.compare)
+            .map(|k| plane[k])
+            .collect();
         let (mut lo, mut hi) = (Vec2::repeat(f64::INFINITY), Vec2::repeat(f64::NEG_INFINITY));
-        let mut worst = 0.0f64;
-        const H: f64 = 1e-6;
-        for k in 0..n {
-            if self.band.excess(&plane[k]) > 0.0 {
-                continue;
-            }
-            lo = lo.inf(&plane[k]);
-            hi = hi.sup(&plane[k]);
-            let tangent = plane[(k + 1) % n] - plane[(k + n - 1) % n];
-            let len = tangent.norm();
-            if !(len > 0.0) {
-                continue;
-            }
-            let normal = Vec2::new(-tangent[1], tangent[0]) / len;
-            let x = pts[k].y + self.x_eq;
-            let moved = self.scaled(t, &(pts[k].y + self.sys.derivative(t, &x) * H));
-            worst = worst.max(((moved - plane[k]) / H).dot(&normal).abs());
+        for p in &inside {
+            lo = lo.inf(p);
+            hi = hi.sup(p);
         }
-        let extent = if lo[0].is_finite() {
-            (hi - lo).norm()
-        } else {
+        let extent = if inside.is_empty() {
             0.0
+        } else {
+            (hi - lo).norm()
         };
-        (worst, extent)
+        let k = |i: usize, d: isize| (i as isize + d).rem_euclid(n as isize) as usize;
+        let mut segs = Vec::new();
+        for i in 0..n {
+            let j = k(i, 1);
+            if excess[i].min(excess[j]) > 2.0 * tr.band.compare {
+                continue;
+            }
+            let quad = [plane[k(i, -1)], plane[i], plane[j], plane[k(i, 2)]];
+            let mut a = plane[i];
+            for s in 1..=FRONT_SUBDIVISIONS {
+                let b = if s == FRONT_SUBDIVISIONS {
+                    plane[j]
+                } else {
+                    catmull_rom(quad, quad, s as f64 / FRONT_SUBDIVISIONS as f64)
+                };
+                segs.push((a, b));
+                a = b;
+            }
+        }
+        let cell = tr.band.tol.max(1e-12);
+        let mut grid: std::collections::HashMap<(i64, i64), Vec<u32>> =
+            std::collections::HashMap::new();
+        let at = |v: f64| (v / cell).floor() as i64;
+        for (e, (a, b)) in segs.iter().enumerate() {
+            for i in at(a[0].min(b[0]))..=at(a[0].max(b[0])) {
+                for j in at(a[1].min(b[1]))..=at(a[1].max(b[1])) {
+                    grid.entry((i, j)).or_default().push(e as u32);
+                }
+            }
+        }
+        NearFront {
+            inside,
+            segs,
+            cell,
+            grid,
+            extent,
+        }
+    }
+
+    /// Whether `q` is within `limit` of the fine polyline (a limit beyond
+    /// eight cells is taken as that).
+    fn near(&self, q: Vec2, limit: f64) -> bool {
+        const MAX_RINGS: f64 = 8.0;
+        let limit = limit.min(MAX_RINGS * self.cell);
+        let rings = (limit / self.cell).ceil() as i64 + 1;
+        let (ci, cj) = (
+            (q[0] / self.cell).floor() as i64,
+            (q[1] / self.cell).floor() as i64,
+        );
+        (ci - rings..=ci + rings).any(|i| {
+            (cj - rings..=cj + rings).any(|j| {
+                self.grid.get(&(i, j)).is_some_and(|list| {
+                    list.iter().any(|&e| {
+                        let (a, b) = self.segs[e as usize];
+                        super::index::point_segment_distance(q, a, b) <= limit
+                    })
+                })
+            })
+        })
+    }
+
+    /// Whether the two fronts' in-band vertices are within `limit` of the
+    /// other front (Hausdorff distance ≤ `limit`).
+    fn within(&self, other: &NearFront, limit: f64) -> bool {
+        self.inside.iter().all(|&q| other.near(q, limit))
+            && other.inside.iter().all(|&q| self.near(q, limit))
     }
 }
 

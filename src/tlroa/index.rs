@@ -304,56 +304,41 @@ impl BandIndex {
                 nearest[j * nx + i] = best_s;
             }
         };
-        for j in 0..ny {
-            for i in 0..nx {
-                for (di, dj) in [(-1, 0), (-1, -1), (0, -1), (1, -1)] {
+        // Forward (rows up, s = 1) then backward (rows down, s = −1): each
+        // row first from the row before and the cell behind, then from the
+        // cell ahead on the way back.
+        for s in [1isize, -1] {
+            let rows: Vec<usize> = if s > 0 {
+                (0..ny).collect()
+            } else {
+                (0..ny).rev().collect()
+            };
+            let ahead = |i: usize| if s > 0 { i } else { nx - 1 - i };
+            for &j in &rows {
+                for i in (0..nx).map(ahead) {
+                    for (di, dj) in [(-s, 0), (-s, -s), (0, -s), (s, -s)] {
+                        relax(
+                            self,
+                            i,
+                            j,
+                            i as isize + di,
+                            j as isize + dj,
+                            &mut nearest,
+                            &mut dist,
+                        );
+                    }
+                }
+                for i in (0..nx).rev().map(ahead) {
                     relax(
                         self,
                         i,
                         j,
-                        i as isize + di,
-                        j as isize + dj,
+                        i as isize + s,
+                        j as isize,
                         &mut nearest,
                         &mut dist,
                     );
                 }
-            }
-            for i in (0..nx).rev() {
-                relax(
-                    self,
-                    i,
-                    j,
-                    i as isize + 1,
-                    j as isize,
-                    &mut nearest,
-                    &mut dist,
-                );
-            }
-        }
-        for j in (0..ny).rev() {
-            for i in (0..nx).rev() {
-                for (di, dj) in [(1, 0), (1, 1), (0, 1), (-1, 1)] {
-                    relax(
-                        self,
-                        i,
-                        j,
-                        i as isize + di,
-                        j as isize + dj,
-                        &mut nearest,
-                        &mut dist,
-                    );
-                }
-            }
-            for i in 0..nx {
-                relax(
-                    self,
-                    i,
-                    j,
-                    i as isize - 1,
-                    j as isize,
-                    &mut nearest,
-                    &mut dist,
-                );
             }
         }
         // Signs: per row, the crossings of the whole lifted boundary with

@@ -74,12 +74,19 @@ pub struct TraceStats {
     pub family_splits: usize,
     /// Far family points dropped (recomputed from the family when needed).
     pub points_thinned: usize,
+    /// Crowded points near the band dropped (put back by interpolation
+    /// should the front stretch there again).
+    #[serde(default)]
+    pub points_coarsened: usize,
     /// Settling time actually integrated [s] (the rest skipped once converged).
     pub settle_integrated_s: f64,
     /// Traces redone with a wider margin because a skip may have mattered.
     pub convergence_retries: usize,
     /// Point-intervals of integration (the work cap's unit).
     pub work: usize,
+    /// Vector-field evaluations of the backward integration.
+    #[serde(default)]
+    pub rhs_evaluations: usize,
 }
 
 /// A TLRoA as stored on disk (plane units: δ [rad], ω [rad/s]).
