@@ -368,16 +368,11 @@ fn transport_names(args: &RunArgs) -> Vec<&'static str> {
     v
 }
 
-/// Publish every sample as a `ConverterMeasurement`, paced in real time
-/// unless `--as-fast-as-possible`; stamps are the start's wall-clock time
-/// plus the sample time. Ctrl-C stops early. Returns (outcome so far,
-/// samples sent, interrupted).
+/// What both publish paths start from: the flags checked, the transports'
+/// configuration (loopback by default), the runtime.
 #[cfg(any(feature = "zenoh", feature = "ros2"))]
-fn publish(sc: &Scenario, args: &RunArgs) -> Result<(Outcome, u64, bool)> {
-    use std::time::{Duration, SystemTime, UNIX_EPOCH};
-    use tlroa::bench::Simulation;
-    use tlroa::transport::{feed::Feed, Config};
-    use tlroa::wire::{ConverterMeasurement, Time};
+fn publish_setup(args: &RunArgs) -> Result<(tlroa::transport::Config, tokio::runtime::Runtime)> {
+    use tlroa::transport::Config;
     if args.no_zenoh && args.no_dds {
         bail!(
             "--no-zenoh and --no-dds leave nothing to publish on; use --out FILE to write a file"
@@ -412,6 +407,20 @@ fn publish(sc: &Scenario, args: &RunArgs) -> Result<(Outcome, u64, bool)> {
             bail!("{flag} must be a number of seconds in [0, 3600], got {v}");
         }
     }
+    Ok((config, rt))
+}
+
+/// Publish every sample as a `ConverterMeasurement`, paced in real time
+/// unless `--as-fast-as-possible`; stamps are the start's wall-clock time
+/// plus the sample time. Ctrl-C stops early. Returns (outcome so far,
+/// samples sent, interrupted).
+#[cfg(any(feature = "zenoh", feature = "ros2"))]
+fn publish(sc: &Scenario, args: &RunArgs) -> Result<(Outcome, u64, bool)> {
+    use std::time::{Duration, SystemTime, UNIX_EPOCH};
+    use tlroa::bench::Simulation;
+    use tlroa::transport::feed::Feed;
+    use tlroa::wire::{ConverterMeasurement, Time};
+    let (config, rt) = publish_setup(args)?;
     rt.block_on(async {
         let mut feed = Feed::open(&config).await?;
         let wait = Duration::from_secs_f64(args.wait_subscribers_s);
@@ -492,42 +501,9 @@ fn publish_samples(
     samples: &mut dyn Iterator<Item = Result<tlroa::bench::Sample, BenchError>>,
 ) -> Result<(u64, bool)> {
     use std::time::{Duration, SystemTime, UNIX_EPOCH};
-    use tlroa::transport::{feed::Feed, Config};
+    use tlroa::transport::feed::Feed;
     use tlroa::wire::{ConverterMeasurement, Time};
-    if args.no_zenoh && args.no_dds {
-        bail!(
-            "--no-zenoh and --no-dds leave nothing to publish on; use --out FILE to write a file"
-        );
-    }
-    let from_file = args.zenoh_config.is_some()
-        || std::env::var_os("ZENOH_CONFIG").is_some_and(|v| !v.is_empty());
-    let zenoh_connect =
-        if args.zenoh_connect.is_empty() && args.zenoh_listen.is_empty() && !from_file {
-            vec!["tcp/127.0.0.1:7447".to_string()]
-        } else {
-            args.zenoh_connect.clone()
-        };
-    let config = Config {
-        zenoh: !args.no_zenoh,
-        zenoh_listen: args.zenoh_listen.clone(),
-        zenoh_connect,
-        zenoh_config_file: args.zenoh_config.clone(),
-        zenoh_mode: args.zenoh_mode.clone(),
-        dds: !args.no_dds,
-        ..Config::default()
-    };
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()?;
-    for (flag, v) in [
-        ("--start-delay-s", args.start_delay_s),
-        ("--wait-subscribers-s", args.wait_subscribers_s),
-    ] {
-        if !(v.is_finite() && (0.0..=3600.0).contains(&v)) {
-            bail!("{flag} must be a number of seconds in [0, 3600], got {v}");
-        }
-    }
+    let (config, rt) = publish_setup(args)?;
     rt.block_on(async {
         let mut feed = Feed::open(&config).await?;
         let wait = Duration::from_secs_f64(args.wait_subscribers_s);
