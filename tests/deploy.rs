@@ -403,8 +403,10 @@ fn router_shards_a_farm_and_a_vanished_feed_is_stale_at_once() {
             .await
             .expect("a FAULT margin of wt-a1");
         tokio::time::sleep_until((fault.at + Duration::from_millis(50)).into()).await;
-        bench_a.kill9();
+        // The clock starts at the signal: reaping the child can take longer
+        // than the other side's reaction on a busy machine.
         let killed = Instant::now();
+        bench_a.kill9();
         tokio::task::block_in_place(|| {
             assert!(bench_b.wait_exit(Duration::from_secs(60)).success());
         });
@@ -505,8 +507,10 @@ fn a_hot_standby_takes_over_when_the_active_monitor_is_killed() {
             .await
             .expect("a FAULT margin");
         tokio::time::sleep_until((fault.at + Duration::from_millis(60)).into()).await;
-        active.kill9();
+        // Taken before the signal: the standby may take over while the
+        // killed process is still being reaped.
         let killed = Instant::now();
+        active.kill9();
         tokio::task::block_in_place(|| {
             assert!(feed.wait_exit(Duration::from_secs(60)).success());
         });
