@@ -895,19 +895,12 @@ fn a_farm_bench_streams_every_turbine_to_a_farm_monitor() {
     let n = |v: &Value| v.as_u64().unwrap_or(0);
     let (accepted, absurd) = (n(&r["accepted"]), n(&r["rejected"]["absurd"]));
     assert_eq!(accepted + absurd / 2, 35010, "every sample used once: {r}");
-    // The other copy: a duplicate, or `late` (time_backwards) when the DDS
-    // copies fell more than the 0.5 s dedup window behind Zenoh's, as they
-    // did in some runs with ten converters from one bench (measured: up to
-    // half of them). Then not used twice, and nothing else is late.
-    assert_eq!(
-        n(&r["duplicates"]) + n(&r["rejected"]["time_backwards"]),
-        accepted,
-        "{r}"
-    );
-    eprintln!(
-        "farm over both transports: {} duplicates, {} late copies",
-        r["duplicates"], r["rejected"]["time_backwards"]
-    );
+    // The other copy is a duplicate, however far the DDS copies lag behind
+    // Zenoh's (more than the 0.5 s dedup window in some runs with ten
+    // converters from one bench: each transport's own gaps tell a copy from
+    // a late sample), and nothing is late: every sample came over both.
+    assert_eq!(n(&r["duplicates"]), accepted, "{r}");
+    assert_eq!(r["rejected"]["time_backwards"], 0, "{r}");
     assert!(r["summaries_published"].as_u64() > Some(20), "{r}");
     let mut verdicts = [0, 0];
     for (k, (scr, kp, ki)) in sets.iter().enumerate() {

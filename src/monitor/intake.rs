@@ -24,6 +24,16 @@
 //! Per source (transport) it also counts what arrived and the gaps in that
 //! source's own sequence, so that a transport that loses samples is seen
 //! even while the other one covers for it.
+//!
+//! Copies are recognised however far one transport lags the other. Within
+//! the dedup window the stamps used are compared exactly. Beyond it, each
+//! source's own sequence says it: a source that delivers in order delivered
+//! every stamp of its span but those in the gaps it had (kept, bounded, per
+//! source), and a stamp some source delivered in order was new when it came.
+//! So an older sample that another source's span covers outside its gaps is
+//! a copy; one inside the gaps of all of them is late (a DDS reader 1 s
+//! behind Zenoh at 2 kHz, ten converters, was counted as thousands of late
+//! samples while it only delivered copies).
 
 use std::collections::VecDeque;
 
@@ -70,13 +80,45 @@ pub struct SourceCounts {
     pub missing: u64,
 }
 
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Default)]
 struct SourceSeq {
+    /// The first stamp of its current (in-order) sequence.
+    first_ns: Option<i64>,
     last_ns: Option<i64>,
     /// Its own sequence went back since it last delivered a new sample.
     stepped_back: bool,
+    /// The gaps of its current sequence (stamps before and after each),
+    /// ascending, at most [`MAX_GAPS`]; complete from `gaps_from_ns` on.
+    gaps: VecDeque<(i64, i64)>,
+    gaps_from_ns: i64,
     counts: SourceCounts,
 }
+
+impl SourceSeq {
+    /// It delivered `stamp_ns` (as far as its gaps tell).
+    fn covers(&self, stamp_ns: i64) -> bool {
+        let (Some(first), Some(last)) = (self.first_ns, self.last_ns) else {
+            return false;
+        };
+        if stamp_ns < first.max(self.gaps_from_ns) || stamp_ns > last {
+            return false;
+        }
+        // The last gap that opens before the stamp.
+        let k = self.gaps.partition_point(|&(a, _)| a < stamp_ns);
+        !(k > 0 && stamp_ns < self.gaps[k - 1].1)
+    }
+
+    fn start_at(&mut self, stamp_ns: i64) {
+        self.first_ns = Some(stamp_ns);
+        self.last_ns = Some(stamp_ns);
+        self.gaps.clear();
+        self.gaps_from_ns = stamp_ns;
+    }
+}
+
+/// Gaps remembered per source (older ones forgotten: copies from before
+/// them are then counted late).
+const MAX_GAPS: usize = 256;
 
 /// Samples below the newest one, consistent among themselves.
 #[derive(Debug, Clone, Copy)]
@@ -118,7 +160,7 @@ impl Intake {
             slower: 0,
             streak: None,
             jumped_from_ns: None,
-            sources: [SourceSeq::default(); MAX_SOURCES],
+            sources: Default::default(),
         }
     }
 
@@ -165,9 +207,20 @@ impl Intake {
             Some(last) if stamp_ns < last => {
                 // Its own sequence went back: it goes on from here.
                 s.stepped_back = true;
+                s.start_at(stamp_ns);
+            }
+            Some(last) => {
+                if lost > 0 {
+                    if s.gaps.len() == MAX_GAPS {
+                        if let Some((_, b)) = s.gaps.pop_front() {
+                            s.gaps_from_ns = b;
+                        }
+                    }
+                    s.gaps.push_back((last, stamp_ns));
+                }
                 s.last_ns = Some(stamp_ns);
             }
-            _ => s.last_ns = Some(stamp_ns),
+            None => s.start_at(stamp_ns),
         }
         lost
     }
@@ -216,8 +269,18 @@ impl Intake {
         // been a lone stamp, or a step forward and back.
         let goes_on = self.jumped_from_ns.is_some_and(|j| stamp_ns > j);
         if !self.sources[source].stepped_back && !goes_on {
-            // In order on its own: a source lagging behind another.
-            return Arrival::Late;
+            // In order on its own: a source lagging behind another, with a
+            // copy of what another one delivered, or with one it lost.
+            let copy = self
+                .sources
+                .iter()
+                .enumerate()
+                .any(|(j, s)| j != source && s.covers(stamp_ns));
+            return if copy {
+                Arrival::Duplicate
+            } else {
+                Arrival::Late
+            };
         }
         self.below(stamp_ns, newest)
     }
@@ -409,22 +472,67 @@ mod tests {
     }
 
     #[test]
-    fn a_source_lagging_far_behind_is_late_never_a_clock_step() {
+    fn a_source_lagging_far_behind_delivers_copies_never_a_clock_step() {
         let mut a = intake();
         // Source 1 delivers the same stream a whole second behind source 0
-        // (twice the dedup window), in bursts.
-        let mut late = 0;
+        // (twice the dedup window); source 0 lost 3 samples once and 1 later,
+        // which source 1 brings too late.
+        let lost0 = |k: i64| (12_000..12_003).contains(&k) || k == 25_000;
+        let (mut late, mut dup) = (0, 0);
         for k in 0..30_000i64 {
-            assert!(matches!(a.classify_(k * US100, 0), Arrival::New { .. }));
+            if !lost0(k) {
+                assert!(matches!(a.classify_(k * US100, 0), Arrival::New { .. }));
+            }
             if k >= 10_000 {
-                match a.classify_((k - 10_000) * US100, 1) {
-                    Arrival::Late => late += 1,
-                    Arrival::Duplicate => {}
+                let j = k - 10_000;
+                match a.classify_(j * US100, 1) {
+                    Arrival::Late => {
+                        assert!(lost0(j), "{j}");
+                        late += 1
+                    }
+                    Arrival::Duplicate => dup += 1,
                     other => panic!("{other:?} at {k}"),
                 }
             }
         }
-        assert_eq!(late, 20_000);
+        assert_eq!((late, dup), (3, 20_000 - 3));
+    }
+
+    #[test]
+    fn copies_beyond_the_window_are_told_from_late_ones_after_many_gaps() {
+        let mut a = intake();
+        // Source 0 loses one sample in every 100, source 1 lags 2 s behind
+        // with every sample (200 of source 0's gaps in between).
+        let lost0 = |k: i64| k % 100 == 3;
+        let (mut late, mut dup, mut lost) = (0, 0, 0);
+        for k in 0..40_000i64 {
+            if !lost0(k) {
+                a.classify_(k * US100, 0);
+            }
+            if k >= 20_000 {
+                let j = k - 20_000;
+                lost += u64::from(lost0(j));
+                match a.classify_(j * US100, 1) {
+                    Arrival::Late => late += 1,
+                    Arrival::Duplicate => {
+                        assert!(!lost0(j), "{j}: lost on source 0, not a copy");
+                        dup += 1
+                    }
+                    other => panic!("{other:?} at {k}"),
+                }
+            }
+        }
+        assert_eq!((late, dup), (lost, 20_000 - lost));
+        // Far more gaps than remembered: the oldest are forgotten, and the
+        // copies from before them count as late (never as new).
+        for k in 40_000..100_000i64 {
+            if !lost0(k) {
+                a.classify_(k * US100, 0);
+            }
+        }
+        assert_eq!(a.sources[0].gaps.len(), MAX_GAPS);
+        assert_eq!(a.classify_(21_000 * US100, 1), Arrival::Late);
+        assert_eq!(a.classify_(99_000 * US100, 1), Arrival::Duplicate);
     }
 
     #[test]
@@ -456,7 +564,8 @@ mod tests {
             a.classify_(k * US100, 0);
         }
         assert!(a.seen.len() <= 5001, "{}", a.seen.len());
-        // Older than the window: late (not recognised as a copy any more).
-        assert_eq!(a.classify_(10 * US100, 1), Arrival::Late);
+        // Older than the window, source 0's gap-free sequence still says
+        // it is a copy.
+        assert_eq!(a.classify_(10 * US100, 1), Arrival::Duplicate);
     }
 }
