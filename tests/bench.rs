@@ -109,7 +109,10 @@ fn rom_reproduces_the_engine_model_through_fault_and_ramp() {
     // Ideal current control: the measured currents are the references.
     let mid = recs.iter().find(|r| r.truth.time_s >= 0.2).unwrap();
     assert!((mid.sample.i_q + s.base().current_peak_a).abs() < 1e-6);
-    assert!(bench::run(&sc).unwrap().faults[0].time_limited_stable());
+    assert_eq!(
+        bench::run(&sc).unwrap().faults[0].time_limited_stable(),
+        Some(true)
+    );
 }
 
 /// max |δ_avg − δ_rom| over the run, leaving out samples taken exactly at a

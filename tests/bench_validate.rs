@@ -61,7 +61,7 @@ fn observe(table: &TlroaTable, mut sc: Scenario) -> (f64, bool, f64) {
         prev = Some((t.time_s, t.delta_rad, t.omega_rad_s));
     }
     let o = sim.finish().unwrap();
-    (v, o.faults[0].time_limited_stable(), deadline)
+    (v, o.faults[0].settled_by_deadline(), deadline)
 }
 
 /// Clearing times to test: 2 ms either side of every predicted edge and the

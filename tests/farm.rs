@@ -254,7 +254,7 @@ fn a_hundred_converters_from_ten_sets_share_ten_tables() {
     ];
     let (inception_s, clearing_s) = (0.1, 0.37);
     let mut text = format!(
-        "duration_s = 3.0\noutput_rate_hz = 2000\n[system]\npreset = \"paper-eq19\"\n[[fault]]\ninception_s = {inception_s}\nclearing_s = {clearing_s}\nramp_ka_per_s = 28.4\n"
+        "duration_s = 3.6\noutput_rate_hz = 2000\n[system]\npreset = \"paper-eq19\"\n[[fault]]\ninception_s = {inception_s}\nclearing_s = {clearing_s}\nramp_ka_per_s = 28.4\n"
     );
     let mut farm_file = String::new();
     for f in 0..5 {
@@ -311,7 +311,9 @@ fn a_hundred_converters_from_ten_sets_share_ten_tables() {
                 _ => None,
             })
             .unwrap_or_else(|| panic!("{id}: no clearing seen"));
-        let stable = truth.faults[0].time_limited_stable();
+        let stable = truth.faults[0]
+            .time_limited_stable()
+            .unwrap_or_else(|| panic!("{id}: the run ends before the TLRoA horizon"));
         assert_eq!(cleared, stable, "{id}: predicted {cleared}, truth {stable}");
         verdicts[usize::from(stable)] += 1;
         // Before its table came it was not known, never stable.

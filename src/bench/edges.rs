@@ -113,7 +113,7 @@ pub fn observe(
         Some(_) => {
             let o = sim.finish()?;
             let fo = &o.faults[0];
-            (Some(fo.time_limited_stable()), Some(fo.settled()))
+            (Some(fo.settled_by_deadline()), Some(fo.settled()))
         }
     };
     Ok(Observation {

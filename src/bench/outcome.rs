@@ -7,6 +7,15 @@
 //! it was in at clearing. The TLRoA is drawn modulo 2π, so a run that slips
 //! and then settles in a neighbouring image still counts as settled
 //! (with `pole_slips > 0`); it is lost when it slipped and never settled.
+//!
+//! Two verdicts, on purpose: *settled* is the bench's band test (δ and ω in
+//! bands for a while: what a lab engineer reads off a scope), and
+//! *time-limited stable* is the engine's definition, `V ≤ c` of the true
+//! (δ, ω) at clearing + ramp + settle. They differ near the edges: a run can
+//! enter the bands before the deadline and still be outside `V ≤ c` there
+//! (seen: SCR 1.1097, k_p 0.02, k_i 1.5 cleared 0.27 s after inception,
+//! "settled" at 2.90 s, deadline 3.215 s, V > c; brute force agrees with
+//! the engine). Whoever compares with the engine uses the second.
 
 use serde::Serialize;
 use std::f64::consts::PI;
@@ -58,6 +67,12 @@ pub struct FaultOutcome {
     pub stable_delta_rad: f64,
     /// Post-fault saddle π − asin γ (principal image) [rad].
     pub saddle_delta_rad: f64,
+    /// `V` of the true (δ, ω) at the deadline (∞ after a runaway); `None`
+    /// when the run (or the fault's window) ended before it, or the fault
+    /// has no target set.
+    pub v_at_deadline: Option<f64>,
+    /// The level `c` of the target set `V ≤ c`.
+    pub level: Option<f64>,
     #[serde(flatten)]
     pub verdict: Verdict,
 }
@@ -73,8 +88,14 @@ impl FaultOutcome {
         matches!(self.verdict, Verdict::Settled { at_s, .. } if at_s <= t_s)
     }
 
-    /// Time-limited stable in the engine's sense: settled by [`Self::deadline_s`].
-    pub fn time_limited_stable(&self) -> bool {
+    /// Time-limited stable in the engine's sense: `V ≤ c` at
+    /// [`Self::deadline_s`]; `None` when the run did not reach it.
+    pub fn time_limited_stable(&self) -> Option<bool> {
+        Some(self.v_at_deadline? <= self.level?)
+    }
+
+    /// The band verdict by the deadline: settled no later than it.
+    pub fn settled_by_deadline(&self) -> bool {
         self.settled_by(self.deadline_s)
     }
 }
@@ -101,6 +122,9 @@ struct Track {
     in_band_since: Option<f64>,
     last_t: f64,
     runaway: bool,
+    /// The last sample before the deadline (t, δ, ω).
+    before_deadline: Option<(f64, f64, f64)>,
+    v_at_deadline: Option<f64>,
 }
 
 /// Push-driven: fed every sample's truth in time order.
@@ -124,6 +148,8 @@ impl OutcomeTracker {
                     in_band_since: None,
                     last_t: target.clearing_s,
                     runaway: false,
+                    before_deadline: None,
+                    v_at_deadline: None,
                 })
                 .collect(),
             crit,
@@ -163,6 +189,23 @@ impl OutcomeTracker {
         tr.last_cell = cell;
         tr.last_t = t;
         tr.runaway |= tr.first_slip_s.is_some() && omega_rad_s.abs() > RUNAWAY_RAD_S;
+        if let (Some(set), None) = (&g.target_set, tr.v_at_deadline) {
+            if tr.runaway {
+                tr.v_at_deadline = Some(f64::INFINITY);
+            } else if t >= g.deadline_s {
+                // Interpolated to the deadline between the samples around it.
+                let (d, w) = match tr.before_deadline {
+                    Some((t0, d0, w0)) if t > t0 => {
+                        let s = (g.deadline_s - t0) / (t - t0);
+                        (d0 + s * (delta_rad - d0), w0 + s * (omega_rad_s - w0))
+                    }
+                    _ => (delta_rad, omega_rad_s),
+                };
+                tr.v_at_deadline = Some(set.value(d, w));
+            } else {
+                tr.before_deadline = Some((t, delta_rad, omega_rad_s));
+            }
+        }
     }
 
     /// The last fault's PLL slipped and ran away: nothing later can change the outcome.
@@ -203,6 +246,8 @@ impl OutcomeTracker {
                     deadline_s: g.deadline_s,
                     stable_delta_rad: g.stable_delta_rad,
                     saddle_delta_rad: g.saddle_delta_rad,
+                    v_at_deadline: tr.v_at_deadline,
+                    level: g.target_set.map(|s| s.level),
                     verdict,
                 }
             })
@@ -223,6 +268,7 @@ mod tests {
             deadline_s: 1.0,
             stable_delta_rad: 1.0,
             saddle_delta_rad: PI - 1.0,
+            target_set: None,
         }
     }
 
@@ -245,7 +291,8 @@ mod tests {
             }
             v => panic!("{v:?}"),
         }
-        assert!(o.faults[0].time_limited_stable());
+        assert!(o.faults[0].settled_by_deadline());
+        assert_eq!(o.faults[0].time_limited_stable(), None, "no target set");
     }
 
     #[test]

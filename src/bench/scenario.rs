@@ -192,6 +192,11 @@ pub struct Scenario {
     pub faults: Vec<Fault>,
     /// Settling time the engine allows after the ramp [s] (from the settings).
     pub settle_s: f64,
+    /// The engine's target set `V ≤ c` (from the settings): its level and
+    /// the `Q` of its Lyapunov function, so that the truth says
+    /// "time-limited stable" exactly as the engine means it.
+    pub level: crate::model::Level,
+    pub q: [[f64; 2]; 2],
     /// Simulated time [s].
     pub duration_s: f64,
     /// Output sample rate [Hz].
@@ -415,6 +420,8 @@ impl ScenarioFile {
             pre_fault: settings.scenario().pre_fault,
             faults,
             settle_s: settings.settle_s,
+            level: settings.level,
+            q: settings.q,
             duration_s: self.duration_s,
             output_rate_hz: self.output_rate_hz.unwrap_or(DEFAULT_OUTPUT_RATE_HZ),
             plant,

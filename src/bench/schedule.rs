@@ -7,7 +7,10 @@
 //! to its post-fault value, i_d ramps from its *fault* value to the target.
 
 use super::scenario::Scenario;
-use crate::model::{GridParams, Inputs, OperatingPoint, PllModel};
+use crate::lyapunov::{auto_level, QuadraticLyapunov};
+use crate::model::{
+    GridParams, Inputs, Level, Mat2, OperatingPoint, PllModel, PostFault, SystemParams,
+};
 
 /// What the converter is going through at an instant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -86,6 +89,53 @@ pub(crate) struct FaultTargets {
     pub deadline_s: f64,
     pub stable_delta_rad: f64,
     pub saddle_delta_rad: f64,
+    /// The engine's target set of this fault's post-fault system (`None`
+    /// when it has no stable equilibrium or a non-Hurwitz linearisation).
+    pub target_set: Option<TargetSet>,
+}
+
+/// `V ≤ c` around the post-fault equilibrium, on the (δ, ω) plane: the set
+/// the TLRoA's states must be in at clearing + ramp + settle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct TargetSet {
+    pub lyapunov: QuadraticLyapunov,
+    pub level: f64,
+}
+
+impl TargetSet {
+    /// As [`crate::table::TlroaTable`] finds it: Lyapunov function of the
+    /// linearised final system with the settings' `Q`, the given level or
+    /// the automatic one.
+    fn of(params: &SystemParams, f: &super::scenario::Fault, sc: &Scenario) -> Option<Self> {
+        let engine = crate::model::Scenario {
+            pre_fault: sc.pre_fault,
+            fault: f.during,
+            post_fault: f.post,
+            ramp_rates_a_per_s: vec![f.ramp_a_per_s],
+            settle_s: sc.settle_s,
+            level: sc.level,
+            q: sc.q,
+            horizon_s: 1.0,
+            boundary_tol: 0.02,
+            omega_scale_rad_s: 1.0,
+        };
+        let system = PostFault::new(params, &engine, f.ramp_a_per_s).ok()?;
+        let q = Mat2::new(sc.q[0][0], sc.q[0][1], sc.q[1][0], sc.q[1][1]);
+        let lyapunov = QuadraticLyapunov::for_system(&system, &q).ok()?;
+        let level = match sc.level {
+            Level::Given(c) => c,
+            Level::Auto => auto_level(&system, &lyapunov, 720, 1e3).level,
+        };
+        Some(TargetSet { lyapunov, level })
+    }
+
+    /// V of the plane point (δ [rad], ω [rad/s]) from the nearest 2π image.
+    pub fn value(&self, delta_rad: f64, omega_rad_s: f64) -> f64 {
+        self.lyapunov.value_periodic(
+            &crate::model::Vec2::new(delta_rad, omega_rad_s),
+            Some(2.0 * std::f64::consts::PI),
+        )
+    }
 }
 
 /// The scenario's phases, in time order and covering `[0, duration]`.
@@ -250,6 +300,7 @@ impl Schedule {
             let (s, u) = eq.map_or((0.0, std::f64::consts::PI), |e| {
                 (e.stable_delta_rad, e.saddle_delta_rad)
             });
+            let params = SystemParams { grid, ..sc.system };
             targets.push(FaultTargets {
                 inception_s: f.inception_s,
                 clearing_s: f.clearing_s,
@@ -257,6 +308,7 @@ impl Schedule {
                 deadline_s: ramp_end + sc.settle_s,
                 stable_delta_rad: s,
                 saddle_delta_rad: u,
+                target_set: TargetSet::of(&params, f, sc),
             });
         }
         Schedule {

@@ -572,14 +572,26 @@ fn fault_words(f: &FaultOutcome) -> String {
         f.clearing_s,
         (f.clearing_s - f.inception_s) * 1e3
     );
-    match f.verdict {
+    // The engine's own verdict: in `V ≤ c` at the horizon, or not.
+    let engine = match f.time_limited_stable() {
+        Some(true) => format!(
+            " Time-limited stable: inside V ≤ c at the TLRoA horizon ({:.3} s).",
+            f.deadline_s
+        ),
+        Some(false) => format!(
+            " Not time-limited stable: outside V ≤ c at the TLRoA horizon ({:.3} s).",
+            f.deadline_s
+        ),
+        None => String::new(),
+    };
+    let words = match f.verdict {
         Verdict::Settled {
             at_s,
             equilibrium_delta_rad,
             pole_slips,
         } => {
-            let by = if f.time_limited_stable() {
-                format!("within the TLRoA horizon ({:.3} s)", f.deadline_s)
+            let by = if f.settled_by_deadline() {
+                format!("before the TLRoA horizon ({:.3} s)", f.deadline_s)
             } else {
                 format!("after the TLRoA horizon ({:.3} s)", f.deadline_s)
             };
@@ -588,7 +600,7 @@ fn fault_words(f: &FaultOutcome) -> String {
                 1 => format!("after 1 pole slip, at δ = {equilibrium_delta_rad:.3} rad"),
                 n => format!("after {n} pole slips, at δ = {equilibrium_delta_rad:.3} rad"),
             };
-            format!("{head} resynchronised, settled at {at_s:.3} s {by}, {slips}.")
+            format!("{head} resynchronised, settled (in the bands) at {at_s:.3} s {by}, {slips}.")
         }
         Verdict::LostSynchronism { at_s, pole_slips } => format!(
             "{head} LOST SYNCHRONISM: first pole slip at {at_s:.3} s, {pole_slips} slip(s), never settled."
@@ -596,7 +608,8 @@ fn fault_words(f: &FaultOutcome) -> String {
         Verdict::Undecided => format!(
             "{head} undecided: still swinging when its window ended (make duration_s longer)."
         ),
-    }
+    };
+    words + &engine
 }
 
 // ---------------------------------------------------------------------------
