@@ -3,8 +3,9 @@
 # viewer (viewer.sh), the monitor node (monitor.sh) streaming its recording to
 # the viewer, and the simulated bench (bench.sh) streaming a fault scenario to
 # the monitor in real time. For users without ROS 2 (with it:
-# tlroa.launch.py). Ends when the bench is done: the monitor is stopped
-# (its report is printed) and the viewer stays open until you close it;
+# tlroa.launch.py). Ends when the bench is done and the monitor has worked
+# off what it received: the monitor is stopped (its report is printed) and
+# the viewer stays open until you close it;
 # Ctrl-C stops everything it started.
 #
 #   launch-scripts/lab.sh [OPTIONS] [-- tlroa monitor ARGS...]
@@ -131,11 +132,26 @@ monitor_pid=$!
 wait_for monitor "$monitor_pid" 300 table_ready
 
 echo "lab.sh: starting the bench ($scenario)" >&2
+before=$(wc -l <"$log")
 "$here/bench.sh" --scenario "$scenario" "${bench_tx[@]}" --start-delay-s 1
-# Margins of the last samples out, then the report: what the monitor
-# received is worked off before it is stopped (on a busy machine it runs up
-# to a second behind the stream; 0.5 s lost 7 % of it once).
-sleep 2
+# What the monitor received is worked off before it is stopped: on a busy
+# machine it runs seconds behind the stream (a fixed 2 s wait lost 37 % of
+# it once). Worked off = the converter went stale after the bench ended
+# (silence, or its feed's token gone) and did not resume for 1 s; at most
+# 60 s.
+drained() {
+  tail -n +"$((before + 1))" "$log" | grep -E ": (STALE|data resumed)" | tail -n 1 | grep -q STALE
+}
+quiet=0
+deadline=$((SECONDS + 60))
+while ((quiet < 5)); do
+  if ((SECONDS >= deadline)); then
+    echo "lab.sh: the monitor still had data to work off after 60 s; stopping it" >&2
+    break
+  fi
+  if drained; then quiet=$((quiet + 1)); else quiet=0; fi
+  sleep 0.2
+done
 stop "$monitor_pid"
 status=0
 wait "$monitor_pid" || status=$?
