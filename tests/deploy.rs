@@ -192,16 +192,22 @@ impl Drop for Proc {
 /// zenohd with `config`, listening on `listen`, in `cwd`; up once its port
 /// accepts.
 fn router(config: &Path, listen: &str, port: u16, cwd: &Path) -> Proc {
+    router_on(config, &[listen], port, cwd)
+}
+
+/// zenohd listening on every endpoint of `listen` (replacing the config's),
+/// the first a TCP one on `port` (how it is seen to be up).
+fn router_on(config: &Path, listen: &[&str], port: u16, cwd: &Path) -> Proc {
     let mut cmd = Command::new(common::zenohd());
-    cmd.current_dir(cwd)
-        .arg("-c")
-        .arg(config)
-        .args(["-l", listen, "--no-multicast-scouting"])
-        .env("RUST_LOG", "warn");
+    cmd.current_dir(cwd).arg("-c").arg(config);
+    for l in listen {
+        cmd.args(["-l", l]);
+    }
+    cmd.arg("--no-multicast-scouting").env("RUST_LOG", "warn");
     let p = Proc::spawn("zenohd", cmd);
     let end = Instant::now() + Duration::from_secs(20);
     while TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(Instant::now() < end, "zenohd did not listen on {listen}");
+        assert!(Instant::now() < end, "zenohd did not listen on {listen:?}");
         std::thread::sleep(Duration::from_millis(20));
     }
     p
@@ -579,7 +585,10 @@ fn a_hot_standby_takes_over_when_the_active_monitor_is_killed() {
 /// here (a CA; router, monitor, bench and operator certificates; a rogue CA).
 struct Farm {
     dir: PathBuf,
+    /// The router's TLS endpoint …
     ep: String,
+    /// … and its QUIC one (the same port, over UDP).
+    quic: String,
     _router: Proc,
 }
 
@@ -609,15 +618,17 @@ fn secure_farm(dir: &Path) -> Farm {
     .unwrap();
     let port = free_port();
     let ep = format!("tls/127.0.0.1:{port}");
-    let router = router(
+    let quic = format!("quic/127.0.0.1:{port}");
+    let router = router_on(
         &repo().join("launch-scripts/deploy/router.json5"),
-        &ep,
+        &[&ep, &quic],
         port,
         &dir.join("router"),
     );
     Farm {
         dir: dir.to_path_buf(),
         ep,
+        quic,
         _router: router,
     }
 }
@@ -627,6 +638,11 @@ impl Farm {
     /// made absolute (this process cannot change directory), connecting to
     /// the router.
     fn client(&self, role: &str, host: &str) -> zenoh::Config {
+        self.client_via(role, host, &self.ep)
+    }
+
+    /// The same over the router endpoint `ep` (TLS or QUIC).
+    fn client_via(&self, role: &str, host: &str, ep: &str) -> zenoh::Config {
         let mut c =
             zenoh::Config::from_file(repo().join(format!("launch-scripts/deploy/{role}.json5")))
                 .expect("role config");
@@ -640,10 +656,80 @@ impl Farm {
             c.insert_json5(&format!("transport/link/tls/{key}"), &q(certs.join(file)))
                 .unwrap();
         }
-        c.insert_json5("connect/endpoints", &format!("[{:?}]", self.ep))
+        c.insert_json5("connect/endpoints", &format!("[{ep:?}]"))
             .unwrap();
         c
     }
+}
+
+/// The secure router over QUIC (TLS 1.3 over UDP, the same certificates,
+/// the same access-control list): a client without a certificate is
+/// refused; bench → router → monitor → router → operator works, every link
+/// QUIC, margins attributed to the monitor.
+#[test]
+fn the_secure_router_speaks_quic_with_the_same_rights() {
+    let _one = serial();
+    if !isolated("the_secure_router_speaks_quic_with_the_same_rights") {
+        return;
+    }
+    let dir = scratch("quic");
+    let farm = secure_farm(&dir);
+    let cfg = |role: &str| repo().join(format!("launch-scripts/deploy/{role}.json5"));
+    let mut mon = {
+        let mut cmd = tlroa();
+        cmd.current_dir(dir.join("monitor-1"))
+            .args(["monitor", "--preset", "paper-table1", "--no-dds"])
+            .args(["--node-id", "monitor-1", "--json"])
+            .arg("--zenoh-config")
+            .arg(cfg("monitor"))
+            .args(["--zenoh-connect", &farm.quic])
+            .env("XDG_CACHE_HOME", &dir);
+        Proc::spawn("monitor-1", cmd)
+    };
+    mon.wait_ready();
+    common::runtime().block_on(async {
+        let mut no_cert = farm.client_via("operator", "operator", &farm.quic);
+        no_cert
+            .insert_json5("transport/link/tls/enable_mtls", "false")
+            .unwrap();
+        for key in ["connect_certificate", "connect_private_key"] {
+            no_cert
+                .insert_json5(&format!("transport/link/tls/{key}"), "null")
+                .unwrap();
+        }
+        assert!(
+            zenoh::open(no_cert).await.is_err(),
+            "a QUIC client without a certificate was let in"
+        );
+        let tap = Tap::open(farm.client_via("operator", "operator", &farm.quic)).await;
+        let mut feed = bench(
+            "bench",
+            &scenario(&dir, "wt-01", 3.5),
+            &[
+                "--zenoh-config",
+                cfg("bench").to_str().unwrap(),
+                "--zenoh-connect",
+                &farm.quic,
+            ],
+            &dir.join("bench"),
+        );
+        tokio::task::block_in_place(|| {
+            assert!(feed.wait_exit(Duration::from_secs(60)).success());
+        });
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let seen = tap.seen();
+        assert!(seen.len() > 100, "{} margins over QUIC", seen.len());
+        assert!(seen.iter().all(|s| s.from == "monitor-1"));
+        assert!(
+            seen.iter().any(|s| s.margin.phase() == Some(Phase::Fault)),
+            "the fault seen over QUIC"
+        );
+        tap.close().await;
+    });
+    // Each process was given the QUIC endpoint only: their sessions opened
+    // over QUIC or not at all.
+    let (report, _) = mon.stop_monitor();
+    assert_eq!(report["accepted"], 3501, "{report}");
 }
 
 /// TLS with mutual authentication, user/password and the router's
