@@ -13,19 +13,9 @@ use tlroa::monitor::{Monitor, MonitorConfig};
 use tlroa::table::TlroaTable;
 use tlroa::wire::ConverterMeasurement;
 
-/// The ten cheap parameter sets of `tests/farm.rs` (SCR, kp, ki).
-const SETS: [(f64, f64, f64); 10] = [
-    (1.1097, 0.025, 1.5),
-    (1.1097, 0.02, 1.5),
-    (1.1097, 0.025, 1.2),
-    (1.13, 0.025, 1.5),
-    (1.05, 0.025, 1.5),
-    (1.05, 0.03, 1.5),
-    (1.12, 0.025, 1.5),
-    (1.05, 0.025, 1.2),
-    (1.05, 0.025, 1.8),
-    (1.1097, 0.02, 1.8),
-];
+#[path = "../tests/common/farm_sets.rs"]
+mod farm_sets;
+use farm_sets::FARM_SETS as SETS;
 
 fn new_key_table(c: &mut Criterion) {
     let mut g = c.benchmark_group("farm");

@@ -3,6 +3,10 @@
 //! one grid fault seen by all (the bench's farm scenarios, reduced-order
 //! plant: exactly the engine's model).
 
+#[path = "common/farm_sets.rs"]
+mod farm_sets;
+
+use farm_sets::FARM_SETS;
 use std::collections::HashMap;
 use std::sync::Arc;
 use tlroa::assessment::{all_windows, FaultOnPrediction, RampWindows};
@@ -240,18 +244,7 @@ fn a_drift_retables_that_converter_only() {
 #[test]
 fn a_hundred_converters_from_ten_sets_share_ten_tables() {
     // Ten sets (SCR, kp, ki) on five feeders (two with a residual voltage).
-    let sets = [
-        (1.1097, 0.025, 1.5),
-        (1.1097, 0.02, 1.5),
-        (1.1097, 0.025, 1.2),
-        (1.13, 0.025, 1.5),
-        (1.05, 0.025, 1.5),
-        (1.05, 0.03, 1.5),
-        (1.12, 0.025, 1.5),
-        (1.05, 0.025, 1.2),
-        (1.05, 0.025, 1.8),
-        (1.1097, 0.02, 1.8),
-    ];
+    let sets = FARM_SETS;
     let (inception_s, clearing_s) = (0.1, 0.37);
     let mut text = format!(
         "duration_s = 3.6\noutput_rate_hz = 2000\n[system]\npreset = \"paper-eq19\"\n[[fault]]\ninception_s = {inception_s}\nclearing_s = {clearing_s}\nramp_ka_per_s = 28.4\n"

@@ -852,13 +852,8 @@ fn a_farm_bench_streams_every_turbine_to_a_farm_monitor() {
     let dir = scratch("farm");
     // Five parameter sets, two turbines each (tests/farm.rs: clearing
     // 0.27 s after inception is far from every set's critical times).
-    let sets = [
-        (1.1097, 0.025, 1.5),
-        (1.1097, 0.02, 1.5),
-        (1.13, 0.025, 1.5),
-        (1.05, 0.03, 1.5),
-        (1.05, 0.025, 1.8),
-    ];
+    let all = common::farm_sets::FARM_SETS;
+    let sets = [all[0], all[1], all[3], all[5], all[8]];
     let mut scenario = String::from(
         // 1 kHz: ten converters over both transports from one bench, 10,000
         // messages a second on each (at 2 kHz the DDS reader fell more than

@@ -356,18 +356,7 @@ fn the_farm_overview_shows_every_turbine_in_its_verdicts_colour() {
     let dir = scratch("farm");
     // Ten parameter sets on five feeders (tests/farm.rs: both verdicts
     // occur when cleared 0.27 s after inception).
-    let sets = [
-        (1.1097, 0.025, 1.5),
-        (1.1097, 0.02, 1.5),
-        (1.1097, 0.025, 1.2),
-        (1.13, 0.025, 1.5),
-        (1.05, 0.025, 1.5),
-        (1.05, 0.03, 1.5),
-        (1.12, 0.025, 1.5),
-        (1.05, 0.025, 1.2),
-        (1.05, 0.025, 1.8),
-        (1.1097, 0.02, 1.8),
-    ];
+    let sets = common::farm_sets::FARM_SETS;
     let mut scenario = String::from(
         // Short and at 1 kHz: the viewer takes its screenshot once it has
         // read the file, and a long file is read after it.

@@ -6,6 +6,8 @@
 // Each test crate uses a different subset.
 #![allow(dead_code)]
 
+pub mod farm_sets;
+
 use std::{
     io::{BufRead, BufReader},
     path::{Path, PathBuf},
