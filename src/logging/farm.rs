@@ -22,14 +22,16 @@ pub fn verdict(margin: &StabilityMargin) -> Verdict {
     if margin.data_status != DataStatus::Ok as u8 {
         return Verdict::Unknown;
     }
-    let verdicts: Vec<Verdict> = margin
-        .ramps
-        .iter()
-        .map(|r| Verdict::of(margin, r))
-        .collect();
-    if verdicts.contains(&Verdict::Stable) {
-        Verdict::Stable
-    } else if !verdicts.is_empty() && verdicts.iter().all(|v| *v == Verdict::Unstable) {
+    // One pass, no allocation (this runs for every margin logged).
+    let (mut any, mut all_unstable) = (false, true);
+    for r in &margin.ramps {
+        match Verdict::of(margin, r) {
+            Verdict::Stable => return Verdict::Stable,
+            Verdict::Unstable => any = true,
+            Verdict::Unknown => all_unstable = false,
+        }
+    }
+    if any && all_unstable {
         Verdict::Unstable
     } else {
         Verdict::Unknown
