@@ -139,14 +139,36 @@ pub fn record(args: &RecordArgs) -> Result<()> {
     }
     logger.flush()?;
     drop(logger);
-    let outcome = sim.outcome();
+    let truths: Vec<_> = sim
+        .outcome()
+        .faults
+        .into_iter()
+        .map(|f| (String::new(), f))
+        .collect();
+    report(samples, &events, &truths, &sinks)
+}
+
+/// What a recording run prints at its end: the count, the monitor's
+/// events, the bench's truth per fault (labelled by converter in a farm),
+/// the file's size; exit code 130 when it was interrupted.
+fn report(
+    samples: u64,
+    events: &[tlroa::logging::record::EventLine],
+    truths: &[(String, tlroa::bench::FaultOutcome)],
+    sinks: &Sinks,
+) -> Result<()> {
     println!("{samples} measurements recorded");
-    for e in &events {
+    for e in events {
         println!("  {}: {}", e.converter_id, e.text);
     }
-    for f in &outcome.faults {
+    for (label, f) in truths {
+        let engine = match f.time_limited_stable() {
+            Some(true) => "; time-limited stable (V ≤ c at the horizon)",
+            Some(false) => "; not time-limited stable (V > c at the horizon)",
+            None => "",
+        };
         println!(
-            "  bench truth, fault {}: cleared {:.4} s after inception: {}",
+            "  bench truth, {label}fault {}: cleared {:.4} s after inception: {}{engine}",
             f.fault,
             f.clearing_s - f.inception_s,
             serde_json::to_string(&f.verdict)?
@@ -156,7 +178,7 @@ pub fn record(args: &RecordArgs) -> Result<()> {
         let bytes = std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
         println!("{}: {:.2} MB", p.display(), bytes as f64 / 1e6);
     }
-    if stop.load(Ordering::SeqCst) {
+    if stop_flag().load(Ordering::SeqCst) {
         std::process::exit(130);
     }
     Ok(())
@@ -251,27 +273,15 @@ fn record_farm(args: &RecordArgs, text: &str, origin: &str, sinks: &Sinks) -> Re
     }
     logger.flush()?;
     drop(logger);
-    println!("{samples} measurements recorded");
-    for e in &events {
-        println!("  {}: {}", e.converter_id, e.text);
-    }
-    for (sc, o) in scenario.converters.iter().zip(sim.outcomes()) {
-        for f in &o.faults {
-            println!(
-                "  bench truth, {} fault {}: cleared {:.4} s after inception: {}",
-                sc.converter_id,
-                f.fault,
-                f.clearing_s - f.inception_s,
-                serde_json::to_string(&f.verdict)?
-            );
-        }
-    }
-    if let Some(p) = &sinks.save {
-        let bytes = std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
-        println!("{}: {:.2} MB", p.display(), bytes as f64 / 1e6);
-    }
-    if stop.load(Ordering::SeqCst) {
-        std::process::exit(130);
-    }
-    Ok(())
+    let truths: Vec<_> = scenario
+        .converters
+        .iter()
+        .zip(sim.outcomes())
+        .flat_map(|(sc, o)| {
+            o.faults
+                .into_iter()
+                .map(move |f| (format!("{} ", sc.converter_id), f))
+        })
+        .collect();
+    report(samples, &events, &truths, sinks)
 }
