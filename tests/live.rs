@@ -128,25 +128,65 @@ impl MonitorProc {
         while let Ok(l) = self.lines.recv_timeout(Duration::from_millis(200)) {
             self.seen.push(l);
         }
-        self.seen
+        std::mem::take(&mut self.seen)
     }
 
     /// SIGTERM, then the JSON report and every stderr line.
     fn stop(mut self) -> (Value, Vec<String>) {
         let pid = self.child.id().to_string();
         let _ = Command::new("kill").args(["-TERM", &pid]).status();
-        let out = self.child.wait_with_output().expect("monitor exits");
+        let mut stdout = String::new();
+        if let Some(mut out) = self.child.stdout.take() {
+            use std::io::Read;
+            let _ = out.read_to_string(&mut stdout);
+        }
+        let status = self.child.wait().expect("monitor exits");
         while let Ok(l) = self.lines.recv_timeout(Duration::from_secs(5)) {
             self.seen.push(l);
         }
-        let stdout = String::from_utf8_lossy(&out.stdout);
-        assert!(out.status.success(), "monitor: {:?}\n{stdout}", out.status);
+        assert!(status.success(), "monitor: {status:?}\n{stdout}");
         let report = stdout
             .lines()
             .find_map(|l| serde_json::from_str::<Value>(l).ok())
             .unwrap_or_else(|| panic!("no JSON report: {stdout}"));
         eprintln!("monitor report: {report}");
-        (report, self.seen)
+        (report, std::mem::take(&mut self.seen))
+    }
+}
+
+/// A test that fails must not leave its processes behind: the next test
+/// would find their ports taken (one failure became four).
+impl Drop for MonitorProc {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// A child process killed when the test lets go of it (passed or not).
+struct Reaped(Child);
+
+impl std::ops::Deref for Reaped {
+    type Target = Child;
+    fn deref(&self) -> &Child {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for Reaped {
+    fn deref_mut(&mut self) -> &mut Child {
+        &mut self.0
+    }
+}
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        if let Ok(None) = self.0.try_wait() {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
     }
 }
 
@@ -394,6 +434,7 @@ fn a_feed_killed_mid_fault_goes_stale() {
             .args(["bench", "--scenario", ROM_SCENARIO])
             .stdout(Stdio::null())
             .spawn()
+            .map(Reaped)
             .expect("bench");
         let fault = tap
             .wait_for(Duration::from_secs(60), |m| {
@@ -539,6 +580,7 @@ fn a_monitor_killed_mid_fault_serves_again_from_its_cache() {
             .args(["--zenoh-listen", bench_ep])
             .stdout(Stdio::null())
             .spawn()
+            .map(Reaped)
             .expect("bench");
         // The recording's size every 20 ms while the first monitor runs.
         let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -691,6 +733,7 @@ fn a_zenoh_link_cut_mid_fault_is_stale_then_resumes() {
         .current_dir(repo())
         .stdout(Stdio::null())
         .spawn()
+        .map(Reaped)
         .expect("unshare the bench");
     let pid = bench.id().to_string();
     // Until `unshare` has its namespace (else the pair's end lands in ours).

@@ -32,6 +32,8 @@ pub struct Feed {
     congestion: zenoh::qos::CongestionControl,
     #[cfg(feature = "ros2")]
     dds: Option<FeedDds>,
+    /// Samples the DDS writer refused (its reliable window full).
+    dds_refused: u64,
     #[cfg(not(feature = "zenoh"))]
     _no_zenoh: HashMap<String, ()>,
 }
@@ -73,9 +75,15 @@ impl Feed {
             } else {
                 None
             },
+            dds_refused: 0,
             #[cfg(not(feature = "zenoh"))]
             _no_zenoh: HashMap::new(),
         })
+    }
+
+    /// Samples the DDS writer refused so far.
+    pub fn dds_refused(&self) -> u64 {
+        self.dds_refused
     }
 
     /// Wait until every open transport has a subscriber for `converter_id`'s
@@ -177,9 +185,24 @@ impl Feed {
         }
         #[cfg(feature = "ros2")]
         if let Some(FeedDds { publisher: p, .. }) = &self.dds {
-            p.async_publish(m.clone())
-                .await
-                .map_err(|e| TransportError::Ros2(format!("publish: {e:?}")))?;
+            match p.async_publish(m.clone()).await {
+                Ok(()) => {}
+                // The reliable window is full: a subscriber that was killed
+                // holds it until its lease expires (RustDDS waits for its
+                // acknowledgements), or one fell behind. That sample is lost
+                // on DDS only (counted; the monitor counts the gap): the
+                // stream goes on, on every transport. Ending the run here
+                // stopped the whole feed when a monitor was restarted.
+                Err(ros2_client::WriteError::WouldBlock { .. }) => {
+                    if self.dds_refused == 0 {
+                        log::warn!(
+                            "ros2/dds: the writer's reliable window is full (a subscriber died or fell behind): samples are lost on DDS until it drains"
+                        );
+                    }
+                    self.dds_refused += 1;
+                }
+                Err(e) => return Err(TransportError::Ros2(format!("publish: {e:?}"))),
+            }
         }
         let _ = bytes;
         Ok(())
@@ -187,6 +210,12 @@ impl Feed {
 
     /// Close the sessions (pending puts are flushed).
     pub async fn close(self) {
+        if self.dds_refused > 0 {
+            log::warn!(
+                "ros2/dds: {} samples refused by the DDS writer (reliable window full)",
+                self.dds_refused
+            );
+        }
         #[cfg(feature = "zenoh")]
         if let Some((session, pubs)) = self.zenoh {
             drop(pubs);
