@@ -32,8 +32,16 @@ pub struct Feed {
     congestion: zenoh::qos::CongestionControl,
     #[cfg(feature = "ros2")]
     dds: Option<FeedDds>,
-    /// Samples the DDS writer refused (its reliable window full).
+    /// Samples the DDS writer refused (its reliable window full) or that
+    /// were not offered to it while it was paused.
     dds_refused: u64,
+    /// With another transport beside it, DDS is not offered samples until
+    /// then after a refusal (see [`Feed::send`]).
+    #[cfg(feature = "ros2")]
+    dds_paused_until: Option<std::time::Instant>,
+    /// Another transport carries every sample too.
+    #[cfg(feature = "ros2")]
+    dds_has_company: bool,
     #[cfg(not(feature = "zenoh"))]
     _no_zenoh: HashMap<String, ()>,
 }
@@ -76,6 +84,10 @@ impl Feed {
                 None
             },
             dds_refused: 0,
+            #[cfg(feature = "ros2")]
+            dds_paused_until: None,
+            #[cfg(feature = "ros2")]
+            dds_has_company: config.zenoh,
             #[cfg(not(feature = "zenoh"))]
             _no_zenoh: HashMap::new(),
         })
@@ -185,23 +197,35 @@ impl Feed {
         }
         #[cfg(feature = "ros2")]
         if let Some(FeedDds { publisher: p, .. }) = &self.dds {
-            match p.async_publish(m.clone()).await {
-                Ok(()) => {}
-                // The reliable window is full: a subscriber that was killed
-                // holds it until its lease expires (RustDDS waits for its
-                // acknowledgements), or one fell behind. That sample is lost
-                // on DDS only (counted; the monitor counts the gap): the
-                // stream goes on, on every transport. Ending the run here
-                // stopped the whole feed when a monitor was restarted.
-                Err(ros2_client::WriteError::WouldBlock { .. }) => {
-                    if self.dds_refused == 0 {
-                        log::warn!(
-                            "ros2/dds: the writer's reliable window is full (a subscriber died or fell behind): samples are lost on DDS until it drains"
-                        );
+            let now = std::time::Instant::now();
+            if self.dds_paused_until.is_some_and(|t| now < t) {
+                self.dds_refused += 1;
+            } else {
+                match p.async_publish(m.clone()).await {
+                    Ok(()) => self.dds_paused_until = None,
+                    // The reliable window is full: a subscriber that was
+                    // killed holds it until its lease expires (RustDDS waits
+                    // for its acknowledgements), or one fell behind. That
+                    // sample is lost on DDS only (counted; the monitor counts
+                    // the gap) and the stream goes on: ending the run here
+                    // stopped the whole feed when a monitor was restarted.
+                    // With Zenoh beside it, DDS is paused for a while, as
+                    // every refusal first waits for room (1 ms then, 100 ms
+                    // alone) and waiting for a dead reader at every sample
+                    // held the Zenoh stream to a crawl.
+                    Err(ros2_client::WriteError::WouldBlock { .. }) => {
+                        if self.dds_refused == 0 {
+                            log::warn!(
+                                "ros2/dds: the writer's reliable window is full (a subscriber died or fell behind): samples are lost on DDS until it drains"
+                            );
+                        }
+                        self.dds_refused += 1;
+                        if self.dds_has_company {
+                            self.dds_paused_until = Some(now + DDS_PAUSE);
+                        }
                     }
-                    self.dds_refused += 1;
+                    Err(e) => return Err(TransportError::Ros2(format!("publish: {e:?}"))),
                 }
-                Err(e) => return Err(TransportError::Ros2(format!("publish: {e:?}"))),
             }
         }
         let _ = bytes;
@@ -243,6 +267,11 @@ struct FeedDds {
 #[cfg(feature = "ros2")]
 const DDS_HISTORY: usize = 4096;
 
+/// How long DDS is not offered samples after a refusal, when another
+/// transport carries them too.
+#[cfg(feature = "ros2")]
+const DDS_PAUSE: std::time::Duration = std::time::Duration::from_millis(100);
+
 #[cfg(feature = "ros2")]
 fn open_dds(config: &Config) -> Result<FeedDds, TransportError> {
     use crate::wire::{Message, PACKAGE};
@@ -271,7 +300,15 @@ fn open_dds(config: &Config) -> Result<FeedDds, TransportError> {
     // Reliable, and a history deep enough that a burst of samples is sent
     // before it is overwritten: with the default depth of 1 a 10 kHz stream
     // lost most of its samples in the writer (415–4,300 of 35,001 arrived).
+    // A full window waits for room: 100 ms when DDS is the only transport
+    // (nothing else would carry the sample), 1 ms when Zenoh carries it too.
+    let when_full = if config.zenoh {
+        ros2_client::qos::WhenFull::Wait(std::time::Duration::from_millis(1))
+    } else {
+        ros2_client::qos::WhenFull::DEFAULT
+    };
     let qos = QosProfile::publisher_default()
+        .reliability_reliable(when_full)
         .history(ros2_client::qos::History::KeepLast { depth: DDS_HISTORY });
     let topic = node
         .create_topic(
