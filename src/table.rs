@@ -178,13 +178,37 @@ impl TlroaTable {
             scenario.q[1][1],
         );
         let lyapunov = QuadraticLyapunov::for_system(first, &q)?;
+        // The level at which the ellipse's |ω| reaches the PLL's frequency
+        // limit: the initial set, where the linearisation and V hold, must
+        // stay clear of the limiter's kink (max ω on V = c is √(c (P⁻¹)₂₂)).
+        let limit_level = first.model.omega_limit_rad_s.map(|lim| {
+            let p_inv_22 = lyapunov
+                .p
+                .try_inverse()
+                .map_or(f64::INFINITY, |m| m[(1, 1)]);
+            lim * lim / p_inv_22
+        });
         let (level, auto) = match scenario.level {
             Level::Given(c) => (c, None),
             Level::Auto => {
-                let a = auto_level(first, &lyapunov, 720, 1e3);
+                let mut a = auto_level(first, &lyapunov, 720, 1e3);
+                if let Some(cap) = limit_level {
+                    a.level = a.level.min(0.81 * cap);
+                }
                 (a.level, Some(a))
             }
         };
+        if let (Some(cap), Some(lim)) = (limit_level, first.model.omega_limit_rad_s) {
+            if !(level < cap) {
+                return Err(Error::Config(format!(
+                    "the PLL frequency limit {:.3} Hz is reached inside the initial set V ≤ {level} \
+                     (|ω| up to {:.3} rad/s there): the limiter must be inactive around the \
+                     post-fault equilibrium; lower the level or raise the limit",
+                    lim / std::f64::consts::TAU,
+                    lim * (level / cap).sqrt()
+                )));
+            }
+        }
         Ok((
             TlroaTable {
                 params: *params,

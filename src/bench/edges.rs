@@ -56,6 +56,7 @@ pub fn overrides_of(s: &Settings) -> Overrides {
         horizon_s: Some(s.horizon_s),
         boundary_tol: Some(s.boundary_tol),
         omega_scale_rad_s: Some(s.omega_scale_rad_s),
+        pll_freq_limit_hz: s.pll_freq_limit_hz,
     }
 }
 

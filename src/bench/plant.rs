@@ -43,7 +43,8 @@ pub(crate) trait Plant<const N: usize> {
 // Reduced-order model
 // ---------------------------------------------------------------------------
 
-/// The engine's model: ideal current control, state (δ, ξ), jumps at current steps.
+/// The engine's model: ideal current control, state (δ, ξ), jumps at current
+/// steps, the `[system]`'s PLL frequency limiter if it sets one.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct ReducedOrder;
 
@@ -69,9 +70,11 @@ impl Plant<2> for ReducedOrder {
     fn eval(&self, phase: &Phase, t: f64, x: &Vec2) -> (Vec2, Observation) {
         let m = &phase.model;
         let u = phase.inputs(t);
-        let v_q = m.v_q(x, &u);
-        let omega = m.kp * v_q + x[1];
-        let dx = Vec2::new(omega, m.ki * v_q);
+        // The model's own vector field (with its frequency limiter, if any);
+        // v_q as the PLL sees it, with the actual (limited) δ̇ in its L i_d term.
+        let dx = m.derivative(x, &u);
+        let omega = dx[0];
+        let v_q = m.v_q(x, &u) + (omega - m.omega(x, &u)) * m.l_h * u.i_d;
         let w = m.omega_g_rad_s + omega;
         let v_d =
             u.v_g * x[0].cos() + m.r_ohm * u.i_d + m.l_h * phase.i_d.slope - w * m.l_h * u.i_q;

@@ -138,7 +138,9 @@ pub struct PlantFile {
     /// Cut-off of a first-order low-pass on the PCC-voltage feed-forward [Hz];
     /// unset = ideal (unfiltered) feed-forward.
     pub voltage_feedforward_hz: Option<f64>,
-    /// PLL frequency limiter |f_pll − f_g| ≤ limit [Hz], with anti-windup; unset = none.
+    /// PLL frequency limiter |f_pll − f_g| ≤ limit [Hz], with anti-windup;
+    /// unset = the `[system]`'s `pll_freq_limit_hz` (the engine's), or none.
+    /// The reduced-order plant always has the engine's.
     pub pll_frequency_limit_hz: Option<f64>,
     /// Integration method (default `dopri5`).
     pub solver: Option<SolverKind>,
@@ -513,7 +515,11 @@ impl PlantFile {
                     filter_l_h: l,
                     filter_r_ohm: lf * zb / xr,
                     voltage_feedforward_rad_s: self.voltage_feedforward_hz.map(|f| 2.0 * PI * f),
-                    pll_frequency_limit_rad_s: self.pll_frequency_limit_hz.map(|f| 2.0 * PI * f),
+                    // The plant's own limiter, else the engine's (`[system]`).
+                    pll_frequency_limit_rad_s: self
+                        .pll_frequency_limit_hz
+                        .map(|f| 2.0 * PI * f)
+                        .or(system.pll.freq_limit_rad_s),
                     solver,
                 }))
             }

@@ -79,6 +79,10 @@ pub struct ParamArgs {
     /// Clearing-time horizon [s since fault inception].
     #[arg(long = "horizon-s", allow_negative_numbers = true)]
     pub horizon_s: Option<f64>,
+    /// PLL frequency limiter |f_pll − f_g| ≤ this [Hz], with back-calculation
+    /// anti-windup (T_t = k_p/k_i); unset = unlimited.
+    #[arg(long = "pll-freq-limit-hz", allow_negative_numbers = true)]
+    pub pll_freq_limit_hz: Option<f64>,
 }
 
 impl ParamArgs {
@@ -108,6 +112,7 @@ impl ParamArgs {
             horizon_s: self.horizon_s,
             boundary_tol: self.boundary_tol,
             omega_scale_rad_s: self.omega_scale_rad_s,
+            pll_freq_limit_hz: self.pll_freq_limit_hz,
         }
     }
 

@@ -43,6 +43,10 @@ pub struct PllGains {
     pub kp: f64,
     /// Integral gain [rad/s² per V].
     pub ki: f64,
+    /// Limit of the PLL frequency deviation |ω| [rad/s], with back-calculation
+    /// anti-windup (see [`crate::model::pll`]); `None` = unlimited.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub freq_limit_rad_s: Option<f64>,
 }
 
 /// Converter + grid, in SI.
@@ -169,6 +173,10 @@ pub struct Settings {
     pub horizon_s: f64,
     pub boundary_tol: f64,
     pub omega_scale_rad_s: f64,
+    /// PLL frequency limiter |f_pll − f_g| ≤ this [Hz], with back-calculation
+    /// anti-windup; absent = unlimited (and the settings hash is unchanged).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pll_freq_limit_hz: Option<f64>,
 }
 
 /// Optional overrides of [`Settings`]: the fields of a `--config FILE.toml`,
@@ -200,6 +208,7 @@ pub struct Overrides {
     pub horizon_s: Option<f64>,
     pub boundary_tol: Option<f64>,
     pub omega_scale_rad_s: Option<f64>,
+    pub pll_freq_limit_hz: Option<f64>,
 }
 
 /// The SCR that reproduces the paper's eq. (19) Lyapunov coefficients
@@ -237,6 +246,7 @@ impl Settings {
             horizon_s: 1.0,
             boundary_tol: 0.02,
             omega_scale_rad_s: 20.0,
+            pll_freq_limit_hz: None,
         };
         match name {
             "paper-table1" => Ok(table1),
@@ -281,6 +291,9 @@ impl Settings {
             boundary_tol,
             omega_scale_rad_s
         );
+        if o.pll_freq_limit_hz.is_some() {
+            self.pll_freq_limit_hz = o.pll_freq_limit_hz;
+        }
     }
 
     /// Preset, then config file, then flags: each layer overrides the one before.
@@ -364,6 +377,13 @@ impl Settings {
                 return Err(Error::Config(format!("level must be positive, got {c}")));
             }
         }
+        if let Some(f) = self.pll_freq_limit_hz {
+            if !(f.is_finite() && f > 0.0) {
+                return Err(Error::Config(format!(
+                    "pll_freq_limit_hz must be a positive number of Hz, got {f}"
+                )));
+            }
+        }
         let q = self.q;
         let q_ok = q[0][0] > 0.0
             && q[0][0] * q[1][1] - q[0][1] * q[1][0] > 0.0
@@ -404,6 +424,7 @@ impl Settings {
             pll: PllGains {
                 kp: self.kp,
                 ki: self.ki,
+                freq_limit_rad_s: self.pll_freq_limit_hz.map(|f| 2.0 * PI * f),
             },
             base,
         }
@@ -464,7 +485,8 @@ impl Overrides {
             q,
             horizon_s,
             boundary_tol,
-            omega_scale_rad_s
+            omega_scale_rad_s,
+            pll_freq_limit_hz
         );
         o
     }

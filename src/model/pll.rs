@@ -14,6 +14,32 @@
 //! Differentiating `δ̇` once more gives the paper's swing equation (15)–(16);
 //! the first-order form needs no second derivatives of the references.
 //! All quantities SI (V and A peak, Ω, H, rad, rad/s).
+//!
+//! # The frequency limiter
+//!
+//! A PLL may clamp its frequency deviation, `δ̇ = sat(k_p v_q + ξ)` with
+//! `|δ̇| ≤ ω_max`, its integrator wound back by back-calculation with the
+//! tracking time `T_t = k_p/k_i` (the bench's averaged plant, the same law):
+//!
+//! $$ \dot\xi = k_i v_q - \frac{k_p v_q + \xi - \dot\delta}{T_t} = \frac{k_i}{k_p}(\dot\delta - \xi) $$
+//!
+//! (unsaturated, `δ̇ − ξ = k_p v_q` and this is `k_i v_q`). The loop
+//! `δ̇ = sat(k_p v_q(δ̇) + ξ)` has the unique solution `δ̇ = sat(ω_u)` with
+//! `ω_u = (k_p a + ξ)/M` the unlimited one (`δ̇ − sat(k_p v_q(δ̇) + ξ)` is
+//! increasing in δ̇ as `k_p L i_d < 1`). The state stays (δ, ξ); the vector
+//! field is Lipschitz, not differentiable on `|ω_u| = ω_max`.
+//!
+//! The plane of the TLRoA is (δ, ω_u): the same chart as without the limiter,
+//! one to one (the actual δ̇ is constant on the saturated part and could not
+//! tell ξ apart there), and ω_u = δ̇ wherever the limiter is inactive: at the
+//! equilibria and on the initial ellipse (required, see [`PostFault::new`]'s
+//! caller `Tlroa::compute`).
+//!
+//! At a current step the Dirac in v_q saturates the limiter: δ̇ stays bounded
+//! by ω_max and ξ̇ by `(k_i/k_p)(ω_max + |ξ|)`, so over a current transient
+//! of length τ → 0 neither δ nor ξ moves: with the limiter the jump map is
+//! the identity on (δ, ξ), and δ̇ jumps only through the algebraic ω_u
+//! (tested against a first-order current loop).
 
 use super::params::{OperatingPoint, Scenario, SystemParams};
 use super::{Mat2, PlanarSystem, Vec2};
@@ -52,6 +78,8 @@ pub struct PllModel {
     pub omega_g_rad_s: f64,
     pub kp: f64,
     pub ki: f64,
+    /// Limit of |δ̇| [rad/s] with back-calculation anti-windup; `None` = none.
+    pub omega_limit_rad_s: Option<f64>,
 }
 
 /// The two equilibria of one period: stable node/focus and saddle.
@@ -71,6 +99,7 @@ impl PllModel {
             omega_g_rad_s: p.grid.omega_rad_s,
             kp: p.pll.kp,
             ki: p.pll.ki,
+            omega_limit_rad_s: p.pll.freq_limit_rad_s,
         }
     }
 
@@ -92,17 +121,42 @@ impl PllModel {
         num / self.inertia(u.i_d)
     }
 
-    /// (δ̇, ξ̇) [rad/s, rad/s²].
+    /// (δ̇, ξ̇) [rad/s, rad/s²]; with the limiter, saturated where
+    /// |ω_u| > ω_max (see the module notes), the unlimited law elsewhere.
     #[inline]
     pub fn derivative(&self, x: &Vec2, u: &Inputs) -> Vec2 {
         let vq = self.v_q(x, u);
-        Vec2::new(self.kp * vq + x[1], self.ki * vq)
+        let w = self.kp * vq + x[1];
+        match self.omega_limit_rad_s {
+            Some(lim) if w.abs() > lim => {
+                let ws = lim.copysign(w);
+                Vec2::new(ws, self.ki / self.kp * (ws - x[1]))
+            }
+            _ => Vec2::new(w, self.ki * vq),
+        }
     }
 
-    /// PLL frequency deviation ω = δ̇ [rad/s], algebraic in (δ, ξ).
+    /// The unlimited PLL frequency deviation ω_u [rad/s], algebraic in (δ, ξ):
+    /// δ̇ without a limiter, the second coordinate of the TLRoA's plane.
     #[inline]
     pub fn omega(&self, x: &Vec2, u: &Inputs) -> f64 {
         self.kp * self.v_q(x, u) + x[1]
+    }
+
+    /// The PLL's actual frequency deviation δ̇ = sat(ω_u) [rad/s] (what it
+    /// reports); [`Self::omega`] where no limiter is set or it is inactive.
+    #[inline]
+    pub fn limited_omega(&self, x: &Vec2, u: &Inputs) -> f64 {
+        self.limit(self.omega(x, u))
+    }
+
+    /// `sat(ω)`: ω clamped to the limit, if one is set.
+    #[inline]
+    pub fn limit(&self, omega: f64) -> f64 {
+        match self.omega_limit_rad_s {
+            Some(lim) => omega.clamp(-lim, lim),
+            None => omega,
+        }
     }
 
     /// Inverse of [`Self::omega`]: the ξ that gives frequency deviation ω at δ.
@@ -185,7 +239,13 @@ impl PllModel {
     /// path in (i_d, i_q), which is what a first-order current loop with equal
     /// d and q time constants follows, so the limit τ → 0 of that loop is this
     /// jump (tested): `∫₀¹ L Δi_q / M(i_d(s)) ds = (Δi_q/Δi_d)·ln(M₀/M₁)/k_p`.
+    ///
+    /// With the frequency limiter the step saturates it and neither δ nor ξ
+    /// moves (module notes): the identity.
     pub fn jump(&self, x: &Vec2, from: (f64, f64), to: (f64, f64)) -> Vec2 {
+        if self.omega_limit_rad_s.is_some() {
+            return *x;
+        }
         let (id0, iq0) = from;
         let (id1, iq1) = to;
         let diq = iq1 - iq0;
@@ -318,6 +378,14 @@ impl PlanarSystem for PostFault {
         let u = &self.final_inputs;
         let m = &self.model;
         let x = m.state(p, u);
+        if let Some(lim) = m.omega_limit_rad_s.filter(|lim| p[1].abs() > *lim) {
+            // Saturated: δ̇ = ±ω_max, ω_u = (k_p a(δ) + ξ)/M moves with
+            // ȧ = −V_g cos δ · δ̇ and the wound-back ξ̇.
+            let ws = lim.copysign(p[1]);
+            let xi_dot = m.ki / m.kp * (ws - x[1]);
+            let w_dot = (-m.kp * u.v_g * p[0].cos() * ws + xi_dot) / m.inertia(u.i_d);
+            return Vec2::new(ws, w_dot);
+        }
         let vq = m.v_q(&x, u);
         let xi_dot = m.ki * vq;
         let vq_dot = (-u.v_g * p[0].cos() * p[1] + m.l_h * u.i_d * xi_dot) / m.inertia(u.i_d);

@@ -199,8 +199,9 @@ impl ConverterMonitor {
         let est = self.estimator.update(m, t);
         self.last_estimate = Some(est);
         out.estimate = Some(est);
-        let trusted =
-            self.good_streak >= self.profile.model.cfg.trust_after_samples && est.delta_observed;
+        let trusted = self.good_streak >= self.profile.model.cfg.trust_after_samples
+            && est.delta_observed
+            && est.xi_known;
         self.advance_phase(&m.converter_id, t, &est, out);
         let phase = self.phase.phase();
         if phase != Phase::Normal {
@@ -423,6 +424,7 @@ impl ConverterMonitor {
                 t,
                 elapsed,
                 state: est.state(),
+                state_known: est.xi_known,
             },
             out,
         );
@@ -710,6 +712,8 @@ struct Refresh<'a> {
     t: f64,
     elapsed: f64,
     state: Vec2,
+    /// Whether `state` is known (see [`super::estimate::Estimate::xi_known`]).
+    state_known: bool,
 }
 
 /// The windows' pipeline during a fault: start a prediction when one is
@@ -721,7 +725,9 @@ fn refresh_windows(f: &mut FaultContext, seq: u64, r: Refresh<'_>, out: &mut Out
     let due = r.t - f.last_windows_s >= cfg.windows_period_s
         || (f.windows.is_empty() && f.pending.is_none());
     let mut started = 0;
-    if due && f.pending.is_none() {
+    // No prediction from a state the estimator could not determine (ξ at the
+    // PLL's frequency limit with nothing to carry it from).
+    if due && f.pending.is_none() && r.state_known {
         started = 1;
         f.last_windows_s = r.t;
         let job = WindowsJob {

@@ -11,6 +11,15 @@
 //! nominal frequency from the last trusted instant. ω is the measured PLL frequency
 //! less ω_g, and the PI integrator state is exact from what the PLL sees:
 //! ξ = ω − k_p v_q.
+//!
+//! With a PLL frequency limiter that identity holds only while the limiter
+//! is inactive; at the limit ω says nothing about ξ. The back-calculation
+//! law `ξ̇ = (k_i/k_p)(ω − ξ)` (exact in and out of saturation, see
+//! [`crate::model::pll`]) is a first-order filter of the measured ω, so ξ
+//! is carried from the last sample clear of the limit through every sample
+//! near it (within [`LIMIT_BAND`] of it), ω taken linear between samples.
+//! Without such a sample, or across a gap longer than
+//! [`MAX_PROPAGATION_GAP_S`], ξ is not known and neither is the verdict.
 
 use crate::model::pll::{wrap_angle, Inputs, PllModel};
 use crate::model::Vec2;
@@ -31,6 +40,9 @@ pub struct Estimate {
     pub v_g_v: f64,
     /// Whether δ came from the measured voltage (true) or was propagated.
     pub delta_observed: bool,
+    /// Whether ξ is known (false: the PLL sat at its frequency limit with
+    /// no unsaturated sample to carry ξ from).
+    pub xi_known: bool,
     pub i_d_a: f64,
     pub i_q_a: f64,
 }
@@ -94,6 +106,14 @@ impl GridPhase {
     }
 }
 
+/// A measured |ω| within this share of the PLL's frequency limit counts as
+/// at the limit: ξ is carried by the filter law rather than read off ω (the
+/// law holds on both sides, so a wide band costs nothing).
+pub const LIMIT_BAND: f64 = 0.01;
+/// Longest time between samples over which ξ is carried at the limit [s]:
+/// the limiter may have let go and caught again in a longer gap.
+pub const MAX_PROPAGATION_GAP_S: f64 = 2e-3;
+
 /// Keeps the grid phase between samples.
 #[derive(Debug, Clone)]
 pub struct StateEstimator {
@@ -101,6 +121,9 @@ pub struct StateEstimator {
     /// Below this |v_g| [V] δ is not read from the voltage.
     observable_min_v: f64,
     phase: GridPhase,
+    /// (t [s], ω [rad/s], ξ [rad/s]) of the last sample whose ξ is known,
+    /// kept only with a frequency limiter.
+    last_xi: Option<(f64, f64, f64)>,
 }
 
 impl StateEstimator {
@@ -109,12 +132,39 @@ impl StateEstimator {
             model,
             observable_min_v,
             phase: GridPhase::default(),
+            last_xi: None,
         }
     }
 
-    /// Forget the grid angle (after a gap in the data it cannot be propagated).
+    /// Forget the grid angle (after a gap in the data it cannot be
+    /// propagated), and ξ carried at the frequency limit.
     pub fn reset(&mut self) {
         self.phase = GridPhase::default();
+        self.last_xi = None;
+    }
+
+    /// ξ at `t_s` for measured ω and v_q: algebraic clear of the limit,
+    /// carried by `ξ̇ = (k_i/k_p)(ω − ξ)` near it; `None` if not known.
+    fn xi(&mut self, t_s: f64, omega: f64, v_q: f64) -> Option<f64> {
+        let md = &self.model;
+        let Some(lim) = md.omega_limit_rad_s else {
+            return Some(omega - md.kp * v_q);
+        };
+        let xi = if omega.abs() < (1.0 - LIMIT_BAND) * lim {
+            Some(omega - md.kp * v_q)
+        } else {
+            match self.last_xi {
+                Some((t0, w0, xi0)) if t_s > t0 && t_s - t0 <= MAX_PROPAGATION_GAP_S => {
+                    // Exact for ω linear from w0 to ω over h.
+                    let ah = md.ki / md.kp * (t_s - t0);
+                    let g = -(-ah).exp_m1();
+                    Some((1.0 - g) * xi0 + g * w0 + (omega - w0) * (1.0 - g / ah))
+                }
+                _ => None,
+            }
+        };
+        self.last_xi = xi.map(|x| (t_s, omega, x));
+        xi
     }
 
     pub fn update(&mut self, m: &ConverterMeasurement, t_s: f64) -> Estimate {
@@ -136,11 +186,14 @@ impl StateEstimator {
             None => 0.0,
         };
         let omega = omega_pll - md.omega_g_rad_s;
+        let xi = self.xi(t_s, omega, m.v_q);
         Estimate {
             t_s,
             delta_rad: wrap_angle(delta),
             omega_rad_s: omega,
-            xi_rad_s: omega - md.kp * m.v_q,
+            // Not known: a number still (the state machine needs one), never trusted.
+            xi_rad_s: xi.unwrap_or(omega),
+            xi_known: xi.is_some(),
             v_g_v: v_g,
             delta_observed: self.phase.offset_rad.is_some(),
             i_d_a: m.i_d,
