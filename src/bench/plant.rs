@@ -260,3 +260,90 @@ impl Plant<AVG_N> for Averaged {
         self.cfg.solver
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bench::schedule::{Affine, PhaseKind};
+    use crate::model::{Inputs, PllModel, Settings};
+    use std::f64::consts::PI;
+
+    /// The engine's limited vector field (through the ROM plant) equals the
+    /// averaged plant's formula wherever the averaged plant's currents sit at
+    /// their references with no current transient (ideal current control):
+    /// inside, at and beyond the limit, on the fault and after clearing.
+    #[test]
+    fn the_roms_limited_pll_is_the_averaged_plants() {
+        let s = Settings {
+            pll_freq_limit_hz: Some(3.0),
+            ..Settings::preset("paper-table1").unwrap()
+        };
+        let sys = s.system();
+        let model = PllModel::new(&sys);
+        let lim = 2.0 * PI * 3.0;
+        assert_eq!(model.omega_limit_rad_s, Some(lim));
+        let zb = sys.base.impedance_ohm;
+        let w = sys.base.omega_rad_s;
+        let avg = Averaged::new(AveragedConfig {
+            current_bandwidth_rad_s: 2.0 * PI * 300.0,
+            filter_l_h: 0.1 * zb / w,
+            filter_r_ohm: 0.1 * zb / 30.0,
+            voltage_feedforward_rad_s: None,
+            pll_frequency_limit_rad_s: Some(lim),
+            solver: Solver::Dopri5 { rtol: 1e-9 },
+        });
+        let (vb, ib) = (sys.base.voltage_peak_v, sys.base.current_peak_a);
+        let mut beyond = 0;
+        for (v_g, i_d, i_q) in [(0.3 * vb, 0.01 * ib, -ib), (vb, 0.6 * ib, 0.0)] {
+            let phase = Phase {
+                t0: 0.0,
+                t1: 1.0,
+                kind: PhaseKind::PreFault,
+                v_g,
+                grid: sys.grid,
+                model,
+                i_d: Affine {
+                    at_t0: i_d,
+                    slope: 0.0,
+                },
+                i_q: Affine {
+                    at_t0: i_q,
+                    slope: 0.0,
+                },
+            };
+            let u = Inputs {
+                v_g,
+                i_d,
+                i_q,
+                di_q_dt: 0.0,
+            };
+            for delta in [-2.5, -0.4, 0.7, 2.0] {
+                for k in -12..=12 {
+                    let omega_u = 5.0 * k as f64;
+                    let x = model.state(&Vec2::new(delta, omega_u), &u);
+                    let mut xa = SVector::<f64, AVG_N>::zeros();
+                    xa[ix::DELTA] = x[0];
+                    xa[ix::XI] = x[1];
+                    xa[ix::ID] = i_d;
+                    xa[ix::IQ] = i_q;
+                    // The current PIs hold the filter's resistive drop: di/dt = 0.
+                    xa[ix::ZD] = avg.cfg.filter_r_ohm * i_d;
+                    xa[ix::ZQ] = avg.cfg.filter_r_ohm * i_q;
+                    let (da, oa) = avg.eval(&phase, 0.5, &xa);
+                    let (dr, or) = ReducedOrder.eval(&phase, 0.5, &x);
+                    assert!(da[ix::ID].abs() < 1e-6 && da[ix::IQ].abs() < 1e-6);
+                    let tol = 1e-9 * (1.0 + dr.norm());
+                    assert!((da[ix::DELTA] - dr[0]).abs() < tol, "{delta}, {omega_u}");
+                    assert!(
+                        (da[ix::XI] - dr[1]).abs() < tol,
+                        "{delta}, {omega_u}: {da} vs {dr}"
+                    );
+                    assert!((oa.v_q - or.v_q).abs() < 1e-9 * vb, "{delta}, {omega_u}");
+                    assert!(dr[0].abs() <= lim);
+                    beyond += usize::from(omega_u.abs() > lim);
+                }
+            }
+        }
+        assert!(beyond > 50);
+    }
+}

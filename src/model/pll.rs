@@ -538,6 +538,219 @@ mod tests {
         }
     }
 
+    fn limited(p: &SystemParams, hz: f64) -> PllModel {
+        PllModel {
+            omega_limit_rad_s: Some(2.0 * PI * hz),
+            ..PllModel::new(p)
+        }
+    }
+
+    /// The paper's fault inputs, SI.
+    fn fault_inputs(p: &SystemParams) -> Inputs {
+        let ib = p.base.current_peak_a;
+        Inputs {
+            v_g: 0.3 * p.base.voltage_peak_v,
+            i_d: 0.01 * ib,
+            i_q: -ib,
+            di_q_dt: 0.0,
+        }
+    }
+
+    /// Inside the limit the limited field is the unlimited one, bit for bit;
+    /// beyond it δ̇ = ±ω_max and ξ̇ = (k_i/k_p)(±ω_max − ξ); continuous across.
+    #[test]
+    fn limited_vector_field_inside_at_and_beyond_the_limit() {
+        let (p, _) = table1();
+        let free = PllModel::new(&p);
+        let m = limited(&p, 3.0);
+        let lim = 2.0 * PI * 3.0;
+        let u = fault_inputs(&p);
+        let mut beyond = 0;
+        for &delta in &[-2.0, -0.5, 0.3, 1.0, 2.9] {
+            for k in -40..=40 {
+                // ξ from ω_u = k rad/s at this δ.
+                let x = Vec2::new(delta, free.xi_from_omega(delta, k as f64, &u));
+                let w = free.omega(&x, &u);
+                let (f0, f1) = (free.derivative(&x, &u), m.derivative(&x, &u));
+                if w.abs() <= lim {
+                    assert_eq!(f0, f1, "ω_u {w}");
+                } else {
+                    beyond += 1;
+                    let ws = lim.copysign(w);
+                    assert_eq!(f1[0], ws);
+                    assert!((f1[1] - m.ki / m.kp * (ws - x[1])).abs() < 1e-12 * f1[1].abs());
+                    assert_eq!(m.limited_omega(&x, &u), ws);
+                }
+            }
+            // Continuous at the kink: ω_u = lim (1 ± 1e-9).
+            for sign in [-1.0, 1.0] {
+                let at =
+                    |w: f64| m.derivative(&Vec2::new(delta, free.xi_from_omega(delta, w, &u)), &u);
+                let (a, b) = (at(sign * lim * (1.0 - 1e-9)), at(sign * lim * (1.0 + 1e-9)));
+                assert!((a - b).norm() < 1e-6 * a.norm(), "{a} vs {b}");
+            }
+        }
+        assert!(beyond > 100);
+        // The chart and the equilibria do not change.
+        let pt = Vec2::new(0.4, 50.0);
+        assert_eq!(m.state(&pt, &u), free.state(&pt, &u));
+        assert_eq!(m.equilibria(&u).unwrap(), free.equilibria(&u).unwrap());
+    }
+
+    /// A first-order current loop with the limiter converges, as τ → 0, to
+    /// the limiter's jump map: the identity on (δ, ξ) (the Dirac in v_q
+    /// saturates the PLL, which bounds δ̇ and ξ̇).
+    #[test]
+    fn with_the_limiter_a_fast_current_loop_converges_to_no_jump() {
+        use crate::integration::{integrate, Tolerances};
+        let (p, _) = table1();
+        let m = limited(&p, 5.0);
+        let ib = p.base.current_peak_a;
+        let vg = p.base.voltage_peak_v;
+        let x0 = Vec2::new(0.9, 0.0);
+        let unlimited_jump = PllModel::new(&p).jump(&x0, (0.01 * ib, 0.0), (0.01 * ib, -ib));
+        for (from, to) in [
+            ((0.01 * ib, 0.0), (0.01 * ib, -ib)),
+            ((ib, 0.0), (0.01 * ib, -ib)),
+            ((0.01 * ib, -ib), (0.01 * ib, 0.0)),
+        ] {
+            assert_eq!(m.jump(&x0, from, to), x0);
+            let mut errors = Vec::new();
+            for tau in [1e-3, 1e-4, 1e-5, 1e-6] {
+                let f = |_t: f64, y: &nalgebra::Vector4<f64>| {
+                    let did = (to.0 - y[2]) / tau;
+                    let diq = (to.1 - y[3]) / tau;
+                    let u = Inputs {
+                        v_g: vg,
+                        i_d: y[2],
+                        i_q: y[3],
+                        di_q_dt: diq,
+                    };
+                    let d = m.derivative(&Vec2::new(y[0], y[1]), &u);
+                    nalgebra::Vector4::new(d[0], d[1], did, diq)
+                };
+                let tol = Tolerances {
+                    rtol: 1e-11,
+                    atol: 1e-12,
+                    ..Tolerances::default()
+                };
+                let t_end = 40.0 * tau;
+                let y0 = nalgebra::Vector4::new(x0[0], x0[1], from.0, from.1);
+                let y = integrate(f, 0.0, y0, t_end, &[], &tol).unwrap();
+                let u_end = Inputs {
+                    v_g: vg,
+                    i_d: to.0,
+                    i_q: to.1,
+                    di_q_dt: 0.0,
+                };
+                let ideal = integrate(
+                    |_t, x: &Vec2| m.derivative(x, &u_end),
+                    0.0,
+                    x0,
+                    t_end,
+                    &[],
+                    &tol,
+                )
+                .unwrap();
+                errors.push((Vec2::new(y[0], y[1]) - ideal).norm());
+            }
+            // The PLL saturates for about τ·ln(k_p W/(τ ω_max)) (W the Dirac's
+            // weight), so δ and ξ move O(τ ln 1/τ): measured 0.45, 0.45,
+            // 0.074, 0.010 for the i_q step; the unlimited jump is 2.2 away.
+            assert!(errors[1..].windows(2).all(|w| w[1] < w[0]), "{errors:?}");
+            assert!(errors[3] < 0.2 * errors[2], "{errors:?}");
+            assert!(
+                errors[3] < 0.01 * (unlimited_jump - x0).norm(),
+                "{errors:?}"
+            );
+        }
+    }
+
+    /// The final system's plane velocity, saturated or not, is the time
+    /// derivative of the chart along the limited flow.
+    #[test]
+    fn limited_plane_velocity_is_the_chart_along_the_flow() {
+        let (p, sc) = table1();
+        let mut p3 = p;
+        p3.pll.freq_limit_rad_s = Some(2.0 * PI * 3.0);
+        let sys = PostFault::new(&p3, &sc, 28.4e3).unwrap();
+        assert_eq!(sys.model.omega_limit_rad_s, p3.pll.freq_limit_rad_s);
+        let t = 10.0; // after the ramp: the final inputs
+        for pt in [
+            Vec2::new(0.5, 5.0),
+            Vec2::new(0.5, 30.0),
+            Vec2::new(-2.0, -40.0),
+            Vec2::new(2.5, 19.0),
+        ] {
+            let x = sys.from_plane(t, &pt);
+            let f = sys.derivative(t, &x);
+            let h = 1e-7;
+            let fd = (sys.to_plane(t, &(x + h * f)) - sys.to_plane(t, &(x - h * f))) / (2.0 * h);
+            let v = sys.plane_velocity_final(&pt);
+            assert!((fd - v).norm() < 1e-5 * v.norm(), "{pt}: {fd} vs {v}");
+        }
+    }
+
+    /// Dormand–Prince's error control across the kink: trajectories that
+    /// enter and leave the limit converge with the tolerance to a tight reference.
+    #[test]
+    fn the_integrator_resolves_the_limiters_kink() {
+        use crate::integration::{integrate, Tolerances};
+        let (p, _) = table1();
+        let m = limited(&p, 1.0);
+        let u = Inputs {
+            v_g: p.base.voltage_peak_v,
+            i_d: p.base.current_peak_a,
+            i_q: 0.0,
+            di_q_dt: 0.0,
+        };
+        // 0.6 rad off the equilibrium: the oscillation hits ±1 Hz several times.
+        let x0 = m.state(
+            &Vec2::new(m.equilibria(&u).unwrap().stable_delta_rad + 0.9, 0.0),
+            &u,
+        );
+        let run = |rtol: f64| {
+            let tol = Tolerances {
+                rtol,
+                atol: rtol * 1e-2,
+                ..Tolerances::default()
+            };
+            integrate(|_t, x: &Vec2| m.derivative(x, &u), 0.0, x0, 1.0, &[], &tol).unwrap()
+        };
+        // Count the kink crossings on a 1 ms grid.
+        let mut crossings = 0;
+        let mut x = x0;
+        let mut was = false;
+        for _ in 0..1000 {
+            x = integrate(
+                |_t, x: &Vec2| m.derivative(x, &u),
+                0.0,
+                x,
+                1e-3,
+                &[],
+                &Tolerances::default(),
+            )
+            .unwrap();
+            let sat = m.omega(&x, &u).abs() > m.omega_limit_rad_s.unwrap();
+            crossings += usize::from(sat != was);
+            was = sat;
+        }
+        assert!(
+            crossings >= 2,
+            "the trajectory crosses the kink {crossings} times"
+        );
+        let reference = run(1e-13);
+        let errs: Vec<f64> = [1e-6, 1e-8, 1e-10]
+            .iter()
+            .map(|&r| (run(r) - reference).norm())
+            .collect();
+        eprintln!("{crossings} kink crossings; errors at rtol 1e-6, 1e-8, 1e-10: {errs:?}");
+        assert!(
+            errs[0] < 1e-3 && errs[1] < 1e-5 && errs[2] < 1e-7,
+            "{errs:?}"
+        );
+    }
+
     #[test]
     fn impossible_operating_points_are_errors() {
         let (p, mut sc) = table1();

@@ -201,3 +201,112 @@ impl StateEstimator {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::integration::{integrate, Tolerances};
+    use crate::model::Settings;
+    use crate::wire::Time;
+
+    /// The paper's fault on a PLL limited to 3 Hz, sampled at 10 kHz:
+    /// (t, true ξ, measurement) per sample; the limiter engages after ~0.6 s.
+    fn limited_fault_run() -> (PllModel, Vec<(f64, f64, ConverterMeasurement)>) {
+        let s = Settings {
+            pll_freq_limit_hz: Some(3.0),
+            ..Settings::preset("paper-eq19").unwrap()
+        };
+        let p = s.system();
+        let m = PllModel::new(&p);
+        let sc = s.scenario();
+        let u = Inputs::from(sc.fault);
+        let mut x = Vec2::new(
+            m.equilibria(&sc.pre_fault.into()).unwrap().stable_delta_rad,
+            0.0,
+        );
+        let tol = Tolerances {
+            rtol: 1e-12,
+            atol: 1e-12,
+            ..Tolerances::default()
+        };
+        let h = 1e-4;
+        let mut out = Vec::new();
+        for k in 0..10_000 {
+            let t = k as f64 * h;
+            if k > 0 {
+                x = integrate(|_t, x: &Vec2| m.derivative(x, &u), 0.0, x, h, &[], &tol).unwrap();
+            }
+            let w = m.limited_omega(&x, &u);
+            // v_q as the PLL sees it, with the actual δ̇.
+            let v_q = m.v_q(&x, &u) + (w - m.omega(&x, &u)) * m.l_h * u.i_d;
+            let meas = ConverterMeasurement {
+                stamp: Time::from_secs_f64(t),
+                converter_id: "c".into(),
+                v_d: 0.0,
+                v_q,
+                i_d: u.i_d,
+                i_q: u.i_q,
+                pll_angle: m.omega_g_rad_s * t + x[0],
+                pll_frequency: m.omega_g_rad_s + w,
+            };
+            out.push((t, x[1], meas));
+        }
+        (m, out)
+    }
+
+    /// At the limit ξ is carried from the last sample clear of it, to the
+    /// model's ξ; a monitor that has not seen ξ off the limit, or lost the
+    /// thread in a gap, says ξ is not known.
+    #[test]
+    fn xi_at_the_frequency_limit_is_carried_or_not_known() {
+        let (m, run) = limited_fault_run();
+        let lim = m.omega_limit_rad_s.unwrap();
+        let at_limit = |meas: &ConverterMeasurement| {
+            (meas.pll_frequency - m.omega_g_rad_s).abs() >= lim * (1.0 - 1e-12)
+        };
+        let saturated = run.iter().filter(|r| at_limit(&r.2)).count();
+        assert!(saturated > 2000, "{saturated} samples at the limit");
+        let mut est = StateEstimator::new(m, 1.0);
+        let mut worst = 0.0f64;
+        for (t, xi, meas) in &run {
+            let e = est.update(meas, *t);
+            assert!(e.xi_known, "{t}");
+            worst = worst.max((e.xi_rad_s - xi).abs());
+        }
+        // ξ moves by tens of rad/s at the limit; carried, it stays on the model's.
+        assert!(worst < 1e-5, "ξ off by {worst} rad/s"); // measured 2.2e-6, at the kink
+                                                         // Read off ω at the limit, ξ would be wrong by far more.
+        let naive =
+            |meas: &ConverterMeasurement| meas.pll_frequency - m.omega_g_rad_s - m.kp * meas.v_q;
+        let naive_worst = run
+            .iter()
+            .map(|(_, xi, meas)| (naive(meas) - xi).abs())
+            .fold(0.0, f64::max);
+        assert!(naive_worst > 0.3, "{naive_worst}");
+        let meas_last = &run[run.len() - 1].2;
+        // Started at the limit: not known, and stays so while at the limit.
+        let first_sat = run.iter().position(|r| at_limit(&r.2)).unwrap();
+        let mut late = StateEstimator::new(m, 1.0);
+        for (t, _, meas) in &run[first_sat + 10..] {
+            assert!(!late.update(meas, *t).xi_known, "{t}");
+        }
+        // A gap longer than MAX_PROPAGATION_GAP_S at the limit: not known after it.
+        let mut gap = StateEstimator::new(m, 1.0);
+        let skip = first_sat + 100;
+        let n_gap = (MAX_PROPAGATION_GAP_S / 1e-4) as usize + 5;
+        for (k, (t, _, meas)) in run.iter().enumerate() {
+            if k > skip && k <= skip + n_gap {
+                continue;
+            }
+            let e = gap.update(meas, *t);
+            assert_eq!(e.xi_known, k <= skip, "{t}");
+        }
+        // Without a limiter, ξ is ω − k_p v_q as ever.
+        let free = PllModel {
+            omega_limit_rad_s: None,
+            ..m
+        };
+        let e = StateEstimator::new(free, 1.0).update(&meas_last.clone(), 1.0);
+        assert!(e.xi_known && e.xi_rad_s == naive(meas_last));
+    }
+}
