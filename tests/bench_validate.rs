@@ -437,3 +437,81 @@ fn bench_publishes_every_sample_to_the_monitors_zenoh_receiver() {
         );
     }
 }
+
+/// With a 3 Hz PLL frequency limiter (engine and plant: `--pll-freq-limit-hz`
+/// sets both), on paper-eq19.
+///
+/// The reduced-order plant is the engine's limited model: every edge
+/// agrees on both sides and every edge the 5 ms scan can resolve is found
+/// within 0.1 ms (28.4 kA/s has two 0.2 ms windows the scan steps over).
+///
+/// The averaged plant's edges are EARLIER than predicted, measured at 42.6 kA/s:
+///
+/// | current loop | observed − predicted |
+/// |--------------|----------------------|
+/// | 300 Hz  | −16.3 … −36.6 ms |
+/// | 1 kHz   | −7.3 … −17.7 ms  |
+/// | 3 kHz   | −3.0 … −7.8 ms   |
+/// | 10 kHz  | −1.1 … −3.0 ms   |
+///
+/// The engine's limited jump is the limit of a current loop whose τ → 0 (no
+/// jump: the step's v_q spike saturates the PLL); a finite τ lets the PLL
+/// move while the spike is below the limit, an error O(τ ln 1/τ), slower
+/// than the unlimited model's O(τ) (+11 ms at 300 Hz, +1.1 ms at 3 kHz).
+#[test]
+fn with_a_frequency_limiter_the_plants_converge_on_the_engine() {
+    let limited = ["--pll-freq-limit-hz", "3"];
+    let rom = validate_json(&[&limited[..], &["--plant", "reduced-order"]].concat());
+    assert_eq!(rom["all_agree"], true);
+    assert_eq!(rom["settings"]["pll_freq_limit_hz"], 3.0);
+    let edges = rom["edges"].as_array().unwrap();
+    assert!(edges.len() >= 15, "{}", edges.len());
+    let edge = |e: &serde_json::Value| {
+        (
+            e["ramp_ka_per_s"].as_f64().unwrap(),
+            e["edge_s"].as_f64().unwrap(),
+        )
+    };
+    let mut resolved = 0;
+    for e in edges {
+        let (ramp, t) = edge(e);
+        // Edges with a neighbour closer than the scan step cannot all be found.
+        if edges
+            .iter()
+            .map(edge)
+            .any(|(r, u)| r == ramp && u != t && (u - t).abs() < 5e-3)
+        {
+            continue;
+        }
+        let d = e["difference_s"].as_f64().unwrap();
+        assert!(d.abs() <= 0.1e-3, "ROM edge {t}: Δ = {d}");
+        resolved += 1;
+    }
+    assert!(resolved >= 15, "{resolved}");
+    let averaged = |hz: &str| {
+        let doc = validate_json(
+            &[
+                &limited[..],
+                &["--ramp-ka-per-s", "42.6", "--current-bandwidth-hz", hz],
+            ]
+            .concat(),
+        );
+        assert!(
+            doc["observed"][0]["paired_in_order"] == true,
+            "{hz} Hz: {doc}"
+        );
+        differences(&doc)
+    };
+    let slow = averaged("300");
+    let fast = averaged("3000");
+    eprintln!("limited, 300 Hz: {slow:?}\nlimited, 3 kHz: {fast:?}");
+    assert_eq!(slow.len(), 9);
+    assert_eq!(fast.len(), slow.len());
+    for (&(_, edge, s), &(_, _, f)) in slow.iter().zip(&fast) {
+        assert!(s < 0.0 && s > -40e-3, "edge {edge}: {s} at 300 Hz");
+        assert!(
+            f < 0.0 && f > 0.4 * s,
+            "edge {edge}: {s} at 300 Hz, {f} at 3 kHz"
+        );
+    }
+}
