@@ -663,3 +663,111 @@ fn a_clock_stepped_back_is_resynchronised() {
         assert_eq!(last.data_status(), Some(tlroa::wire::DataStatus::Ok));
     }
 }
+
+/// paper-eq19 with a 3 Hz PLL frequency limiter, engine and plant (the
+/// reduced-order plant takes the `[system]`'s limiter).
+fn limited_table() -> Arc<TlroaTable> {
+    let s = Settings {
+        pll_freq_limit_hz: Some(3.0),
+        ..Settings::preset("paper-eq19").unwrap()
+    };
+    Arc::new(TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}).unwrap())
+}
+
+fn limited_scenario(clearing_after_s: f64) -> BenchScenario {
+    let toml = format!(
+        "converter_id = \"wt-01\"\nduration_s = 4.5\noutput_rate_hz = 10000\n\
+         [system]\npreset = \"paper-eq19\"\npll_freq_limit_hz = 3.0\n\
+         [[fault]]\ninception_s = 0.1\nclearing_s = {}\nramp_ka_per_s = 28.4\n",
+        0.1 + clearing_after_s
+    );
+    BenchScenario::from_toml_str(&toml).unwrap()
+}
+
+/// The PLL sits at its 3 Hz limit from ~0.55 s after inception: the monitor
+/// carries ξ through it and its verdict at clearing is the limited engine's
+/// offline one; a 3 ms hole in the stream at the limit (shorter than a gap)
+/// leaves ξ not known, and nothing is stable until clearing.
+#[test]
+fn at_the_pll_frequency_limit_verdicts_follow_the_limited_engine_or_are_not_known() {
+    let t = limited_table();
+    let pred = FaultOnPrediction::from_pre_fault(&t.params, &t.scenario, 1.0).unwrap();
+    let offline = all_windows(&pred, &t);
+    let lim = 2.0 * std::f64::consts::PI * 3.0;
+    let cleared = |outs: &[Output]| {
+        events(outs)
+            .iter()
+            .find_map(|e| match e {
+                Event::FaultCleared {
+                    predicted_stable_ramps_a_per_s,
+                    ..
+                } => Some(predicted_stable_ramps_a_per_s.clone()),
+                _ => None,
+            })
+            .expect("a clearing event")
+    };
+    let mut seen_both = false;
+    for clear_after in [0.60, 0.70, 0.84] {
+        let expected: Vec<f64> = offline
+            .iter()
+            .filter(|w| w.stable_at(clear_after))
+            .map(|w| w.ramp_a_per_s)
+            .collect();
+        seen_both |= expected.len() == 2;
+        let samples: Vec<_> = Simulation::new(&limited_scenario(clear_after))
+            .unwrap()
+            .map(|r| measurement(&r.unwrap().sample))
+            .collect();
+        // At the limit when cleared.
+        let k_clear = ((0.1 + clear_after) * 1e4) as usize - 5;
+        let w = samples[k_clear].pll_frequency - 2.0 * std::f64::consts::PI * 50.0;
+        assert!((w.abs() - lim).abs() < 1e-9, "ω = {w} at clearing");
+        let mut monitor = Monitor::new(t.clone(), MonitorConfig::default());
+        let outs: Vec<Output> = samples.iter().map(|m| monitor.push(m)).collect();
+        assert_eq!(cleared(&outs), expected, "cleared after {clear_after} s");
+        // Its margins at the limit are the offline ones, from the carried ξ.
+        let (mut worst, mut n) = (0.0f64, 0);
+        for m in outs.iter().filter_map(|o| o.margin.as_ref()) {
+            // (The debounce samples after clearing are FAULT too, past the fault-on trajectory.)
+            let at_limit = (m.omega.abs() - lim).abs() < 1e-9;
+            if m.phase != Phase::Fault as u8 || !at_limit || m.fault_elapsed >= clear_after {
+                continue;
+            }
+            for (r, e) in m.ramps.iter().zip(&t.entries) {
+                let d = e
+                    .tlroa
+                    .signed_distance(&pred.post_clearing_point(e, m.fault_elapsed));
+                worst = worst.max((r.boundary_distance - d).abs());
+            }
+            n += 1;
+        }
+        assert!(n > 400, "{n} margins at the limit");
+        eprintln!("cleared after {clear_after} s: {n} margins at the limit, within {worst:.2e} of the offline ones");
+        assert!(worst < 1e-6, "{worst}"); // measured 3e-9
+                                          // The same stream with 3 ms missing at the limit, 20 ms before clearing.
+        let hole = k_clear - 200..k_clear - 170;
+        let mut monitor = Monitor::new(t.clone(), MonitorConfig::default());
+        let outs: Vec<Output> = samples
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| !hole.contains(k))
+            .map(|(_, m)| monitor.push(m))
+            .collect();
+        assert_eq!(monitor.stats().gaps, 0, "3 ms is not a gap");
+        let after_hole = hole.start..k_clear - 30;
+        for o in &outs[after_hole] {
+            let m = o.margin.as_ref().unwrap();
+            assert_eq!(m.phase, Phase::Fault as u8);
+            assert!(m.ramps.iter().all(|r| !r.stable_if_cleared_now), "{m:?}");
+        }
+        assert_eq!(
+            cleared(&outs),
+            Vec::<f64>::new(),
+            "not known after the hole"
+        );
+    }
+    assert!(
+        seen_both,
+        "a clearing time stable for both ramp rates was tested"
+    );
+}
