@@ -458,7 +458,8 @@ impl PlantFile {
                 if let Some((field, _)) = set.iter().find(|(_, s)| *s) {
                     return Err(BenchError::Invalid(format!(
                         "plant.{field} only applies to kind = \"averaged\" \
-                         (the reduced-order plant is exactly the engine's model)"
+                         (the reduced-order plant is exactly the engine's model; \
+                         its PLL frequency limiter is [system] pll_freq_limit_hz)"
                     )));
                 }
                 Ok(PlantConfig::ReducedOrder)

@@ -314,6 +314,9 @@ mod tests {
             [[converter]]
             id = "t1-*"
             preset = "paper-table1"
+            [[converter]]
+            id = "lim-*"
+            pll_freq_limit_hz = 3.0
             "#,
             &s,
             &c,
@@ -328,6 +331,14 @@ mod tests {
         assert_eq!(p("wt-17").scr, s.scr, "the defaults over the base");
         assert_eq!(p("wt-17").x_over_r, 10.0);
         assert_eq!(p("t1-3").scr, 1.2, "its own preset");
+        // A converter's own PLL frequency limiter: its model and its table key.
+        let lim = farm.profile("lim-1").unwrap();
+        assert_eq!(lim.model.pll.omega_limit_rad_s, Some(6.0 * std::f64::consts::PI));
+        assert_eq!(farm.profile("wt-17").unwrap().model.pll.omega_limit_rad_s, None);
+        assert_ne!(
+            crate::table::cache::key(&p("lim-1")),
+            crate::table::cache::key(&p("wt-17"))
+        );
         let cfg = &farm.profile("wt-02").unwrap().model.cfg;
         assert_eq!((cfg.fault_enter_pu, cfg.fault_exit_pu), (0.7, 0.9));
         assert_eq!(
