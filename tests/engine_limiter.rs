@@ -119,9 +119,10 @@ fn presets_with_a_3_hz_limiter_agree_with_brute_force() {
 #[test]
 fn converters_of_the_space_with_an_engaged_limiter_agree_with_brute_force() {
     const SEED: u64 = 9_2026;
-    // Set 12 (17.8 Hz, at the limit 0.36 s, 6 edges). Of the later draws
-    // with windows, 38, 52, 67, 71 and 77 exceed the work cap with the
-    // limiter (52 and 71 without it too): ARCHITECTURE.md, known gaps.
+    // Set 12 (17.8 Hz, at the limit 0.36 s, 6 edges); 2, 5, 7 before it are
+    // stable throughout. Later draws that engage a limit, 38, 52, 67, 71
+    // and 77, exceed the work cap with it (52 and 71 without it too):
+    // ARCHITECTURE.md, known gap.
     const WANTED: usize = 1;
     let mut rng = rand::rngs::StdRng::seed_from_u64(SEED);
     let mut checked = 0;

@@ -333,8 +333,14 @@ mod tests {
         assert_eq!(p("t1-3").scr, 1.2, "its own preset");
         // A converter's own PLL frequency limiter: its model and its table key.
         let lim = farm.profile("lim-1").unwrap();
-        assert_eq!(lim.model.pll.omega_limit_rad_s, Some(6.0 * std::f64::consts::PI));
-        assert_eq!(farm.profile("wt-17").unwrap().model.pll.omega_limit_rad_s, None);
+        assert_eq!(
+            lim.model.pll.omega_limit_rad_s,
+            Some(6.0 * std::f64::consts::PI)
+        );
+        assert_eq!(
+            farm.profile("wt-17").unwrap().model.pll.omega_limit_rad_s,
+            None
+        );
         assert_ne!(
             crate::table::cache::key(&p("lim-1")),
             crate::table::cache::key(&p("wt-17"))
