@@ -881,6 +881,46 @@ fn soak_60s_memory_stays_flat() {
     assert!(growth_kb < 4 * 1024, "{growth_kb} kB in 60 s: {doc}");
 }
 
+/// `launch-scripts/farm-load.sh` at the CI size (its default is 100
+/// converters: README): 10 converters of the ten farm sets at 1 kHz over
+/// both transports through one farm monitor. Every sample is used once
+/// (a turbine that loses synchronism spins its PLL beyond any plausible
+/// frequency: those samples are `absurd`, both copies), one table per set,
+/// and the node's peak memory is reported.
+#[test]
+fn farm_load_script_at_the_ci_size() {
+    let _one = serial();
+    if !in_private_netns("farm_load_script_at_the_ci_size") {
+        return;
+    }
+    let out = Command::new(repo().join("launch-scripts/farm-load.sh"))
+        .args(["--converters", "10", "--duration-s", "2"])
+        .env("TLROA_BIN", env!("CARGO_BIN_EXE_tlroa"))
+        .output()
+        .expect("farm-load.sh");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    eprintln!("{stderr}");
+    assert!(out.status.success(), "farm-load.sh: {stdout}\n{stderr}");
+    let doc: Value = serde_json::from_str(stdout.lines().last().expect("summary")).expect("JSON");
+    eprintln!("{doc}");
+    let (load, r) = (&doc["farm_load"], &doc["report"]);
+    let n = |v: &Value| v.as_u64().unwrap_or(0);
+    assert_eq!(n(&load["samples_sent"]), 20_010, "{doc}");
+    assert_eq!(r["tables_computed"], 10, "{doc}");
+    assert_eq!(
+        n(&r["accepted"]) + n(&r["rejected"]["absurd"]) / 2,
+        20_010,
+        "every sample used once: {doc}"
+    );
+    assert_eq!(n(&r["duplicates"]), n(&r["accepted"]), "{doc}");
+    assert!(n(&load["rss_peak_kb"]) > 10_000, "{doc}");
+    assert!(
+        r["tables_ready_s"].as_f64().is_some_and(f64::is_finite),
+        "{doc}"
+    );
+}
+
 /// A farm on the bench, published by one process over both default
 /// transports, through one farm monitor: every turbine's prediction at
 /// clearing is what the bench's truth says of it, every table was
