@@ -279,7 +279,9 @@ pub mod cache {
     // 4: the settling phase cut short on a Hausdorff test of the in-band
     // front (the normal-speed test never passed on fast PLLs); crowded
     // points near the band dropped.
-    const ENGINE_VERSION: u32 = 4;
+    // 5: straight in-band segments tracked up to 2 tolerances (split to the
+    // tolerance at t = 0); far family points guessed on the current curve.
+    const ENGINE_VERSION: u32 = 5;
 
     #[derive(serde::Serialize, serde::Deserialize)]
     struct Stored {

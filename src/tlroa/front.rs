@@ -80,6 +80,15 @@ const NEAR_RETRIES: usize = 2;
 /// After a skip that mattered, the compared region reaches this many times
 /// as far beyond the band as the farthest point that mattered.
 const SKIP_REACH_FACTOR: f64 = 1.5;
+/// Near the band, a segment up to this many tolerances long is not split
+/// while the front is straight over it (its Catmull–Rom midpoint within
+/// [`STRAIGHT_BEND`] tolerances of the chord's): the points are integrated,
+/// and at t = 0 such segments are split on the curve to the tolerance.
+const SPARSE_CHORD: f64 = 2.0;
+const STRAIGHT_BEND: f64 = 0.05;
+/// Neighbours on each side of a point in the compared region whose exact
+/// place matters (Catmull–Rom reads two on each side).
+const ACCURATE_REACH: usize = 2;
 /// Refinement passes per interval before giving up.
 const MAX_PASSES: usize = 48;
 
@@ -102,6 +111,10 @@ struct Point {
     /// How far beyond the compared region it was when the settling phase
     /// was skipped (0: inside it, or no skip).
     far_at_skip: f64,
+    /// Placed by interpolation on the current far curve of its family, not
+    /// integrated from the family's kept polyline: recomputed from there
+    /// (at its parameter) before it is used near the band.
+    guessed: bool,
 }
 
 /// The reachable ω band in scaled units and the tolerance that goes with it.
@@ -279,7 +292,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             }
             self.stats.work += moved.len();
             // The longest resolved segment, in tolerances, after the interval.
-            let stretch = self.worst_resolved(&moved, t_b);
+            let stretch = self.worst_resolved(&pts, &moved, t, t_b);
             if stretch > REDO_STRETCH && t - t_b > MIN_INTERVAL_S {
                 self.stats.redone += 1;
                 dt = (t - t_b) * (0.9 * REDO_STRETCH.ln() / stretch.ln()).clamp(0.1, 0.5);
@@ -297,7 +310,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             .clamp(MIN_INTERVAL_S, MAX_INTERVAL_S);
             t = t_b;
             pts = moved;
-            self.refine(&mut pts, t)?;
+            self.refine(&mut pts, t, t == 0.0)?;
             self.make_families(&mut pts, t);
             self.thin(&mut pts, t);
             self.coarsen(&mut pts, t);
@@ -368,6 +381,9 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                 }
             }
         }
+        // To the tolerance everywhere near the band at t = 0 (already so
+        // unless the settling phase was skipped straight to t = 0).
+        self.refine(&mut pts, 0.0, true)?;
         log::debug!("front tracking: {:?}", self.stats);
         let curve: Vec<Vec2> = pts
             .iter()
@@ -428,6 +444,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                         h: None,
                         fam: None,
                         far_at_skip: 0.0,
+                        guessed: false,
                     })
                     .collect());
             }
@@ -438,9 +455,12 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
 
     /// Longest segment between two non-family points near the band, in
     /// units of its tolerance.
-    fn worst_resolved(&self, pts: &[Point], t: f64) -> f64 {
+    /// (A sparse segment, longer than the tolerance before the interval,
+    /// counts in units of its length then: its stretch.)
+    fn worst_resolved(&self, before: &[Point], pts: &[Point], t_a: f64, t: f64) -> f64 {
         let n = pts.len();
         let plane: Vec<Vec2> = pts.iter().map(|p| self.scaled(t, &p.y)).collect();
+        let was: Vec<Vec2> = before.iter().map(|p| self.scaled(t_a, &p.y)).collect();
         let mut worst = 0.0f64;
         for i in 0..n {
             let j = (i + 1) % n;
@@ -451,17 +471,74 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             if self.band.far(d) {
                 continue;
             }
-            worst = worst.max((plane[i] - plane[j]).norm() / self.band.tol_at(d));
+            let unit = self.band.tol_at(d).max((was[i] - was[j]).norm());
+            worst = worst.max((plane[i] - plane[j]).norm() / unit);
         }
         worst
     }
 
+    /// Which points need an honest place at `t`: those within
+    /// [`ACCURATE_REACH`] points of one in the compared region (the margin,
+    /// or wider after a retry: the convergence test reads them).
+    fn needs_honest(&self, excess: &[f64]) -> Vec<bool> {
+        let n = excess.len();
+        let mut need = vec![false; n];
+        for i in 0..n {
+            if excess[i] <= self.band.compare {
+                for d in 0..=2 * ACCURATE_REACH {
+                    need[(i + n + d - ACCURATE_REACH) % n] = true;
+                }
+            }
+        }
+        need
+    }
+
+    /// The point at parameter `s` of family `f`, integrated from the
+    /// family's kept polyline to `t`.
+    fn from_family(&mut self, f: &Family, s: f64, t: f64) -> Result<(Vec2, f64), Error> {
+        let t_s = f.t_s.get();
+        let (y, h) = self.advance(on_polyline(&f.ys, s), None, t_s, t)?;
+        self.stats.family_splits += 1;
+        self.stats.work += ((t_s - t) / MAX_INTERVAL_S).ceil() as usize + 1;
+        Ok((y, h))
+    }
+
+    /// Guessed points that now need an honest place get it from their
+    /// family's kept polyline.
+    fn settle_guessed(&mut self, pts: &mut [Point], t: f64) -> Result<(), Error> {
+        if !pts.iter().any(|p| p.guessed) {
+            return Ok(());
+        }
+        let excess: Vec<f64> = pts
+            .iter()
+            .map(|p| self.band.excess(&self.scaled(t, &p.y)))
+            .collect();
+        let need = self.needs_honest(&excess);
+        for (p, need) in pts.iter_mut().zip(need) {
+            if p.guessed && need {
+                let (f, s) = p.fam.clone().expect("guessed points belong to a family");
+                (p.y, p.h) = {
+                    let (y, h) = self.from_family(&f, s, t)?;
+                    (y, Some(h))
+                };
+                p.guessed = false;
+            }
+        }
+        Ok(())
+    }
+
     /// Insert points until every segment is within its tolerance at `t`.
-    fn refine(&mut self, pts: &mut Vec<Point>, t: f64) -> Result<(), Error> {
+    /// Near the band, straight segments up to [`SPARSE_CHORD`] tolerances
+    /// are left as they are unless `dense` (at t = 0).
+    fn refine(&mut self, pts: &mut Vec<Point>, t: f64, dense: bool) -> Result<(), Error> {
         for _ in 0..MAX_PASSES {
+            // Guesses now near the band (or next to it) first get their
+            // honest place.
+            self.settle_guessed(pts, t)?;
             let n = pts.len();
             let plane: Vec<Vec2> = pts.iter().map(|p| self.scaled(t, &p.y)).collect();
             let excess: Vec<f64> = plane.iter().map(|p| self.band.excess(p)).collect();
+            let need = self.needs_honest(&excess);
             let mut out: Vec<Point> = Vec::with_capacity(n + n / 4);
             let mut inserted = 0usize;
             for i in 0..n {
@@ -472,8 +549,18 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                 // is split from its family if it ever swings back).
                 let frozen = excess[i].min(excess[j]) > self.band.freeze
                     && (plane[i][1] > self.band.hi) == (plane[j][1] > self.band.hi);
-                if !frozen && (plane[i] - plane[j]).norm() > tol {
-                    out.push(self.split(pts, &plane, i, t)?);
+                let d = (plane[i] - plane[j]).norm();
+                let split = !frozen
+                    && d > tol
+                    && (dense
+                        || tol > self.band.tol
+                        || d > SPARSE_CHORD * tol
+                        || self.bend(&plane, i) > STRAIGHT_BEND * tol);
+                if split {
+                    // Honest between honest points only: a guess is not where
+                    // its parameter on the kept polyline would put it.
+                    let honest = (need[i] || need[j]) && !pts[i].guessed && !pts[j].guessed;
+                    out.push(self.split(pts, &plane, i, t, honest)?);
                     inserted += 1;
                 }
             }
@@ -490,25 +577,54 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         )))
     }
 
+    /// How far the front bends away from the chord `i`–`i + 1`: the
+    /// distance of its Catmull–Rom midpoint from the chord's line (normal
+    /// to it: with unequal neighbouring chords the midpoint also slides
+    /// along a straight front, and that is no bend).
+    fn bend(&self, plane: &[Vec2], i: usize) -> f64 {
+        let n = plane.len();
+        let k = |d: isize| plane[(i as isize + d).rem_euclid(n as isize) as usize];
+        let quad = [k(-1), k(0), k(1), k(2)];
+        let (a, b) = (quad[1], quad[2]);
+        let m = centripetal_mid(quad, quad) - a;
+        let c = b - a;
+        (m[0] * c[1] - m[1] * c[0]).abs() / c.norm().max(1e-300)
+    }
+
     /// A new point between `i` and `i + 1`: on the kept polyline of their
     /// family when both belong to the same one, else on the current curve.
-    fn split(&mut self, pts: &[Point], plane: &[Vec2], i: usize, t: f64) -> Result<Point, Error> {
+    /// Far from the band (`honest` false) a family's new point is placed on
+    /// the current curve too, and only marked as guessed: integrating it
+    /// from the family's time was 40–60 % of the vector-field evaluations
+    /// on draws of the space (most of those points were thinned away again
+    /// as the run moved out), and it is put on the kept polyline should it
+    /// ever come back near the band ([`Self::settle_guessed`]).
+    fn split(
+        &mut self,
+        pts: &[Point],
+        plane: &[Vec2],
+        i: usize,
+        t: f64,
+        honest: bool,
+    ) -> Result<Point, Error> {
         let n = pts.len();
         let j = (i + 1) % n;
+        let far_at_skip = pts[i].far_at_skip.min(pts[j].far_at_skip);
+        let mut fam = None;
         if let (Some((fa, sa)), Some((fb, sb))) = (&pts[i].fam, &pts[j].fam) {
             if Rc::ptr_eq(fa, fb) && (sb - sa).abs() > 1e-9 {
                 let s = 0.5 * (sa + sb);
-                let y_s = on_polyline(&fa.ys, s);
-                let t_s = fa.t_s.get();
-                let (y, h) = self.advance(y_s, None, t_s, t)?;
-                self.stats.family_splits += 1;
-                self.stats.work += ((t_s - t) / MAX_INTERVAL_S).ceil() as usize + 1;
-                return Ok(Point {
-                    y,
-                    h: Some(h),
-                    fam: Some((fa.clone(), s)),
-                    far_at_skip: pts[i].far_at_skip.min(pts[j].far_at_skip),
-                });
+                if honest {
+                    let (y, h) = self.from_family(fa, s, t)?;
+                    return Ok(Point {
+                        y,
+                        h: Some(h),
+                        fam: Some((fa.clone(), s)),
+                        far_at_skip,
+                        guessed: false,
+                    });
+                }
+                fam = Some((fa.clone(), s));
             }
         }
         let k = |d: isize| (i as isize + d).rem_euclid(n as isize) as usize;
@@ -521,11 +637,15 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             (Some(a), Some(b)) => Some(a.min(b)),
             (a, b) => a.or(b),
         };
+        // (A guess that lands near the band gets its honest place at the
+        // next pass.)
+        let guessed = fam.is_some();
         Ok(Point {
             y,
             h,
-            fam: None,
-            far_at_skip: pts[i].far_at_skip.min(pts[j].far_at_skip),
+            fam,
+            far_at_skip,
+            guessed,
         })
     }
 
