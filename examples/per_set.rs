@@ -108,6 +108,15 @@ fn main() {
             st.settle_integrated_s,
             sc.settle_s
         );
+        {
+            // The index build alone: rebuilding from the stored boundary.
+            let stored = e.tlroa.to_stored();
+            let c0 = cpu_ms();
+            for _ in 0..5 {
+                std::hint::black_box(tlroa::tlroa::Tlroa::from_stored(stored.clone()).unwrap());
+            }
+            line += &format!("; index {:.2} ms", (cpu_ms() - c0) / 5.0);
+        }
         if let Some(dir) = &dump {
             std::fs::create_dir_all(dir).unwrap();
             let text = serde_json::to_string(&e.tlroa.to_stored()).unwrap();
