@@ -1,7 +1,7 @@
 //! One TLRoA per parameter set of `benches/engine.rs` (`per_set`), timed
 //! and counted, for profiling (`perf record`) without criterion:
 //!
-//!     cargo run --release --no-default-features --example per_set -- [SET] [REPEATS] [--windows]
+//!     cargo run --release --no-default-features --example per_set -- [SET] [REPEATS] [--windows [--print]]
 //!
 //! SET is `paper-eq19`, `paper-table1`, `space-K` (draw K of seed 20261215)
 //! or `all` (the benchmark's eight).
@@ -92,7 +92,7 @@ fn main() {
         let e = &t.entries[0];
         let st = &e.tlroa.stats;
         let mut line = format!(
-            "{name}: {:.1} ms CPU (min {:.1}) {} pts (max {}, {} families, {} splits, {} thinned, {} coarsened), intervals {} (+{} redone), work {}, rhs {}, settle {:.2}/{:.2}",
+            "{name}: {:.1} ms CPU (min {:.1}) {} pts (max {}, {} families, {} splits, {} thinned, {} coarsened), intervals {} (+{} redone), work {}, rhs {} ({} in family splits), settle {:.2}/{:.2}",
             ms[ms.len() / 2],
             ms[0],
             e.tlroa.samples(),
@@ -105,6 +105,7 @@ fn main() {
             st.redone,
             st.work,
             st.rhs_evaluations,
+            st.rhs_family_splits,
             st.settle_integrated_s,
             sc.settle_s
         );
@@ -155,6 +156,17 @@ fn main() {
                 std::hint::black_box(all_windows(&pred, &table));
             }
             line += &format!("; windows {:.3} ms", (cpu_ms() - c0) / n as f64);
+            if args.iter().any(|a| a == "--print") {
+                let pred = FaultOnPrediction::from_pre_fault(&p, &sc, 1.0).unwrap();
+                for w in all_windows(&pred, &table) {
+                    let iv: Vec<String> = w
+                        .stable_intervals_s
+                        .iter()
+                        .map(|[a, b]| format!("[{a:.6}, {b:.6}]"))
+                        .collect();
+                    line += &format!("\n  {:.1} kA/s: {}", w.ramp_a_per_s / 1e3, iv.join(" "));
+                }
+            }
         }
         println!("{line}");
     }

@@ -3,8 +3,9 @@
 //! Hand-written rather than taken from `ode_solvers` (0.6): the engine needs
 //! every solution to stop *exactly* at input breakpoints (the end of the
 //! ramp, where the vector field has a kink) with one-sided evaluations on
-//! each side, to run backwards, to resume with a step-size hint (front
-//! tracking advances a thousand solutions interval by interval), and to
+//! each side, to run backwards, to advance a solution on its own steps
+//! across calls and read it between them from the dense output ([`Run`]:
+//! front tracking advances a thousand solutions interval by interval), and to
 //! allocate nothing per step; `ode_solvers`' `Dopri5` stores every step in
 //! `Vec`s and has no breakpoint stops. No side-by-side timing was made;
 //! `benches/engine.rs` measures this one.
@@ -247,9 +248,6 @@ where
     let mut t = t0;
     let mut x = x0;
     let mut k1 = f(t, &x);
-    let scale = |a: &SVector<f64, N>, b: &SVector<f64, N>, i: usize| {
-        tol.atol + tol.rtol * a[i].abs().max(b[i].abs())
-    };
     let mut h = match h_hint {
         Some(h) if h > 0.0 => h,
         _ => initial_step(&f, t, &x, &k1, dir, tol),
@@ -274,27 +272,9 @@ where
             h = remaining;
         }
         let hs = h * dir;
-        let k2 = f(t + C2 * hs, &(x + k1 * (A21 * hs)));
-        let k3 = f(t + C3 * hs, &(x + (k1 * A31 + k2 * A32) * hs));
-        let k4 = f(t + C4 * hs, &(x + (k1 * A41 + k2 * A42 + k3 * A43) * hs));
-        let k5 = f(
-            t + C5 * hs,
-            &(x + (k1 * A51 + k2 * A52 + k3 * A53 + k4 * A54) * hs),
-        );
         let t_new = if last { t1 } else { t + hs };
-        let k6 = f(
-            t + hs,
-            &(x + (k1 * A61 + k2 * A62 + k3 * A63 + k4 * A64 + k5 * A65) * hs),
-        );
-        let x_new = x + (k1 * A71 + k3 * A73 + k4 * A74 + k5 * A75 + k6 * A76) * hs;
-        let k7 = f(t_new, &x_new);
-        let e = (k1 * E1 + k3 * E3 + k4 * E4 + k5 * E5 + k6 * E6 + k7 * E7) * hs;
-        let mut err = 0.0;
-        for i in 0..N {
-            let r = e[i] / scale(&x, &x_new, i);
-            err += r * r;
-        }
-        let err = (err / N as f64).sqrt();
+        let st = attempt(&f, t, &x, &k1, hs, t_new, tol);
+        let (x_new, k7, err) = (st.x_new, st.k7, st.err);
         if !err.is_finite() || !x_new.iter().all(|v| v.is_finite()) {
             // Treat as a rejection with a hard shrink; give up if the step is already tiny.
             h *= 0.1;
@@ -306,15 +286,7 @@ where
         }
         if err <= 1.0 {
             if DENSE {
-                let dx = x_new - x;
-                let r3 = k1 * hs - dx;
-                let r4 = dx - k7 * hs - r3;
-                let r5 = (k1 * D1 + k3 * D3 + k4 * D4 + k5 * D5 + k6 * D6 + k7 * D7) * hs;
-                observe(&DenseStep {
-                    t0: t,
-                    t1: t_new,
-                    r: [x, dx, r3, r4, r5],
-                });
+                observe(&st.dense(t, t_new, &x, &k1, hs));
             }
             t = t_new;
             x = x_new;
@@ -337,6 +309,261 @@ where
         if h < 1e-14 * t.abs().max(1.0) {
             return Err(IntegrationError::StepUnderflow { t });
         }
+    }
+}
+
+/// One attempted Dormand–Prince step: the new state, its derivative (the
+/// next step's first stage), the scaled error, and the stages the dense
+/// output needs.
+struct Attempt<const N: usize> {
+    x_new: SVector<f64, N>,
+    k7: SVector<f64, N>,
+    err: f64,
+    k3: SVector<f64, N>,
+    k4: SVector<f64, N>,
+    k5: SVector<f64, N>,
+    k6: SVector<f64, N>,
+}
+
+#[inline(always)]
+fn attempt<const N: usize, F>(
+    f: &F,
+    t: f64,
+    x: &SVector<f64, N>,
+    k1: &SVector<f64, N>,
+    hs: f64,
+    t_new: f64,
+    tol: &Tolerances,
+) -> Attempt<N>
+where
+    F: Fn(f64, &SVector<f64, N>) -> SVector<f64, N>,
+{
+    let (x, k1) = (*x, *k1);
+    let k2 = f(t + C2 * hs, &(x + k1 * (A21 * hs)));
+    let k3 = f(t + C3 * hs, &(x + (k1 * A31 + k2 * A32) * hs));
+    let k4 = f(t + C4 * hs, &(x + (k1 * A41 + k2 * A42 + k3 * A43) * hs));
+    let k5 = f(
+        t + C5 * hs,
+        &(x + (k1 * A51 + k2 * A52 + k3 * A53 + k4 * A54) * hs),
+    );
+    let k6 = f(
+        t + hs,
+        &(x + (k1 * A61 + k2 * A62 + k3 * A63 + k4 * A64 + k5 * A65) * hs),
+    );
+    let x_new = x + (k1 * A71 + k3 * A73 + k4 * A74 + k5 * A75 + k6 * A76) * hs;
+    let k7 = f(t_new, &x_new);
+    let e = (k1 * E1 + k3 * E3 + k4 * E4 + k5 * E5 + k6 * E6 + k7 * E7) * hs;
+    let mut err = 0.0;
+    for i in 0..N {
+        let r = e[i] / (tol.atol + tol.rtol * x[i].abs().max(x_new[i].abs()));
+        err += r * r;
+    }
+    Attempt {
+        x_new,
+        k7,
+        err: (err / N as f64).sqrt(),
+        k3,
+        k4,
+        k5,
+        k6,
+    }
+}
+
+impl<const N: usize> Attempt<N> {
+    /// The accepted step's continuous extension.
+    #[inline]
+    fn dense(
+        &self,
+        t: f64,
+        t_new: f64,
+        x: &SVector<f64, N>,
+        k1: &SVector<f64, N>,
+        hs: f64,
+    ) -> DenseStep<N> {
+        let (x, k1) = (*x, *k1);
+        let (k3, k4, k5, k6, k7) = (self.k3, self.k4, self.k5, self.k6, self.k7);
+        let dx = self.x_new - x;
+        let r3 = k1 * hs - dx;
+        let r4 = dx - k7 * hs - r3;
+        let r5 = (k1 * D1 + k3 * D3 + k4 * D4 + k5 * D5 + k6 * D6 + k7 * D7) * hs;
+        DenseStep {
+            t0: t,
+            t1: t_new,
+            r: [x, dx, r3, r4, r5],
+        }
+    }
+}
+
+/// A solution advanced on its own steps across many calls, as front
+/// tracking advances a thousand of them interval by interval: a call asks
+/// for the solution at an instant and gets it from the continuous
+/// extension of the step that passed it, so the steps need not end there
+/// (stopping every solution exactly at every interval's end cost a
+/// shortened step and a fresh first stage per solution and interval). Its
+/// steps never pass `stop`, the end of its smooth segment (a breakpoint,
+/// or the end of the integration), where they end exactly.
+#[derive(Debug, Clone, Copy)]
+pub struct Run<const N: usize> {
+    /// Time and state at the end of the last accepted step.
+    t: f64,
+    x: SVector<f64, N>,
+    /// f(t, x): the next step's first stage.
+    k1: SVector<f64, N>,
+    /// The step the controller takes next.
+    h: f64,
+    err_prev: f64,
+    /// The smooth segment (lo, hi) the run lives in, and its direction.
+    seg: (f64, f64),
+    dir: f64,
+    /// The last accepted step (it covers the instants passed last).
+    last: Option<DenseStep<N>>,
+}
+
+impl<const N: usize> Run<N> {
+    /// Start at `(t, x)`, heading for `stop` (the end of the smooth
+    /// segment whose other end is `other`), with step size `h0` if given.
+    pub fn start<F>(
+        f: F,
+        t: f64,
+        x: SVector<f64, N>,
+        stop: f64,
+        other: f64,
+        h0: Option<f64>,
+        tol: &Tolerances,
+    ) -> Self
+    where
+        F: Fn(f64, &SVector<f64, N>) -> SVector<f64, N>,
+    {
+        let dir = if stop >= t { 1.0 } else { -1.0 };
+        let seg = (stop.min(other), stop.max(other));
+        let f = |s: f64, y: &SVector<f64, N>| f(inner(seg, s), y);
+        let k1 = f(t, &x);
+        let h = match h0 {
+            Some(h) if h > 0.0 => h,
+            _ => initial_step(&f, t, &x, &k1, dir, tol),
+        }
+        .min(tol.h_max);
+        Run {
+            t,
+            x,
+            k1,
+            h,
+            err_prev: 1e-4,
+            seg,
+            dir,
+            last: None,
+        }
+    }
+
+    /// The end of the run's smooth segment in its direction.
+    pub fn stop(&self) -> f64 {
+        if self.dir > 0.0 {
+            self.seg.1
+        } else {
+            self.seg.0
+        }
+    }
+
+    /// The step size the run takes next.
+    pub fn step_size(&self) -> f64 {
+        self.h
+    }
+
+    /// The solution at `t_out` (between the run's time and its stop), the
+    /// run stepped on until it has passed `t_out` or ended at the stop.
+    pub fn at<F>(
+        &mut self,
+        f: F,
+        t_out: f64,
+        tol: &Tolerances,
+    ) -> Result<SVector<f64, N>, IntegrationError>
+    where
+        F: Fn(f64, &SVector<f64, N>) -> SVector<f64, N>,
+    {
+        let dir = self.dir;
+        let stop = self.stop();
+        let seg = self.seg;
+        let f = |s: f64, y: &SVector<f64, N>| f(inner(seg, s), y);
+        let mut steps = 0usize;
+        let mut reject_last = false;
+        // Passed already: in the last step (or at its end).
+        while (t_out - self.t) * dir > 0.0 {
+            steps += 1;
+            if steps > tol.max_steps {
+                return Err(IntegrationError::TooManySteps {
+                    t: self.t,
+                    max_steps: tol.max_steps,
+                });
+            }
+            let (t, x, k1) = (self.t, self.x, self.k1);
+            let remaining = (stop - t).abs();
+            let mut h = self.h.min(tol.h_max);
+            let last = h >= remaining * (1.0 - 1e-12);
+            if last {
+                h = remaining;
+            }
+            let hs = h * dir;
+            let t_new = if last { stop } else { t + hs };
+            let st = attempt(&f, t, &x, &k1, hs, t_new, tol);
+            let err = st.err;
+            if !err.is_finite() || !st.x_new.iter().all(|v| v.is_finite()) {
+                self.h = h * 0.1;
+                reject_last = true;
+                if self.h < 1e-14 * t.abs().max(1.0) {
+                    return Err(IntegrationError::NotFinite { t });
+                }
+                continue;
+            }
+            if err <= 1.0 {
+                self.last = Some(st.dense(t, t_new, &x, &k1, hs));
+                self.t = t_new;
+                self.x = st.x_new;
+                self.k1 = st.k7;
+                // PI step-size control (Hairer's β = 0.04), as `segment`.
+                let fac = 0.9 * err.max(1e-10).powf(-0.2 + 0.04 * 0.75) * self.err_prev.powf(0.04);
+                let fac = fac.clamp(0.2, if reject_last { 1.0 } else { 10.0 });
+                self.err_prev = err.max(1e-4);
+                reject_last = false;
+                // A step cut to the stop hands on the one it would have taken.
+                self.h = (self.h.max(h) * fac).min(tol.h_max);
+                if last {
+                    break;
+                }
+            } else {
+                self.h = h * (0.9 * err.powf(-0.2)).clamp(0.2, 1.0);
+                reject_last = true;
+            }
+            if self.h < 1e-14 * self.t.abs().max(1.0) {
+                return Err(IntegrationError::StepUnderflow { t: self.t });
+            }
+        }
+        if t_out == self.t {
+            return Ok(self.x);
+        }
+        match &self.last {
+            Some(s) if (t_out - s.t0) * dir >= 0.0 && (s.t1 - t_out) * dir >= 0.0 => {
+                Ok(s.at(t_out))
+            }
+            // Before the last step (asked for an instant already passed):
+            // not how the run is used.
+            _ => panic!(
+                "Run::at({t_out}) outside its last step (run at {}, stop {stop})",
+                self.t
+            ),
+        }
+    }
+}
+
+/// `s` kept strictly inside the smooth segment `(lo, hi)`: at a breakpoint
+/// the inputs may step, and each side must see its own one-sided limit.
+#[inline]
+fn inner((lo, hi): (f64, f64), s: f64) -> f64 {
+    let eps = 1e-12 * lo.abs().max(hi.abs()).max(1.0);
+    let (a, b) = (lo + eps, hi - eps);
+    if a < b {
+        s.clamp(a, b)
+    } else {
+        0.5 * (lo + hi)
     }
 }
 

@@ -30,7 +30,7 @@
 //!   again with a wider margin, the last time without skipping.
 
 use super::{Metric, TlroaOptions, TraceStats};
-use crate::integration::integrate_resuming;
+use crate::integration::{integrate_resuming, Run};
 use crate::lyapunov::QuadraticLyapunov;
 use crate::model::{PlanarSystem, Vec2};
 use crate::Error;
@@ -107,6 +107,9 @@ struct Family {
 struct Point {
     y: Vec2,
     h: Option<f64>,
+    /// The integrator's own run ahead of `y` (its steps do not end at the
+    /// intervals' ends); `None` when `y` was just placed.
+    run: Option<Run<2>>,
     fam: Option<(Rc<Family>, f64)>,
     /// How far beyond the compared region it was when the settling phase
     /// was skipped (0: inside it, or no skip).
@@ -212,6 +215,7 @@ pub(super) fn trace<S: PlanarSystem + ?Sized>(
                 convergence_retries: attempt,
                 // Retries add to the work of the tries before.
                 work: stats.work,
+                rhs_family_splits: stats.rhs_family_splits,
                 ..TraceStats::default()
             },
             rhs: Cell::new(stats.rhs_evaluations),
@@ -234,6 +238,35 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
     #[inline]
     fn scaled(&self, t: f64, y: &Vec2) -> Vec2 {
         self.metric.scale(&self.sys.to_plane(t, &(y + self.x_eq)))
+    }
+
+    /// Carry `p` from `t` back to `t_b` (no breakpoint strictly between)
+    /// on its own run, started afresh where it has none or its run ended
+    /// at a breakpoint.
+    fn advance_point(&self, p: &mut Point, t: f64, t_b: f64, t_end: f64) -> Result<(), Error> {
+        let bps = self.sys.breakpoints();
+        let lo = bps
+            .iter()
+            .copied()
+            .filter(|&b| b <= t_b)
+            .fold(0.0, f64::max);
+        let hi = bps
+            .iter()
+            .copied()
+            .filter(|&b| b >= t)
+            .fold(t_end, f64::min);
+        let f = |t: f64, y: &Vec2| {
+            self.rhs.set(self.rhs.get() + 1);
+            self.sys.derivative(t, &(y + self.x_eq))
+        };
+        let tol = &self.opts.integration;
+        let run = match &mut p.run {
+            Some(r) if r.stop() == lo => r,
+            r => r.insert(Run::start(f, t, p.y, lo, hi, p.h, tol)),
+        };
+        p.y = run.at(f, t_b, tol)?;
+        p.h = Some(run.step_size());
+        Ok(())
     }
 
     fn advance(&self, y: Vec2, h: Option<f64>, t_a: f64, t_b: f64) -> Result<(Vec2, f64), Error> {
@@ -286,9 +319,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             }
             let mut moved = pts.clone();
             for p in moved.iter_mut() {
-                let (y, h) = self.advance(p.y, p.h, t, t_b)?;
-                p.y = y;
-                p.h = Some(h);
+                self.advance_point(p, t, t_b, t_end)?;
             }
             self.stats.work += moved.len();
             // The longest resolved segment, in tolerances, after the interval.
@@ -366,6 +397,8 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                     let shift = t - ramp_end;
                     let mut seen: Vec<*const Family> = Vec::new();
                     for p in pts.iter_mut() {
+                        // Its run is ahead in time that is now skipped.
+                        p.run = None;
                         let d = self.band.excess(&self.scaled(t, &p.y));
                         p.far_at_skip = if d > self.band.compare { d } else { 0.0 };
                         if let Some((f, _)) = &p.fam {
@@ -442,6 +475,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                     .map(|y| Point {
                         y,
                         h: None,
+                        run: None,
                         fam: None,
                         far_at_skip: 0.0,
                         guessed: false,
@@ -495,9 +529,11 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
 
     /// The point at parameter `s` of family `f`, integrated from the
     /// family's kept polyline to `t`.
-    fn from_family(&mut self, f: &Family, s: f64, t: f64) -> Result<(Vec2, f64), Error> {
+    fn integrate_from_family(&mut self, f: &Family, s: f64, t: f64) -> Result<(Vec2, f64), Error> {
         let t_s = f.t_s.get();
+        let r0 = self.rhs.get();
         let (y, h) = self.advance(on_polyline(&f.ys, s), None, t_s, t)?;
+        self.stats.rhs_family_splits += self.rhs.get() - r0;
         self.stats.family_splits += 1;
         self.stats.work += ((t_s - t) / MAX_INTERVAL_S).ceil() as usize + 1;
         Ok((y, h))
@@ -518,9 +554,10 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             if p.guessed && need {
                 let (f, s) = p.fam.clone().expect("guessed points belong to a family");
                 (p.y, p.h) = {
-                    let (y, h) = self.from_family(&f, s, t)?;
+                    let (y, h) = self.integrate_from_family(&f, s, t)?;
                     (y, Some(h))
                 };
+                p.run = None;
                 p.guessed = false;
             }
         }
@@ -615,10 +652,11 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             if Rc::ptr_eq(fa, fb) && (sb - sa).abs() > 1e-9 {
                 let s = 0.5 * (sa + sb);
                 if honest {
-                    let (y, h) = self.from_family(fa, s, t)?;
+                    let (y, h) = self.integrate_from_family(fa, s, t)?;
                     return Ok(Point {
                         y,
                         h: Some(h),
+                        run: None,
                         fam: Some((fa.clone(), s)),
                         far_at_skip,
                         guessed: false,
@@ -643,6 +681,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         Ok(Point {
             y,
             h,
+            run: None,
             fam,
             far_at_skip,
             guessed,

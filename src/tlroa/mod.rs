@@ -87,6 +87,9 @@ pub struct TraceStats {
     /// Vector-field evaluations of the backward integration.
     #[serde(default)]
     pub rhs_evaluations: usize,
+    /// ... of them, those of points taken from their families' polylines.
+    #[serde(default)]
+    pub rhs_family_splits: usize,
 }
 
 /// A TLRoA as stored on disk (plane units: δ [rad], ω [rad/s]).
