@@ -106,6 +106,9 @@ struct Family {
 #[derive(Debug, Clone)]
 struct Point {
     y: Vec2,
+    /// `y` in scaled plane coordinates at the current time (kept with `y`:
+    /// every pass over the front reads it).
+    q: Vec2,
     h: Option<f64>,
     /// The integrator's own run ahead of `y` (its steps do not end at the
     /// intervals' ends); `None` when `y` was just placed.
@@ -266,6 +269,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         };
         p.y = run.at(f, t_b, tol)?;
         p.h = Some(run.step_size());
+        p.q = self.scaled(t_b, &p.y);
         Ok(())
     }
 
@@ -323,7 +327,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             }
             self.stats.work += moved.len();
             // The longest resolved segment, in tolerances, after the interval.
-            let stretch = self.worst_resolved(&pts, &moved, t, t_b);
+            let stretch = self.worst_resolved(&pts, &moved);
             if stretch > REDO_STRETCH && t - t_b > MIN_INTERVAL_S {
                 self.stats.redone += 1;
                 dt = (t - t_b) * (0.9 * REDO_STRETCH.ln() / stretch.ln()).clamp(0.1, 0.5);
@@ -343,13 +347,13 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             pts = moved;
             self.refine(&mut pts, t, t == 0.0)?;
             self.make_families(&mut pts, t);
-            self.thin(&mut pts, t);
-            self.coarsen(&mut pts, t);
+            self.thin(&mut pts);
+            self.coarsen(&mut pts);
             self.stats.points_max = self.stats.points_max.max(pts.len());
             if log::log_enabled!(log::Level::Trace) {
                 let near = pts
                     .iter()
-                    .filter(|p| !self.band.far(self.band.excess(&self.scaled(t, &p.y))))
+                    .filter(|p| !self.band.far(self.band.excess(&p.q)))
                     .count();
                 log::trace!(
                     "t {t:.4} s, next interval {dt:.5} s: {} points ({near} near the band), work {}",
@@ -365,7 +369,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                 // Not the normal speed f·n: where the flow runs fast along
                 // the front (hundreds of units/s at high ω) a chord's
                 // tangent error alone makes f·n look far from zero.
-                let front = NearFront::new(self, &pts, t);
+                let front = NearFront::new(self, &pts);
                 next_check = t - CHECK_EVERY_S;
                 let remaining = t - ramp_end;
                 let allowed =
@@ -399,7 +403,9 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                     for p in pts.iter_mut() {
                         // Its run is ahead in time that is now skipped.
                         p.run = None;
-                        let d = self.band.excess(&self.scaled(t, &p.y));
+                        // (The plane is the same at ramp_end: the inputs
+                        // are final there.)
+                        let d = self.band.excess(&p.q);
                         p.far_at_skip = if d > self.band.compare { d } else { 0.0 };
                         if let Some((f, _)) = &p.fam {
                             if !seen.contains(&Rc::as_ptr(f)) {
@@ -474,6 +480,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                     .into_iter()
                     .map(|y| Point {
                         y,
+                        q: self.scaled(t_end, &y),
                         h: None,
                         run: None,
                         fam: None,
@@ -491,10 +498,10 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
     /// units of its tolerance.
     /// (A sparse segment, longer than the tolerance before the interval,
     /// counts in units of its length then: its stretch.)
-    fn worst_resolved(&self, before: &[Point], pts: &[Point], t_a: f64, t: f64) -> f64 {
+    fn worst_resolved(&self, before: &[Point], pts: &[Point]) -> f64 {
         let n = pts.len();
-        let plane: Vec<Vec2> = pts.iter().map(|p| self.scaled(t, &p.y)).collect();
-        let was: Vec<Vec2> = before.iter().map(|p| self.scaled(t_a, &p.y)).collect();
+        let plane: Vec<Vec2> = pts.iter().map(|p| p.q).collect();
+        let was: Vec<Vec2> = before.iter().map(|p| p.q).collect();
         let mut worst = 0.0f64;
         for i in 0..n {
             let j = (i + 1) % n;
@@ -541,45 +548,53 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
 
     /// Guessed points that now need an honest place get it from their
     /// family's kept polyline.
-    fn settle_guessed(&mut self, pts: &mut [Point], t: f64) -> Result<(), Error> {
+    /// Returns the indices of the points that moved.
+    fn settle_guessed(&mut self, pts: &mut [Point], t: f64) -> Result<Vec<usize>, Error> {
         if !pts.iter().any(|p| p.guessed) {
-            return Ok(());
+            return Ok(Vec::new());
         }
-        let excess: Vec<f64> = pts
-            .iter()
-            .map(|p| self.band.excess(&self.scaled(t, &p.y)))
-            .collect();
+        let excess: Vec<f64> = pts.iter().map(|p| self.band.excess(&p.q)).collect();
         let need = self.needs_honest(&excess);
-        for (p, need) in pts.iter_mut().zip(need) {
+        let mut moved = Vec::new();
+        for (k, (p, need)) in pts.iter_mut().zip(need).enumerate() {
             if p.guessed && need {
                 let (f, s) = p.fam.clone().expect("guessed points belong to a family");
                 (p.y, p.h) = {
                     let (y, h) = self.integrate_from_family(&f, s, t)?;
                     (y, Some(h))
                 };
+                p.q = self.scaled(t, &p.y);
                 p.run = None;
                 p.guessed = false;
+                moved.push(k);
             }
         }
-        Ok(())
+        Ok(moved)
     }
 
     /// Insert points until every segment is within its tolerance at `t`.
     /// Near the band, straight segments up to [`SPARSE_CHORD`] tolerances
     /// are left as they are unless `dense` (at t = 0).
+    /// Only segments whose four points changed since a pass are looked at
+    /// again (whether a segment is split depends on them alone).
     fn refine(&mut self, pts: &mut Vec<Point>, t: f64, dense: bool) -> Result<(), Error> {
+        // The segment starting at each point needs a look.
+        let mut look = vec![true; pts.len()];
         for _ in 0..MAX_PASSES {
             // Guesses now near the band (or next to it) first get their
             // honest place.
-            self.settle_guessed(pts, t)?;
             let n = pts.len();
-            let plane: Vec<Vec2> = pts.iter().map(|p| self.scaled(t, &p.y)).collect();
+            for k in self.settle_guessed(pts, t)? {
+                // The segments whose four points hold k.
+                for d in [n - 2, n - 1, 0, 1] {
+                    look[(k + d) % n] = true;
+                }
+            }
+            let plane: Vec<Vec2> = pts.iter().map(|p| p.q).collect();
             let excess: Vec<f64> = plane.iter().map(|p| self.band.excess(p)).collect();
             let need = self.needs_honest(&excess);
-            let mut out: Vec<Point> = Vec::with_capacity(n + n / 4);
-            let mut inserted = 0usize;
-            for i in 0..n {
-                out.push(pts[i].clone());
+            let mut splits: Vec<(usize, Point)> = Vec::new();
+            for i in (0..n).filter(|&i| look[i]) {
                 let j = (i + 1) % n;
                 let tol = self.band.tol_at(excess[i].min(excess[j]));
                 // Both ends far out on the same side: left unresolved (it
@@ -597,16 +612,39 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                     // Honest between honest points only: a guess is not where
                     // its parameter on the kept polyline would put it.
                     let honest = (need[i] || need[j]) && !pts[i].guessed && !pts[j].guessed;
-                    out.push(self.split(pts, &plane, i, t, honest)?);
-                    inserted += 1;
+                    let mut p = self.split(pts, &plane, i, t, honest)?;
+                    p.q = self.scaled(t, &p.y);
+                    splits.push((i, p));
+                }
+            }
+            if splits.is_empty() {
+                return Ok(());
+            }
+            let inserted = splits.len();
+            let m = n + inserted;
+            let mut out: Vec<Point> = Vec::with_capacity(m);
+            let mut next_look = vec![false; m];
+            // Where each old point lands, and each new one.
+            let mut new_at: Vec<usize> = Vec::with_capacity(inserted);
+            let mut splits = splits.into_iter().peekable();
+            for (i, p) in std::mem::take(pts).into_iter().enumerate() {
+                out.push(p);
+                if splits.peek().is_some_and(|(k, _)| *k == i) {
+                    let (_, q) = splits.next().expect("peeked");
+                    new_at.push(out.len());
+                    out.push(q);
+                }
+            }
+            for &c in &new_at {
+                // Segments (i−1, i), (i, c), (c, j), (j, j+1) changed.
+                for d in [m - 2, m - 1, 0, 1] {
+                    next_look[(c + d) % m] = true;
                 }
             }
             *pts = out;
+            look = next_look;
             self.stats.points_created += inserted;
             self.check_caps(pts.len())?;
-            if inserted == 0 {
-                return Ok(());
-            }
         }
         Err(Error::Boundary(format!(
             "front tracking: a segment could not be resolved to {} in {MAX_PASSES} halvings at t = {t:.4} s",
@@ -655,6 +693,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                     let (y, h) = self.integrate_from_family(fa, s, t)?;
                     return Ok(Point {
                         y,
+                        q: Vec2::zeros(),
                         h: Some(h),
                         run: None,
                         fam: Some((fa.clone(), s)),
@@ -680,6 +719,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         let guessed = fam.is_some();
         Ok(Point {
             y,
+            q: Vec2::zeros(),
             h,
             run: None,
             fam,
@@ -693,7 +733,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         let n = pts.len();
         let free_far: Vec<bool> = pts
             .iter()
-            .map(|p| p.fam.is_none() && self.band.far(self.band.excess(&self.scaled(t, &p.y))))
+            .map(|p| p.fam.is_none() && self.band.far(self.band.excess(&p.q)))
             .collect();
         // Start the scan at a point that is not free and far, so no run wraps.
         let Some(start) = (0..n).find(|&i| !free_far[i]) else {
@@ -728,9 +768,9 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
     /// chord is within [`THIN_FRACTION`] of the local tolerance, and which
     /// lies that close to it, is dropped. It is not lost: should the run
     /// swing back, the points it needs are taken from the family's polyline.
-    fn thin(&mut self, pts: &mut Vec<Point>, t: f64) {
+    fn thin(&mut self, pts: &mut Vec<Point>) {
         let n = pts.len();
-        let plane: Vec<Vec2> = pts.iter().map(|p| self.scaled(t, &p.y)).collect();
+        let plane: Vec<Vec2> = pts.iter().map(|p| p.q).collect();
         let excess: Vec<f64> = plane.iter().map(|p| self.band.excess(p)).collect();
         let same_far = |a: usize, b: usize| match (&pts[a].fam, &pts[b].fam) {
             (Some((fa, _)), Some((fb, _))) => {
@@ -768,12 +808,12 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
     /// error: should the front stretch there again, Catmull–Rom puts the
     /// point back as closely. Measured: 17 times the points the tolerance
     /// needs on a fast, overdamped PLL, all integrated every interval.
-    fn coarsen(&mut self, pts: &mut Vec<Point>, t: f64) {
+    fn coarsen(&mut self, pts: &mut Vec<Point>) {
         let n = pts.len();
         if n < 8 {
             return;
         }
-        let plane: Vec<Vec2> = pts.iter().map(|p| self.scaled(t, &p.y)).collect();
+        let plane: Vec<Vec2> = pts.iter().map(|p| p.q).collect();
         let near: Vec<bool> = plane
             .iter()
             .zip(pts.iter())
@@ -838,9 +878,9 @@ struct NearFront {
 const FRONT_SUBDIVISIONS: usize = 4;
 
 impl NearFront {
-    fn new<S: PlanarSystem + ?Sized>(tr: &Tracer<'_, S>, pts: &[Point], t: f64) -> NearFront {
+    fn new<S: PlanarSystem + ?Sized>(tr: &Tracer<'_, S>, pts: &[Point]) -> NearFront {
         let n = pts.len();
-        let plane: Vec<Vec2> = pts.iter().map(|p| tr.scaled(t, &p.y)).collect();
+        let plane: Vec<Vec2> = pts.iter().map(|p| p.q).collect();
         let excess: Vec<f64> = plane.iter().map(|p| tr.band.excess(p)).collect();
         // The band and beyond it the compared region: a point beyond that
         // at the skip that the ramp then carries into the band makes the
