@@ -195,10 +195,10 @@ impl BandIndex {
     fn seg(&self, (s, dx): (u32, f64)) -> (Vec2, Vec2) {
         let s = s as usize;
         let d = Vec2::new(dx, 0.0);
-        (
-            self.verts[s] + d,
-            self.verts[(s + 1) % self.verts.len()] + d,
-        )
+        // (A branch, not `%`: an integer division per segment read was a
+        // tenth of the index build.)
+        let next = if s + 1 == self.verts.len() { 0 } else { s + 1 };
+        (self.verts[s] + d, self.verts[next] + d)
     }
 
     #[inline]
@@ -265,30 +265,37 @@ impl BandIndex {
                 }
             }
         }
+        // A neighbour's nearest segment `s`, and the walk along the boundary
+        // from it while that gets nearer (squared distances: the order is
+        // the same without the roots).
         let relax = |me: &Self,
                      i: usize,
                      j: usize,
-                     ni: isize,
-                     nj: isize,
+                     s: (u32, f64),
                      nearest: &mut Vec<(u32, f64)>,
                      dist: &mut Vec<f64>| {
-            if ni < 0 || nj < 0 || ni as usize >= nx || nj as usize >= ny {
-                return;
-            }
-            let s = nearest[nj as usize * nx + ni as usize];
             if s.0 == u32::MAX || s == nearest[j * nx + i] {
                 return;
             }
             let c = me.center(i, j);
             let seg_d = |k: (u32, f64)| {
                 let (a, b) = me.seg(k);
-                point_segment_distance(c, a, b)
+                point_segment_distance_squared(c, a, b)
             };
             let (mut best_s, mut best_d) = (s, seg_d(s));
-            for step in [1, n - 1] {
+            for forward in [true, false] {
+                // Back from where the walk forwards got to is where it came
+                // from, and farther.
+                if !forward && best_s != s {
+                    break;
+                }
                 let mut k = best_s;
                 loop {
-                    let next = ((k.0 + step) % n, k.1);
+                    let next = if forward {
+                        (if k.0 + 1 == n { 0 } else { k.0 + 1 }, k.1)
+                    } else {
+                        (if k.0 == 0 { n - 1 } else { k.0 - 1 }, k.1)
+                    };
                     let d = seg_d(next);
                     if d < best_d {
                         best_d = d;
@@ -299,9 +306,17 @@ impl BandIndex {
                     }
                 }
             }
+            let best_d = best_d.sqrt();
             if best_d < dist[j * nx + i] {
                 dist[j * nx + i] = best_d;
                 nearest[j * nx + i] = best_s;
+            }
+        };
+        let at = |nearest: &Vec<(u32, f64)>, ni: isize, nj: isize| {
+            if ni < 0 || nj < 0 || ni as usize >= nx || nj as usize >= ny {
+                NONE
+            } else {
+                nearest[nj as usize * nx + ni as usize]
             }
         };
         // Forward (rows up, s = 1) then backward (rows down, s = −1): each
@@ -316,46 +331,59 @@ impl BandIndex {
             let ahead = |i: usize| if s > 0 { i } else { nx - 1 - i };
             for &j in &rows {
                 for i in (0..nx).map(ahead) {
-                    for (di, dj) in [(-s, 0), (-s, -s), (0, -s), (s, -s)] {
-                        relax(
-                            self,
-                            i,
-                            j,
-                            i as isize + di,
-                            j as isize + dj,
-                            &mut nearest,
-                            &mut dist,
-                        );
+                    // Neighbours often share their nearest segment; the walk
+                    // from one is the same each time, so each is tried once.
+                    let mut tried = [NONE; 4];
+                    for (k, (di, dj)) in [(-s, 0), (-s, -s), (0, -s), (s, -s)]
+                        .into_iter()
+                        .enumerate()
+                    {
+                        let cand = at(&nearest, i as isize + di, j as isize + dj);
+                        if tried[..k].contains(&cand) {
+                            continue;
+                        }
+                        tried[k] = cand;
+                        relax(self, i, j, cand, &mut nearest, &mut dist);
                     }
                 }
                 for i in (0..nx).rev().map(ahead) {
-                    relax(
-                        self,
-                        i,
-                        j,
-                        i as isize + s,
-                        j as isize,
-                        &mut nearest,
-                        &mut dist,
-                    );
+                    let cand = at(&nearest, i as isize + s, j as isize);
+                    relax(self, i, j, cand, &mut nearest, &mut dist);
                 }
             }
         }
         // Signs: per row, the crossings of the whole lifted boundary with
         // the row's line; a centre is inside if any period copy of it has
         // an odd number of crossings to its left (the copies never overlap).
-        let mut xs: Vec<f64> = Vec::new();
+        // The crossings of each row, found from each segment's rows (not
+        // every segment tested against every row).
+        let row_y = |j: usize| self.lo[1] + (j as f64 + 0.5) * self.cell;
+        let mut rows: Vec<Vec<f64>> = vec![Vec::new(); ny];
         let nv = self.verts.len();
-        for j in 0..ny {
-            let y = self.lo[1] + (j as f64 + 0.5) * self.cell;
-            xs.clear();
-            for k in 0..nv {
-                let (a, b) = (self.verts[k], self.verts[(k + 1) % nv]);
+        for k in 0..nv {
+            let (a, b) = (
+                self.verts[k],
+                self.verts[if k + 1 == nv { 0 } else { k + 1 }],
+            );
+            let (ylo, yhi) = (a[1].min(b[1]), a[1].max(b[1]));
+            // Rows whose centre line may lie in [ylo, yhi), one either side
+            // for rounding; the test below is the exact one.
+            let at = |y: f64| ((y - self.lo[1]) / self.cell - 0.5).floor();
+            let j0 = at(ylo).max(0.0) as usize;
+            let j1 = (at(yhi) + 1.0).clamp(0.0, (ny - 1) as f64) as usize;
+            if !(ylo <= yhi) || j0 >= ny {
+                continue;
+            }
+            for (j, row) in rows.iter_mut().enumerate().take(j1 + 1).skip(j0) {
+                let y = row_y(j);
                 if (a[1] > y) != (b[1] > y) {
-                    xs.push(a[0] + (y - a[1]) / (b[1] - a[1]) * (b[0] - a[0]));
+                    row.push(a[0] + (y - a[1]) / (b[1] - a[1]) * (b[0] - a[0]));
                 }
             }
+        }
+        for (j, xs) in rows.iter_mut().enumerate() {
             xs.sort_by(f64::total_cmp);
+            let xs = &*xs;
             let odd = |x: f64| xs.partition_point(|&c| c < x) % 2 == 1;
             for i in 0..nx {
                 let x = self.center(i, j)[0];
@@ -473,6 +501,19 @@ pub fn point_segment_distance(p: Vec2, a: Vec2, b: Vec2) -> f64 {
         0.0
     };
     (p - (a + ab * t)).norm()
+}
+
+/// Squared [`point_segment_distance`] (the same arithmetic, no root).
+#[inline]
+fn point_segment_distance_squared(p: Vec2, a: Vec2, b: Vec2) -> f64 {
+    let ab = b - a;
+    let len2 = ab.norm_squared();
+    let t = if len2 > 0.0 {
+        ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (p - (a + ab * t)).norm_squared()
 }
 
 /// Proper crossing of segments [p, q] and [a, b] (half-open on a's side so a
