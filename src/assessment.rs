@@ -17,7 +17,9 @@ use crate::Error;
 
 /// Edges are located to this accuracy [s] (the issue asks ≤ 0.1 ms).
 pub const EDGE_TOL_S: f64 = 1e-6;
-/// Shortest scan step [s]: windows or gaps shorter than this can be missed.
+/// Shortest scan step [s]. A window or gap shorter than this is found
+/// where the point grazes the boundary (the dip of |g| between samples is
+/// searched); one crossed and left again at speed within a step is not.
 pub const MIN_SCAN_STEP_S: f64 = 1e-4;
 /// Longest scan step [s].
 pub const MAX_SCAN_STEP_S: f64 = 5e-3;
@@ -200,45 +202,78 @@ impl RampWindows {
 /// The stable clearing intervals of `entry` over the prediction's span.
 pub fn clearing_windows(pred: &FaultOnPrediction, entry: &RampEntry) -> RampWindows {
     let tl = &entry.tlroa;
-    let err = tl.distance_error_bound();
     let g = |t: f64| tl.signed_distance(&pred.post_clearing_point(entry, t));
+    // The edge between `a` (on the side of sign `inside_a`) and `b`.
+    let edge = |mut a: f64, mut b: f64, inside_a: bool| {
+        while (b - a).abs() > EDGE_TOL_S {
+            let m = 0.5 * (a + b);
+            if (g(m) > 0.0) == inside_a {
+                a = m;
+            } else {
+                b = m;
+            }
+        }
+        0.5 * (a + b)
+    };
     let (t0, t1) = (pred.start_s, pred.horizon_s);
     let mut intervals: Vec<[f64; 2]> = Vec::new();
     let mut edges = Vec::new();
     let mut t = t0;
-    let mut gt = g(t);
-    let mut open = if gt > 0.0 { Some(t0) } else { None };
     let mut p_prev = pred.post_clearing_point(entry, t);
-    let mut speed = 0.0f64;
+    let (mut gt, mut err) = tl.signed_distance_graded(&p_prev);
+    let mut open = if gt > 0.0 { Some(t0) } else { None };
+    let mut toggle = |e: f64, edges: &mut Vec<f64>| {
+        edges.push(e);
+        match open.take() {
+            Some(s) => intervals.push([s, e]),
+            None => open = Some(e),
+        }
+    };
+    // The sample before (t, gt), on the same side.
+    let mut before: Option<(f64, f64)> = None;
+    // Measured over the last step; none before the first.
+    let mut speed: Option<f64> = None;
     while t < t1 {
         // Sphere tracing: the point cannot reach the boundary before it has
-        // travelled |g| (less the index's error), at about the last speed.
+        // travelled |g| (less what the index may overstate it by: nothing
+        // near the boundary, where it is exact), at about the last speed.
+        // A point that did not move (the fault-on state at an equilibrium)
+        // takes the longest step.
         let safe = (gt.abs() - err).max(0.0);
-        let dt = if speed > 0.0 {
-            (0.5 * safe / speed).clamp(MIN_SCAN_STEP_S, MAX_SCAN_STEP_S)
-        } else {
-            MIN_SCAN_STEP_S
+        let dt = match speed {
+            Some(v) if v > 0.0 => (0.5 * safe / v).clamp(MIN_SCAN_STEP_S, MAX_SCAN_STEP_S),
+            Some(_) if safe > 0.0 => MAX_SCAN_STEP_S,
+            _ => MIN_SCAN_STEP_S,
         };
         let tn = (t + dt).min(t1);
         let pn = pred.post_clearing_point(entry, tn);
-        let gn = tl.signed_distance(&pn);
-        speed = tl.metric.distance(&pn, &p_prev) / (tn - t);
-        if (gn > 0.0) != (gt > 0.0) {
-            let (mut a, mut b) = (t, tn);
-            while b - a > EDGE_TOL_S {
-                let m = 0.5 * (a + b);
-                if (g(m) > 0.0) == (gt > 0.0) {
-                    a = m;
-                } else {
-                    b = m;
+        let gn;
+        (gn, err) = tl.signed_distance_graded(&pn);
+        let v = tl.metric.distance(&pn, &p_prev) / (tn - t);
+        speed = Some(v);
+        let inside = gt > 0.0;
+        if (gn > 0.0) != inside {
+            toggle(edge(t, tn, inside), &mut edges);
+            before = None;
+        } else {
+            // A grazing pass: |g| has a minimum at t between samples on the
+            // same side, close enough to the boundary that the point could
+            // have crossed it and come back between them (the step was
+            // too short for sphere tracing to rule that out). The minimum
+            // of the side's distance over the two steps is sought
+            // (golden section); if it lies across the boundary, that is a
+            // sliver, and both its edges are located.
+            if let Some((ta, ga)) = before {
+                let span = tn - ta;
+                if gt.abs() < ga.abs() && gt.abs() <= gn.abs() && gt.abs() < v * span {
+                    let side = if inside { 1.0 } else { -1.0 };
+                    if let Some(tm) = dip_across(|s| side * g(s), ta, tn, t, gt * side) {
+                        toggle(edge(ta, tm, inside), &mut edges);
+                        toggle(edge(tm, tn, !inside), &mut edges);
+                    }
                 }
             }
-            let edge = 0.5 * (a + b);
-            edges.push(edge);
-            match open.take() {
-                Some(s) => intervals.push([s, edge]),
-                None => open = Some(edge),
-            }
+            before = Some((t, gt));
         }
         t = tn;
         gt = gn;
@@ -252,6 +287,40 @@ pub fn clearing_windows(pred: &FaultOnPrediction, entry: &RampEntry) -> RampWind
         stable_intervals_s: intervals,
         critical_clearing_times_s: edges,
     }
+}
+
+/// Golden-section search for the minimum of `h` on `[a, b]` (given its
+/// value `hm` at `m` inside), stopping at the first point where `h` ≤ 0 (or
+/// when the bracket is [`EDGE_TOL_S`] wide): that point, if any.
+fn dip_across(h: impl Fn(f64) -> f64, a: f64, b: f64, m: f64, hm: f64) -> Option<f64> {
+    const R: f64 = 0.381_966_011_250_105_1; // 2 − φ
+    let (mut a, mut b) = (a, b);
+    let (mut x, mut hx) = (m, hm);
+    while b - a > EDGE_TOL_S {
+        // Probe the larger side of the best point so far.
+        let u = if x - a > b - x {
+            x - R * (x - a)
+        } else {
+            x + R * (b - x)
+        };
+        let hu = h(u);
+        if hu <= 0.0 {
+            return Some(u);
+        }
+        if hu < hx {
+            if u < x {
+                b = x;
+            } else {
+                a = x;
+            }
+            (x, hx) = (u, hu);
+        } else if u < x {
+            a = u;
+        } else {
+            b = u;
+        }
+    }
+    None
 }
 
 /// Windows of every ramp rate of the table.

@@ -70,3 +70,72 @@ fn paper_claims_hold_on_paper_eq19() {
     assert!((first_slow - 0.38).abs() < 0.01, "{first_slow}");
     assert!(first_fast < first_slow);
 }
+
+/// The scan finds every window a dense scan of the same TLRoAs finds (one
+/// clearing time every 2 µs): also the slivers of a few µs where the
+/// post-clearing point grazes the boundary (paper-table1 has one of 12 µs
+/// at 0.405 s), each within 3 µs of the dense scan's edges.
+fn windows_equal_a_dense_scan(preset: &str) {
+    let (t, pred) = table(preset);
+    let pred = FaultOnPrediction::from_state(pred.model, pred.fault, 0.0, pred.state_at(0.0), 1.0)
+        .unwrap();
+    let w = all_windows(&pred, &t);
+    let step = 2e-6;
+    let n = (1.0 / step) as usize;
+    for (e, w) in t.entries.iter().zip(&w) {
+        // Runs of stable samples of the dense scan.
+        let mut runs: Vec<[f64; 2]> = Vec::new();
+        let mut start = None;
+        for k in 0..=n {
+            let tc = k as f64 * step;
+            let stable = e.tlroa.contains(&pred.post_clearing_point(e, tc));
+            match (stable, start) {
+                (true, None) => start = Some(tc),
+                (false, Some(s)) => {
+                    runs.push([s, tc - step]);
+                    start = None;
+                }
+                _ => {}
+            }
+        }
+        if let Some(s) = start {
+            runs.push([s, 1.0]);
+        }
+        eprintln!(
+            "{:.1} kA/s: scan {:?}\n  dense {:?}",
+            e.ramp_a_per_s / 1e3,
+            w.stable_intervals_s,
+            runs
+        );
+        for r in &runs {
+            assert!(
+                w.stable_intervals_s
+                    .iter()
+                    .any(|s| (s[0] - r[0]).abs() <= 3e-6 && (s[1] - r[1]).abs() <= 3e-6),
+                "dense run {r:?} not found by the scan: {:?}",
+                w.stable_intervals_s
+            );
+        }
+        // And the scan claims nothing the dense scan does not see (windows
+        // narrower than its step aside).
+        for s in &w.stable_intervals_s {
+            assert!(
+                s[1] - s[0] < step
+                    || runs
+                        .iter()
+                        .any(|r| (s[0] - r[0]).abs() <= 3e-6 && (s[1] - r[1]).abs() <= 3e-6),
+                "scan window {s:?} not in the dense scan {runs:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn paper_table1_windows_and_slivers_equal_a_dense_scan() {
+    windows_equal_a_dense_scan("paper-table1");
+}
+
+#[test]
+fn paper_eq19_windows_equal_a_dense_scan() {
+    windows_equal_a_dense_scan("paper-eq19");
+}

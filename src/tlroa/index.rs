@@ -405,11 +405,21 @@ impl BandIndex {
     /// Signed distance (> 0 inside) of a scaled plane point, or
     /// [`Lookup::Unknown`] outside the covered band.
     pub fn lookup(&self, q: Vec2) -> Lookup {
+        self.lookup_graded(q).0
+    }
+
+    /// As [`Self::lookup`], and whether the distance may exceed the true
+    /// one (by up to half a cell diagonal: a far-field value, read off the
+    /// cell centre); when not, it is exact or a lower bound.
+    pub fn lookup_graded(&self, q: Vec2) -> (Lookup, bool) {
         if !(q[0].is_finite() && q[1].is_finite()) {
-            return Lookup::Unknown(f64::NEG_INFINITY);
+            return (Lookup::Unknown(f64::NEG_INFINITY), false);
         }
         if q[1] < self.band.0 || q[1] > self.band.1 {
-            return Lookup::Unknown(-(self.band.0 - q[1]).max(q[1] - self.band.1));
+            return (
+                Lookup::Unknown(-(self.band.0 - q[1]).max(q[1] - self.band.1)),
+                false,
+            );
         }
         let x = match self.period {
             Some(p) => q[0].rem_euclid(p),
@@ -419,7 +429,7 @@ impl BandIndex {
         let fx = (q[0] - self.lo[0]) / self.cell;
         let fy = (q[1] - self.lo[1]) / self.cell;
         if fx < 0.0 || fy < 0.0 || fx >= self.nx as f64 || fy >= self.ny as f64 {
-            return Lookup::Known(self.outside_distance(q));
+            return (Lookup::Known(self.outside_distance(q)), false);
         }
         let (i, j) = (fx as usize, fy as usize);
         let c = j * self.nx + i;
@@ -450,7 +460,7 @@ impl BandIndex {
             f64::INFINITY
         };
         let d = d.min(below.min(above).max(0.0));
-        Lookup::Known(if inside { d } else { -d })
+        (Lookup::Known(if inside { d } else { -d }), !exact)
     }
 
     /// Beyond the grid (and so outside the boundary): a lower bound on the

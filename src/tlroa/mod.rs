@@ -351,6 +351,26 @@ impl Tlroa {
         }
     }
 
+    /// As [`Self::signed_distance`], and how much its magnitude may exceed
+    /// the true distance: 0 near the boundary (exact there) and outside
+    /// the band, [`Self::distance_error_bound`] in the far field.
+    #[inline]
+    pub fn signed_distance_graded(&self, p: &Vec2) -> (f64, f64) {
+        let (l, over) = self.index.lookup_graded(self.metric.scale(p));
+        let d = match l {
+            Lookup::Known(d) => d,
+            Lookup::Unknown(d) => d.min(-f64::MIN_POSITIVE),
+        };
+        (
+            d,
+            if over {
+                self.distance_error_bound()
+            } else {
+                0.0
+            },
+        )
+    }
+
     /// Whether `p` is inside (any period copy of) the TLRoA.
     #[inline]
     pub fn contains(&self, p: &Vec2) -> bool {
