@@ -69,6 +69,11 @@ impl<const N: usize> DenseStep<N> {
     }
 }
 
+/// ln 10⁻⁴: the PI controller's floor on the previous step's error. Its
+/// powers err^−0.17 · err_prev^0.04 are formed as one `exp` of logarithms
+/// (`powf` twice per step was 11 % of a TLRoA's instructions).
+const LN_1E_4: f64 = -9.210_340_371_976_184;
+
 // Dormand–Prince coefficients.
 const C2: f64 = 1.0 / 5.0;
 const C3: f64 = 3.0 / 10.0;
@@ -254,7 +259,7 @@ where
     }
     .min(tol.h_max)
     .min(span);
-    let mut err_prev: f64 = 1e-4;
+    let mut ln_err_prev: f64 = LN_1E_4;
     let mut reject_last = false;
     loop {
         *steps += 1;
@@ -292,9 +297,10 @@ where
             x = x_new;
             k1 = k7;
             // PI step-size control (Hairer's β = 0.04).
-            let fac = 0.9 * err.max(1e-10).powf(-0.2 + 0.04 * 0.75) * err_prev.powf(0.04);
+            let ln_err = err.max(1e-10).ln();
+            let fac = 0.9 * (-0.17 * ln_err + 0.04 * ln_err_prev).exp();
             let fac = fac.clamp(0.2, if reject_last { 1.0 } else { 10.0 });
-            err_prev = err.max(1e-4);
+            ln_err_prev = ln_err.max(LN_1E_4);
             reject_last = false;
             if last {
                 // Hand on the step the controller would take next.
@@ -411,7 +417,8 @@ pub struct Run<const N: usize> {
     k1: SVector<f64, N>,
     /// The step the controller takes next.
     h: f64,
-    err_prev: f64,
+    /// ln of the last accepted step's error (at least ln 10⁻⁴).
+    ln_err_prev: f64,
     /// The smooth segment (lo, hi) the run lives in, and its direction.
     seg: (f64, f64),
     dir: f64,
@@ -448,7 +455,7 @@ impl<const N: usize> Run<N> {
             x,
             k1,
             h,
-            err_prev: 1e-4,
+            ln_err_prev: LN_1E_4,
             seg,
             dir,
             last: None,
@@ -520,9 +527,10 @@ impl<const N: usize> Run<N> {
                 self.x = st.x_new;
                 self.k1 = st.k7;
                 // PI step-size control (Hairer's β = 0.04), as `segment`.
-                let fac = 0.9 * err.max(1e-10).powf(-0.2 + 0.04 * 0.75) * self.err_prev.powf(0.04);
+                let ln_err = err.max(1e-10).ln();
+                let fac = 0.9 * (-0.17 * ln_err + 0.04 * self.ln_err_prev).exp();
                 let fac = fac.clamp(0.2, if reject_last { 1.0 } else { 10.0 });
-                self.err_prev = err.max(1e-4);
+                self.ln_err_prev = ln_err.max(LN_1E_4);
                 reject_last = false;
                 // A step cut to the stop hands on the one it would have taken.
                 self.h = (self.h.max(h) * fac).min(tol.h_max);
