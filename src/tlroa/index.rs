@@ -265,6 +265,16 @@ impl BandIndex {
                 }
             }
         }
+        // Each segment's start, direction and 1/length² (the walks below
+        // read thousands of segments each; no division per read).
+        let segs: Vec<(Vec2, Vec2, f64)> = (0..self.verts.len())
+            .map(|k| {
+                let (a, b) = self.seg((k as u32, 0.0));
+                let ab = b - a;
+                let len2 = ab.norm_squared();
+                (a, ab, if len2 > 0.0 { 1.0 / len2 } else { 0.0 })
+            })
+            .collect();
         // A neighbour's nearest segment `s`, and the walk along the boundary
         // from it while that gets nearer (squared distances: the order is
         // the same without the roots).
@@ -278,9 +288,11 @@ impl BandIndex {
                 return;
             }
             let c = me.center(i, j);
-            let seg_d = |k: (u32, f64)| {
-                let (a, b) = me.seg(k);
-                point_segment_distance_squared(c, a, b)
+            let seg_d = |(k, dx): (u32, f64)| {
+                let (a, ab, inv) = segs[k as usize];
+                let ca = c - Vec2::new(a[0] + dx, a[1]);
+                let t = (ca.dot(&ab) * inv).clamp(0.0, 1.0);
+                (ca - ab * t).norm_squared()
             };
             let (mut best_s, mut best_d) = (s, seg_d(s));
             for forward in [true, false] {
@@ -511,19 +523,6 @@ pub fn point_segment_distance(p: Vec2, a: Vec2, b: Vec2) -> f64 {
         0.0
     };
     (p - (a + ab * t)).norm()
-}
-
-/// Squared [`point_segment_distance`] (the same arithmetic, no root).
-#[inline]
-fn point_segment_distance_squared(p: Vec2, a: Vec2, b: Vec2) -> f64 {
-    let ab = b - a;
-    let len2 = ab.norm_squared();
-    let t = if len2 > 0.0 {
-        ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    (p - (a + ab * t)).norm_squared()
 }
 
 /// Proper crossing of segments [p, q] and [a, b] (half-open on a's side so a
