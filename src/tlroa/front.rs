@@ -36,6 +36,7 @@ use crate::model::{PlanarSystem, Vec2};
 use crate::Error;
 use std::cell::Cell;
 use std::f64::consts::TAU;
+use std::hash::{BuildHasherDefault, Hasher};
 use std::rc::Rc;
 
 /// Longest backward interval between refinements [s].
@@ -869,9 +870,47 @@ struct NearFront {
     /// Fine segments within twice the compared region of the band.
     segs: Vec<(Vec2, Vec2)>,
     cell: f64,
-    grid: std::collections::HashMap<(i64, i64), Vec<u32>>,
+    grid: CellMap,
     /// Diagonal of the compared vertices' bounding box.
     extent: f64,
+}
+
+/// A [`NearFront`]'s cells: keyed by two small integers, hashed by one
+/// multiply (SipHash was most of the convergence checks' time).
+type CellMap = std::collections::HashMap<(i64, i64), Vec<u32>, BuildHasherDefault<CellHasher>>;
+
+#[derive(Default)]
+struct CellHasher(u64);
+
+impl Hasher for CellHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(b as u64);
+        }
+    }
+    #[inline]
+    fn write_i64(&mut self, i: i64) {
+        self.write_u64(i as u64);
+    }
+    #[inline]
+    fn write_u64(&mut self, i: u64) {
+        self.0 = (self.0.rotate_left(26) ^ i).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    }
+    #[inline]
+    fn finish(&self) -> u64 {
+        self.0 ^ (self.0 >> 29)
+    }
+}
+
+/// ⌊x⌋ for |x| < 2⁶³ (`f64::floor` is a libm call without SSE4.1).
+#[inline]
+fn floor_i64(x: f64) -> i64 {
+    let i = x as i64;
+    if (i as f64) > x {
+        i - 1
+    } else {
+        i
+    }
 }
 
 /// Subdivisions of each segment of a [`NearFront`].
@@ -919,9 +958,8 @@ impl NearFront {
             }
         }
         let cell = tr.band.tol.max(1e-12);
-        let mut grid: std::collections::HashMap<(i64, i64), Vec<u32>> =
-            std::collections::HashMap::new();
-        let at = |v: f64| (v / cell).floor() as i64;
+        let mut grid = CellMap::default();
+        let at = |v: f64| floor_i64(v / cell);
         for (e, (a, b)) in segs.iter().enumerate() {
             for i in at(a[0].min(b[0]))..=at(a[0].max(b[0])) {
                 for j in at(a[1].min(b[1]))..=at(a[1].max(b[1])) {
@@ -944,10 +982,7 @@ impl NearFront {
         const MAX_RINGS: f64 = 8.0;
         let limit = limit.min(MAX_RINGS * self.cell);
         let rings = (limit / self.cell).ceil() as i64 + 1;
-        let (ci, cj) = (
-            (q[0] / self.cell).floor() as i64,
-            (q[1] / self.cell).floor() as i64,
-        );
+        let (ci, cj) = (floor_i64(q[0] / self.cell), floor_i64(q[1] / self.cell));
         (ci - rings..=ci + rings).any(|i| {
             (cj - rings..=cj + rings).any(|j| {
                 self.grid.get(&(i, j)).is_some_and(|list| {
