@@ -229,8 +229,9 @@ pub fn clearing_windows(pred: &FaultOnPrediction, entry: &RampEntry) -> RampWind
             None => open = Some(e),
         }
     };
-    // The sample before (t, gt), on the same side.
-    let mut before: Option<(f64, f64)> = None;
+    // The sample before (t, gt), on the same side, and whether the step
+    // from it to t was too short for sphere tracing to rule out a crossing.
+    let mut before: Option<(f64, f64, bool)> = None;
     // Measured over the last step; none before the first.
     let mut speed: Option<f64> = None;
     while t < t1 {
@@ -240,10 +241,16 @@ pub fn clearing_windows(pred: &FaultOnPrediction, entry: &RampEntry) -> RampWind
         // A point that did not move (the fault-on state at an equilibrium)
         // takes the longest step.
         let safe = (gt.abs() - err).max(0.0);
-        let dt = match speed {
-            Some(v) if v > 0.0 => (0.5 * safe / v).clamp(MIN_SCAN_STEP_S, MAX_SCAN_STEP_S),
-            Some(_) if safe > 0.0 => MAX_SCAN_STEP_S,
-            _ => MIN_SCAN_STEP_S,
+        let (dt, unsafe_step) = match speed {
+            Some(v) if v > 0.0 => {
+                let dt = 0.5 * safe / v;
+                (
+                    dt.clamp(MIN_SCAN_STEP_S, MAX_SCAN_STEP_S),
+                    dt < MIN_SCAN_STEP_S,
+                )
+            }
+            Some(_) if safe > 0.0 => (MAX_SCAN_STEP_S, false),
+            _ => (MIN_SCAN_STEP_S, true),
         };
         let tn = (t + dt).min(t1);
         let pn = pred.post_clearing_point(entry, tn);
@@ -257,15 +264,14 @@ pub fn clearing_windows(pred: &FaultOnPrediction, entry: &RampEntry) -> RampWind
             before = None;
         } else {
             // A grazing pass: |g| has a minimum at t between samples on the
-            // same side, close enough to the boundary that the point could
-            // have crossed it and come back between them (the step was
-            // too short for sphere tracing to rule that out). The minimum
-            // of the side's distance over the two steps is sought
-            // (golden section); if it lies across the boundary, that is a
-            // sliver, and both its edges are located.
-            if let Some((ta, ga)) = before {
-                let span = tn - ta;
-                if gt.abs() < ga.abs() && gt.abs() <= gn.abs() && gt.abs() < v * span {
+            // same side, so close to the boundary that the point could have
+            // crossed it and come back between them (a step next to t was
+            // held at the shortest, longer than sphere tracing allowed).
+            // The minimum of the side's distance over the two steps is
+            // sought (golden section); if it lies across the boundary, that
+            // is a sliver, and both its edges are located.
+            if let Some((ta, ga, unsafe_before)) = before {
+                if (unsafe_before || unsafe_step) && gt.abs() < ga.abs() && gt.abs() <= gn.abs() {
                     let side = if inside { 1.0 } else { -1.0 };
                     if let Some(tm) = dip_across(|s| side * g(s), ta, tn, t, gt * side) {
                         toggle(edge(ta, tm, inside), &mut edges);
@@ -273,7 +279,7 @@ pub fn clearing_windows(pred: &FaultOnPrediction, entry: &RampEntry) -> RampWind
                     }
                 }
             }
-            before = Some((t, gt));
+            before = Some((t, gt, unsafe_step));
         }
         t = tn;
         gt = gn;
