@@ -99,6 +99,9 @@ const MAX_PASSES: usize = 48;
 struct Family {
     t_s: Cell<f64>,
     ys: Vec<Vec2>,
+    /// Its points' next step sizes then: the first step of a point taken
+    /// from the polyline.
+    hs: Vec<Option<f64>>,
 }
 
 /// One point of the front: state deviation from the final equilibrium,
@@ -540,7 +543,16 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
     fn integrate_from_family(&mut self, f: &Family, s: f64, t: f64) -> Result<(Vec2, f64), Error> {
         let t_s = f.t_s.get();
         let r0 = self.rhs.get();
-        let (y, h) = self.advance(on_polyline(&f.ys, s), None, t_s, t)?;
+        let n = f.hs.len();
+        let (a, b) = (
+            (s.floor() as usize).min(n - 1),
+            (s.ceil() as usize).min(n - 1),
+        );
+        let h0 = match (f.hs[a], f.hs[b]) {
+            (Some(x), Some(y)) => Some(x.min(y)),
+            (x, y) => x.or(y),
+        };
+        let (y, h) = self.advance(on_polyline(&f.ys, s), h0, t_s, t)?;
         self.stats.rhs_family_splits += self.rhs.get() - r0;
         self.stats.family_splits += 1;
         self.stats.work += ((t_s - t) / MAX_INTERVAL_S).ceil() as usize + 1;
@@ -756,6 +768,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                 let fam = Rc::new(Family {
                     t_s: Cell::new(t),
                     ys: run.iter().map(|&r| pts[r].y).collect(),
+                    hs: run.iter().map(|&r| pts[r].h).collect(),
                 });
                 for (s, &r) in run.iter().enumerate() {
                     pts[r].fam = Some((fam.clone(), s as f64));
