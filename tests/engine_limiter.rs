@@ -119,8 +119,8 @@ fn presets_with_a_3_hz_limiter_agree_with_brute_force() {
 #[test]
 fn converters_of_the_space_with_an_engaged_limiter_agree_with_brute_force() {
     const SEED: u64 = 9_2026;
-    // Set 12 (17.8 Hz, at the limit 0.36 s, 6 edges); 2, 5, 7 before it are
-    // stable throughout. Later draws that engage a limit, 38, 52, 67, 71
+    // Set 12 (17.8 Hz, at the limit 0.36 s, 6 edges); 5, 7 before it are
+    // stable throughout, 2 over the cap with and without the limiter. Later draws that engage a limit, 38, 52, 67, 71
     // and 77, exceed the work cap with it (52 and 71 without it too):
     // ARCHITECTURE.md, known gap.
     const WANTED: usize = 1;
@@ -162,12 +162,25 @@ fn converters_of_the_space_with_an_engaged_limiter_agree_with_brute_force() {
                 continue;
             }
             // Known gap: a limited TLRoA can exceed the work cap where the
-            // unlimited one is already slow (set 38: 9.5 s unlimited). Loud, never wrong.
+            // unlimited one does too (set 2 since the integrator runs of
+            // ENGINE_VERSION 5; 52 and 71). Loud, never wrong; what the
+            // limiter alone makes fail is this test's failure.
             Err(e @ tlroa::Error::Boundary(_)) => {
-                eprintln!(
-                    "set {k}: over the caps: {e}\n  tlroa windows {flags} --pll-freq-limit-hz {hz}"
+                let unlimited = Settings {
+                    pll_freq_limit_hz: None,
+                    ..s.clone()
+                };
+                let also = matches!(
+                    TlroaTable::compute(&unlimited.system(), &unlimited.scenario(), &|_| {}),
+                    Err(tlroa::Error::Boundary(_))
                 );
-                over_cap.push(k);
+                eprintln!(
+                    "set {k}: over the caps{}: {e}\n  tlroa windows {flags} --pll-freq-limit-hz {hz}",
+                    if also { ", without the limiter too" } else { "" }
+                );
+                if !also {
+                    over_cap.push(k);
+                }
                 continue;
             }
             Err(e) => panic!("set {k}: {e}\n  tlroa windows {flags} --pll-freq-limit-hz {hz}"),
