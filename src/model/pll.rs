@@ -468,12 +468,63 @@ mod tests {
         assert!((m.jump(&j, (0.01 * ib, -ib), (0.01 * ib, 0.0))).norm() < 1e-12);
     }
 
+    /// Distance, after 40 τ, between a first-order current loop
+    /// `di/dt = (i_ref − i)/τ` from `from` to `to` (equal τ on both axes, so
+    /// the path in (i_d, i_q) is straight) started at `x0`, and the ideal
+    /// dynamics at the final currents started at `jumped` (the jump map's
+    /// image of `x0`).
+    fn current_loop_error(
+        m: &PllModel,
+        v_g: f64,
+        x0: Vec2,
+        jumped: Vec2,
+        (from, to): ((f64, f64), (f64, f64)),
+        tau: f64,
+    ) -> f64 {
+        use crate::integration::{integrate, Tolerances};
+        let f = |_t: f64, y: &nalgebra::Vector4<f64>| {
+            let did = (to.0 - y[2]) / tau;
+            let diq = (to.1 - y[3]) / tau;
+            let u = Inputs {
+                v_g,
+                i_d: y[2],
+                i_q: y[3],
+                di_q_dt: diq,
+            };
+            let d = m.derivative(&Vec2::new(y[0], y[1]), &u);
+            nalgebra::Vector4::new(d[0], d[1], did, diq)
+        };
+        let tol = Tolerances {
+            rtol: 1e-11,
+            atol: 1e-12,
+            ..Tolerances::default()
+        };
+        let t_end = 40.0 * tau;
+        let y0 = nalgebra::Vector4::new(x0[0], x0[1], from.0, from.1);
+        let y = integrate(f, 0.0, y0, t_end, &[], &tol).unwrap();
+        let u_end = Inputs {
+            v_g,
+            i_d: to.0,
+            i_q: to.1,
+            di_q_dt: 0.0,
+        };
+        let ideal = integrate(
+            |_t, x: &Vec2| m.derivative(x, &u_end),
+            0.0,
+            jumped,
+            t_end,
+            &[],
+            &tol,
+        )
+        .unwrap();
+        (Vec2::new(y[0], y[1]) - ideal).norm()
+    }
+
     /// A first-order current loop `di/dt = (i_ref − i)/τ` (equal τ on both
     /// axes, so the path in (i_d, i_q) is straight) converges, as τ → 0, to
     /// the jump map: for a step of i_q alone and for i_d and i_q together.
     #[test]
     fn first_order_current_loop_converges_to_the_jump_map() {
-        use crate::integration::{integrate, Tolerances};
         let (p, _) = table1();
         let m = PllModel::new(&p);
         let ib = p.base.current_peak_a;
@@ -484,48 +535,12 @@ mod tests {
             ((ib, 0.0), (0.01 * ib, -ib)),
         ] {
             let jumped = m.jump(&x0, from, to);
-            let mut errors = Vec::new();
-            for tau in [1e-3, 1e-4, 1e-5, 1e-6] {
-                // State (δ, ξ, i_d, i_q); integrate over 40 τ, then compare
-                // with the jump followed by the same short stretch of ideal
-                // dynamics at the final currents.
-                let f = |_t: f64, y: &nalgebra::Vector4<f64>| {
-                    let did = (to.0 - y[2]) / tau;
-                    let diq = (to.1 - y[3]) / tau;
-                    let u = Inputs {
-                        v_g: vg,
-                        i_d: y[2],
-                        i_q: y[3],
-                        di_q_dt: diq,
-                    };
-                    let d = m.derivative(&Vec2::new(y[0], y[1]), &u);
-                    nalgebra::Vector4::new(d[0], d[1], did, diq)
-                };
-                let tol = Tolerances {
-                    rtol: 1e-11,
-                    atol: 1e-12,
-                    ..Tolerances::default()
-                };
-                let t_end = 40.0 * tau;
-                let y0 = nalgebra::Vector4::new(x0[0], x0[1], from.0, from.1);
-                let y = integrate(f, 0.0, y0, t_end, &[], &tol).unwrap();
-                let u_end = Inputs {
-                    v_g: vg,
-                    i_d: to.0,
-                    i_q: to.1,
-                    di_q_dt: 0.0,
-                };
-                let ideal = integrate(
-                    |_t, x: &Vec2| m.derivative(x, &u_end),
-                    0.0,
-                    jumped,
-                    t_end,
-                    &[],
-                    &tol,
-                )
-                .unwrap();
-                errors.push((Vec2::new(y[0], y[1]) - ideal).norm());
-            }
+            // Integrated over 40 τ, against the jump followed by the same
+            // short stretch of ideal dynamics at the final currents.
+            let errors: Vec<f64> = [1e-3, 1e-4, 1e-5, 1e-6]
+                .iter()
+                .map(|&tau| current_loop_error(&m, vg, x0, jumped, (from, to), tau))
+                .collect();
             // Error shrinks with τ and, once τ is short against the PLL's
             // own dynamics, at first order (the Dirac smeared over τ):
             // measured ratios 0.56, 0.10, 0.10 for the i_q step.
@@ -602,7 +617,6 @@ mod tests {
     /// saturates the PLL, which bounds δ̇ and ξ̇).
     #[test]
     fn with_the_limiter_a_fast_current_loop_converges_to_no_jump() {
-        use crate::integration::{integrate, Tolerances};
         let (p, _) = table1();
         let m = limited(&p, 5.0);
         let ib = p.base.current_peak_a;
@@ -615,45 +629,10 @@ mod tests {
             ((0.01 * ib, -ib), (0.01 * ib, 0.0)),
         ] {
             assert_eq!(m.jump(&x0, from, to), x0);
-            let mut errors = Vec::new();
-            for tau in [1e-3, 1e-4, 1e-5, 1e-6] {
-                let f = |_t: f64, y: &nalgebra::Vector4<f64>| {
-                    let did = (to.0 - y[2]) / tau;
-                    let diq = (to.1 - y[3]) / tau;
-                    let u = Inputs {
-                        v_g: vg,
-                        i_d: y[2],
-                        i_q: y[3],
-                        di_q_dt: diq,
-                    };
-                    let d = m.derivative(&Vec2::new(y[0], y[1]), &u);
-                    nalgebra::Vector4::new(d[0], d[1], did, diq)
-                };
-                let tol = Tolerances {
-                    rtol: 1e-11,
-                    atol: 1e-12,
-                    ..Tolerances::default()
-                };
-                let t_end = 40.0 * tau;
-                let y0 = nalgebra::Vector4::new(x0[0], x0[1], from.0, from.1);
-                let y = integrate(f, 0.0, y0, t_end, &[], &tol).unwrap();
-                let u_end = Inputs {
-                    v_g: vg,
-                    i_d: to.0,
-                    i_q: to.1,
-                    di_q_dt: 0.0,
-                };
-                let ideal = integrate(
-                    |_t, x: &Vec2| m.derivative(x, &u_end),
-                    0.0,
-                    x0,
-                    t_end,
-                    &[],
-                    &tol,
-                )
-                .unwrap();
-                errors.push((Vec2::new(y[0], y[1]) - ideal).norm());
-            }
+            let errors: Vec<f64> = [1e-3, 1e-4, 1e-5, 1e-6]
+                .iter()
+                .map(|&tau| current_loop_error(&m, vg, x0, x0, (from, to), tau))
+                .collect();
             // The PLL saturates for about τ·ln(k_p W/(τ ω_max)) (W the Dirac's
             // weight), so δ and ξ move O(τ ln 1/τ): measured 0.45, 0.45,
             // 0.074, 0.010 for the i_q step; the unlimited jump is 2.2 away.
