@@ -63,19 +63,7 @@ fi
 source "$here/lib/tlroa.sh"
 tlroa_build
 
-keep=1
-if [[ -z "$out" ]]; then
-  out="$(mktemp -d -t tlroa-farm-load.XXXXXX)"
-  keep=0
-fi
-mkdir -p "$out"
-monitor_pid="" bench_pid=""
-cleanup() {
-  for p in $bench_pid $monitor_pid; do kill -TERM "$p" 2>/dev/null || true; done
-  wait 2>/dev/null || true
-  ((keep)) || rm -rf "$out"
-}
-trap cleanup EXIT
+tlroa_run_dir tlroa-farm-load
 
 # The ten sets, as the tests have them (SCR, k_p, k_i on paper-eq19).
 mapfile -t sets < <(grep -o '^    ([0-9., ]*),' "$here/../tests/common/farm_sets.rs" | tr -d '() ' | sed 's/,$//')
@@ -97,39 +85,25 @@ for k in "${!sets[@]}"; do
   printf '[[converter]]\nid = "wt-%d-*"\n%s\n' "$k" "$fields" >>"$farm"
 done
 
-transport=()
+transport=() # the same on both sides
 ((no_dds)) && transport=(--no-dds)
-bench_transport=()
-((no_dds)) && bench_transport=(--no-dds)
 
 # The node, with its own table cache (every table computed here, timed).
 export XDG_CACHE_HOME="$out/cache"
 "$TLROA" monitor --farm "$farm" --json "${transport[@]}" \
   >"$out/report.json" 2>"$out/monitor.log" &
 monitor_pid=$!
-for ((i = 0; i < 3000; i++)); do
-  grep -q "TLRoA table ready (10 of 10)" "$out/monitor.log" 2>/dev/null && break
-  kill -0 "$monitor_pid" 2>/dev/null || { cat "$out/monitor.log" >&2; echo "farm-load.sh: the monitor ended" >&2; exit 1; }
-  sleep 0.1
-done
-grep -q "TLRoA table ready (10 of 10)" "$out/monitor.log" || {
-  echo "farm-load.sh: the tables were not ready after 300 s" >&2
-  exit 1
-}
+all_ready() { grep -q "TLRoA table ready (10 of 10)" "$out/monitor.log" 2>/dev/null; }
+tlroa_wait_for "monitor's tables" "$monitor_pid" 300 all_ready || { cat "$out/monitor.log" >&2; exit 1; }
 echo "farm-load: $converters converters × $rate_hz Hz for $duration_s s through one monitor (pid $monitor_pid)" >&2
-"$TLROA" bench --scenario "$scenario" "${bench_transport[@]}" >"$out/bench.log" 2>&1 &
+before=$(wc -l <"$out/monitor.log")
+"$TLROA" bench --scenario "$scenario" "${transport[@]}" >"$out/bench.log" 2>&1 &
 bench_pid=$!
 bench_status=0
 wait "$bench_pid" || bench_status=$?
 bench_pid=""
-# Until the node has worked off what is in flight: its last stale line
-# (the bench has ended) stays the last for a second, at most 60 s.
-last="" same=0
-for ((i = 0; i < 600 && same < 10; i++)); do
-  now="$(wc -l <"$out/monitor.log")"
-  if [[ "$now" == "$last" ]]; then same=$((same + 1)); else same=0; last="$now"; fi
-  sleep 0.1
-done
+tlroa_wait_drained "$out/monitor.log" "$before" 60 ||
+  echo "farm-load.sh: the monitor still had data to work off after 60 s; stopping it" >&2
 hwm_kb="$(awk '/^VmHWM:/ { print $2 }' "/proc/$monitor_pid/status" 2>/dev/null || echo 0)"
 kill -TERM "$monitor_pid"
 monitor_status=0

@@ -69,16 +69,13 @@ export TLROA_BIN="$TLROA" # the three scripts below build nothing more
 
 viewer_pid="" monitor_pid=""
 log="$(mktemp -t tlroa-lab-monitor.XXXXXX)"
-# Running (a child that ended stays a zombie until waited for).
-alive() { [[ -r /proc/$1/stat ]] && [[ "$(cut -d')' -f2 "/proc/$1/stat" 2>/dev/null)" != " Z"* ]]; }
-
 # Stop the process group of `pid`: SIGINT (a clean stop: reports, files
 # flushed), SIGTERM after 15 s.
 stop() {
   local pid="$1" i
   kill -INT -- "-$pid" 2>/dev/null || return 0
   for ((i = 0; i < 150; i++)); do
-    alive "$pid" || break
+    tlroa_alive "$pid" || break
     sleep 0.1
   done
   kill -TERM -- "-$pid" 2>/dev/null || true
@@ -94,23 +91,6 @@ cleanup() {
 trap cleanup EXIT
 trap 'exit 130' INT TERM
 
-# Until `cmd` succeeds, or `seconds` pass, or process `pid` ends.
-wait_for() {
-  local what="$1" pid="$2" seconds="$3"
-  shift 3
-  local deadline=$((SECONDS + seconds))
-  until "$@"; do
-    if ! alive "$pid"; then
-      echo "lab.sh: the $what ended before it was ready" >&2
-      return 1
-    fi
-    if ((SECONDS >= deadline)); then
-      echo "lab.sh: the $what was not ready after $seconds s" >&2
-      return 1
-    fi
-    sleep 0.2
-  done
-}
 listening() { (: </dev/tcp/127.0.0.1/"$1") 2>/dev/null; }
 table_ready() { grep -q "TLRoA table \(ready\|loaded\)" "$log"; }
 
@@ -120,7 +100,7 @@ if [[ "$viewer" != none ]]; then
   [[ "$viewer" == headless ]] && viewer_args+=(--save "$viewer_save")
   "$here/viewer.sh" "${viewer_args[@]}" &
   viewer_pid=$!
-  wait_for viewer "$viewer_pid" 60 listening "$viewer_port"
+  tlroa_wait_for viewer "$viewer_pid" 60 listening "$viewer_port"
   rerun_sink=(--rerun-connect "rerun+http://127.0.0.1:$viewer_port/proxy")
 fi
 [[ -n "$save" ]] && rerun_sink+=(--rerun-save "$save")
@@ -129,7 +109,7 @@ echo "lab.sh: starting the monitor (${monitor_tx[*]} ${monitor_args[*]})" >&2
 "$here/monitor.sh" "${monitor_tx[@]}" "${rerun_sink[@]}" "${monitor_args[@]}" \
   2> >(tee -a "$log" >&2) &
 monitor_pid=$!
-wait_for monitor "$monitor_pid" 300 table_ready
+tlroa_wait_for monitor "$monitor_pid" 300 table_ready
 
 echo "lab.sh: starting the bench ($scenario)" >&2
 before=$(wc -l <"$log")
@@ -139,19 +119,8 @@ before=$(wc -l <"$log")
 # it once). Worked off = the converter went stale after the bench ended
 # (silence, or its feed's token gone) and did not resume for 1 s; at most
 # 60 s.
-drained() {
-  tail -n +"$((before + 1))" "$log" | grep -E ": (STALE|data resumed)" | tail -n 1 | grep -q STALE
-}
-quiet=0
-deadline=$((SECONDS + 60))
-while ((quiet < 5)); do
-  if ((SECONDS >= deadline)); then
-    echo "lab.sh: the monitor still had data to work off after 60 s; stopping it" >&2
-    break
-  fi
-  if drained; then quiet=$((quiet + 1)); else quiet=0; fi
-  sleep 0.2
-done
+tlroa_wait_drained "$log" "$before" 60 ||
+  echo "lab.sh: the monitor still had data to work off after 60 s; stopping it" >&2
 stop "$monitor_pid"
 status=0
 wait "$monitor_pid" || status=$?

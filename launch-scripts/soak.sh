@@ -63,19 +63,7 @@ fi
 source "$here/lib/tlroa.sh"
 tlroa_build
 
-keep=1
-if [[ -z "$out" ]]; then
-  out="$(mktemp -d -t tlroa-soak.XXXXXX)"
-  keep=0
-fi
-mkdir -p "$out"
-monitor_pid="" bench_pid=""
-cleanup() {
-  for p in $bench_pid $monitor_pid; do kill -TERM "$p" 2>/dev/null || true; done
-  wait 2>/dev/null || true
-  ((keep)) || rm -rf "$out"
-}
-trap cleanup EXIT
+tlroa_run_dir tlroa-soak
 
 # The bench's scenario: paper-table1 on the reduced-order plant, a fault
 # every --fault-every-s seconds from 2 s on.
@@ -101,15 +89,8 @@ export XDG_CACHE_HOME="$out/cache"
 "$TLROA" monitor --preset paper-table1 --json "${monitor_args[@]}" \
   >"$out/report.json" 2>"$out/monitor.log" &
 monitor_pid=$!
-for ((i = 0; i < 1200; i++)); do
-  grep -q "TLRoA table ready\|TLRoA table loaded" "$out/monitor.log" 2>/dev/null && break
-  kill -0 "$monitor_pid" 2>/dev/null || { cat "$out/monitor.log" >&2; echo "soak.sh: the monitor ended" >&2; exit 1; }
-  sleep 0.1
-done
-grep -q "TLRoA table ready\|TLRoA table loaded" "$out/monitor.log" || {
-  echo "soak.sh: no table after 120 s" >&2
-  exit 1
-}
+table_ready() { grep -q "TLRoA table ready\|TLRoA table loaded" "$out/monitor.log" 2>/dev/null; }
+tlroa_wait_for "monitor's table" "$monitor_pid" 120 table_ready || { cat "$out/monitor.log" >&2; exit 1; }
 
 echo "soak: ${duration_s} s at ${rate_hz} Hz, ${faults} faults, both transports; RSS of the monitor (pid $monitor_pid) every second into $out/rss.csv" >&2
 "$TLROA" bench --scenario "$scenario" >"$out/bench.log" 2>&1 &

@@ -45,3 +45,63 @@ tlroa_find_viewer() {
     exit 2
   fi
 }
+
+# Running (a child that ended stays a zombie until waited for).
+tlroa_alive() { [[ -r /proc/$1/stat ]] && [[ "$(cut -d')' -f2 "/proc/$1/stat" 2>/dev/null)" != " Z"* ]]; }
+
+# tlroa_wait_for WHAT PID SECONDS CMD...: until CMD succeeds; fails with a
+# line naming WHAT if process PID ends first or SECONDS pass.
+tlroa_wait_for() {
+  local what="$1" pid="$2" seconds="$3"
+  shift 3
+  local deadline=$((SECONDS + seconds))
+  until "$@"; do
+    if ! tlroa_alive "$pid"; then
+      echo "$(basename "$0"): the $what ended before it was ready" >&2
+      return 1
+    fi
+    if ((SECONDS >= deadline)); then
+      echo "$(basename "$0"): the $what was not ready after $seconds s" >&2
+      return 1
+    fi
+    sleep 0.2
+  done
+}
+
+# tlroa_wait_drained LOG FROM [SECONDS]: until the monitor logging to LOG
+# has worked off what it received after line FROM (its feed ended): the
+# last STALE / "data resumed" line after FROM is STALE and stays so for 1 s.
+# On a busy machine the monitor runs seconds behind the stream, so a fixed
+# wait loses the end of it. Fails after SECONDS (default 60).
+tlroa_wait_drained() {
+  local log="$1" from="$2" quiet=0 deadline=$((SECONDS + ${3:-60}))
+  while ((quiet < 5)); do
+    ((SECONDS < deadline)) || return 1
+    if tail -n +"$((from + 1))" "$log" | grep -E ": (STALE|data resumed)" | tail -n 1 | grep -q STALE; then
+      quiet=$((quiet + 1))
+    else
+      quiet=0
+    fi
+    sleep 0.2
+  done
+}
+
+# tlroa_run_dir PREFIX: the run's directory, $out if set (kept), else a
+# temporary one removed at exit; at exit the processes $bench_pid and
+# $monitor_pid, where set, are stopped first (soak.sh, farm-load.sh).
+tlroa_run_dir() {
+  keep=1
+  if [[ -z "${out:-}" ]]; then
+    out="$(mktemp -d -t "$1.XXXXXX")"
+    keep=0
+  fi
+  mkdir -p "$out"
+  monitor_pid="" bench_pid=""
+  trap tlroa_run_dir_cleanup EXIT
+}
+tlroa_run_dir_cleanup() {
+  local p
+  for p in $bench_pid $monitor_pid; do kill -TERM "$p" 2>/dev/null || true; done
+  wait 2>/dev/null || true
+  ((keep)) || rm -rf "$out"
+}
