@@ -70,17 +70,20 @@ tlroa_wait_for() {
 
 # tlroa_wait_drained LOG FROM [SECONDS]: until the monitor logging to LOG
 # has worked off what it received after line FROM (its feed ended): the
-# last STALE / "data resumed" line after FROM is STALE and stays so for 1 s.
-# On a busy machine the monitor runs seconds behind the stream, so a fixed
-# wait loses the end of it. Fails after SECONDS (default 60).
+# last STALE / "data resumed" line after FROM is STALE and no such line
+# follows for 1 s (in a farm each converter goes stale as its own queue
+# runs dry). On a busy machine the monitor runs seconds behind the stream,
+# so a fixed wait loses the end of it. Fails after SECONDS (default 60).
 tlroa_wait_drained() {
-  local log="$1" from="$2" quiet=0 deadline=$((SECONDS + ${3:-60}))
+  local log="$1" from="$2" quiet=0 seen="" lines deadline=$((SECONDS + ${3:-60}))
   while ((quiet < 5)); do
     ((SECONDS < deadline)) || return 1
-    if tail -n +"$((from + 1))" "$log" | grep -E ": (STALE|data resumed)" | tail -n 1 | grep -q STALE; then
+    lines="$(tail -n +"$((from + 1))" "$log" | grep -E ": (STALE|data resumed)")"
+    if [[ "$lines" == "$seen" && "$(tail -n 1 <<<"$lines")" == *STALE* ]]; then
       quiet=$((quiet + 1))
     else
       quiet=0
+      seen="$lines"
     fi
     sleep 0.2
   done
