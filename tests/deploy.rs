@@ -660,6 +660,32 @@ impl Farm {
             .unwrap();
         c
     }
+
+    /// An operator's client over `ep` that offers no certificate of its own.
+    fn without_certificate(&self, ep: &str) -> zenoh::Config {
+        let mut c = self.client_via("operator", "operator", ep);
+        c.insert_json5("transport/link/tls/enable_mtls", "false")
+            .unwrap();
+        for key in ["connect_certificate", "connect_private_key"] {
+            c.insert_json5(&format!("transport/link/tls/{key}"), "null")
+                .unwrap();
+        }
+        c
+    }
+
+    /// `monitor-1` (`paper-table1`, Zenoh only) with the reference monitor
+    /// config and its certificates, a client of the router at `ep`.
+    fn monitor(&self, ep: &str) -> Proc {
+        let mut cmd = tlroa();
+        cmd.current_dir(self.dir.join("monitor-1"))
+            .args(["monitor", "--preset", "paper-table1", "--no-dds"])
+            .args(["--node-id", "monitor-1", "--json"])
+            .arg("--zenoh-config")
+            .arg(repo().join("launch-scripts/deploy/monitor.json5"))
+            .args(["--zenoh-connect", ep])
+            .env("XDG_CACHE_HOME", &self.dir);
+        Proc::spawn("monitor-1", cmd)
+    }
 }
 
 /// The secure router over QUIC (TLS 1.3 over UDP, the same certificates,
@@ -675,28 +701,10 @@ fn the_secure_router_speaks_quic_with_the_same_rights() {
     let dir = scratch("quic");
     let farm = secure_farm(&dir);
     let cfg = |role: &str| repo().join(format!("launch-scripts/deploy/{role}.json5"));
-    let mut mon = {
-        let mut cmd = tlroa();
-        cmd.current_dir(dir.join("monitor-1"))
-            .args(["monitor", "--preset", "paper-table1", "--no-dds"])
-            .args(["--node-id", "monitor-1", "--json"])
-            .arg("--zenoh-config")
-            .arg(cfg("monitor"))
-            .args(["--zenoh-connect", &farm.quic])
-            .env("XDG_CACHE_HOME", &dir);
-        Proc::spawn("monitor-1", cmd)
-    };
+    let mut mon = farm.monitor(&farm.quic);
     mon.wait_ready();
     common::runtime().block_on(async {
-        let mut no_cert = farm.client_via("operator", "operator", &farm.quic);
-        no_cert
-            .insert_json5("transport/link/tls/enable_mtls", "false")
-            .unwrap();
-        for key in ["connect_certificate", "connect_private_key"] {
-            no_cert
-                .insert_json5(&format!("transport/link/tls/{key}"), "null")
-                .unwrap();
-        }
+        let no_cert = farm.without_certificate(&farm.quic);
         assert!(
             zenoh::open(no_cert).await.is_err(),
             "a QUIC client without a certificate was let in"
@@ -758,36 +766,12 @@ fn the_secure_router_refuses_what_the_access_list_forbids() {
     let dir = scratch("secure");
     let farm = secure_farm(&dir);
     let cfg = |role: &str| repo().join(format!("launch-scripts/deploy/{role}.json5"));
-    let mut mon = {
-        let mut cmd = tlroa();
-        cmd.current_dir(dir.join("monitor-1"))
-            .args([
-                "monitor",
-                "--preset",
-                "paper-table1",
-                "--no-dds",
-                "--node-id",
-                "monitor-1",
-            ])
-            .arg("--zenoh-config")
-            .arg(cfg("monitor"))
-            .args(["--zenoh-connect", &farm.ep, "--json"])
-            .env("XDG_CACHE_HOME", &dir);
-        Proc::spawn("monitor-1", cmd)
-    };
+    let mut mon = farm.monitor(&farm.ep);
     mon.wait_ready();
 
     common::runtime().block_on(async {
         // Refused at the door.
-        let mut no_cert = farm.client("operator", "operator");
-        no_cert
-            .insert_json5("transport/link/tls/enable_mtls", "false")
-            .unwrap();
-        for key in ["connect_certificate", "connect_private_key"] {
-            no_cert
-                .insert_json5(&format!("transport/link/tls/{key}"), "null")
-                .unwrap();
-        }
+        let no_cert = farm.without_certificate(&farm.ep);
         let mut rogue = farm.client("operator", "operator");
         let rogue_certs = dir.join("rogue/operator/certs");
         for (key, file) in [
