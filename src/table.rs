@@ -171,44 +171,11 @@ impl TlroaTable {
         let first = systems
             .first()
             .ok_or_else(|| Error::Config("at least one ramp rate is needed".into()))?;
-        let q = Mat2::new(
-            scenario.q[0][0],
-            scenario.q[0][1],
-            scenario.q[1][0],
-            scenario.q[1][1],
-        );
-        let lyapunov = QuadraticLyapunov::for_system(first, &q)?;
-        // The level at which the ellipse's |ω| reaches the PLL's frequency
-        // limit: the initial set, where the linearisation and V hold, must
-        // stay clear of the limiter's kink (max ω on V = c is √(c (P⁻¹)₂₂)).
-        let limit_level = first.model.omega_limit_rad_s.map(|lim| {
-            let p_inv_22 = lyapunov
-                .p
-                .try_inverse()
-                .map_or(f64::INFINITY, |m| m[(1, 1)]);
-            lim * lim / p_inv_22
-        });
-        let (level, auto) = match scenario.level {
-            Level::Given(c) => (c, None),
-            Level::Auto => {
-                let mut a = auto_level(first, &lyapunov, 720, 1e3);
-                if let Some(cap) = limit_level {
-                    a.level = a.level.min(0.81 * cap);
-                }
-                (a.level, Some(a))
-            }
-        };
-        if let (Some(cap), Some(lim)) = (limit_level, first.model.omega_limit_rad_s) {
-            if !(level < cap) {
-                return Err(Error::Config(format!(
-                    "the PLL frequency limit {:.3} Hz is reached inside the initial set V ≤ {level} \
-                     (|ω| up to {:.3} rad/s there): the limiter must be inactive around the \
-                     post-fault equilibrium; lower the level or raise the limit",
-                    lim / std::f64::consts::TAU,
-                    lim * (level / cap).sqrt()
-                )));
-            }
-        }
+        let InitialSet {
+            lyapunov,
+            level,
+            auto_level: auto,
+        } = InitialSet::of(first, scenario.q, scenario.level)?;
         Ok((
             TlroaTable {
                 params: *params,
@@ -221,6 +188,62 @@ impl TlroaTable {
             },
             systems,
         ))
+    }
+}
+
+/// The engine's initial set `V ≤ c` around the post-fault equilibrium: the
+/// Lyapunov function of the linearised final system with the settings' `Q`,
+/// and the level, given or automatic (held clear of a PLL frequency limit).
+/// The bench's truth uses the same set ([`crate::bench`]'s target set).
+#[derive(Debug, Clone, Copy)]
+pub struct InitialSet {
+    pub lyapunov: QuadraticLyapunov,
+    pub level: f64,
+    /// How the automatic level was found (`None` when given).
+    pub auto_level: Option<AutoLevel>,
+}
+
+impl InitialSet {
+    /// Of the final system of `system` (any ramp rate's: they share it).
+    pub fn of(system: &PostFault, q: [[f64; 2]; 2], level: Level) -> Result<InitialSet, Error> {
+        let q = Mat2::new(q[0][0], q[0][1], q[1][0], q[1][1]);
+        let lyapunov = QuadraticLyapunov::for_system(system, &q)?;
+        // The level at which the ellipse's |ω| reaches the PLL's frequency
+        // limit: the initial set, where the linearisation and V hold, must
+        // stay clear of the limiter's kink (max ω on V = c is √(c (P⁻¹)₂₂)).
+        let limit_level = system.model.omega_limit_rad_s.map(|lim| {
+            let p_inv_22 = lyapunov
+                .p
+                .try_inverse()
+                .map_or(f64::INFINITY, |m| m[(1, 1)]);
+            lim * lim / p_inv_22
+        });
+        let (level, auto_level) = match level {
+            Level::Given(c) => (c, None),
+            Level::Auto => {
+                let mut a = auto_level(system, &lyapunov, 720, 1e3);
+                if let Some(cap) = limit_level {
+                    a.level = a.level.min(0.81 * cap);
+                }
+                (a.level, Some(a))
+            }
+        };
+        if let (Some(cap), Some(lim)) = (limit_level, system.model.omega_limit_rad_s) {
+            if !(level < cap) {
+                return Err(Error::Config(format!(
+                    "the PLL frequency limit {:.3} Hz is reached inside the initial set V ≤ {level} \
+                     (|ω| up to {:.3} rad/s there): the limiter must be inactive around the \
+                     post-fault equilibrium; lower the level or raise the limit",
+                    lim / std::f64::consts::TAU,
+                    lim * (level / cap).sqrt()
+                )));
+            }
+        }
+        Ok(InitialSet {
+            lyapunov,
+            level,
+            auto_level,
+        })
     }
 }
 

@@ -7,10 +7,8 @@
 //! to its post-fault value, i_d ramps from its *fault* value to the target.
 
 use super::scenario::Scenario;
-use crate::lyapunov::{auto_level, QuadraticLyapunov};
-use crate::model::{
-    GridParams, Inputs, Level, Mat2, OperatingPoint, PllModel, PostFault, SystemParams,
-};
+use crate::lyapunov::QuadraticLyapunov;
+use crate::model::{GridParams, Inputs, OperatingPoint, PllModel, PostFault, SystemParams};
 
 /// What the converter is going through at an instant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -103,9 +101,7 @@ pub(crate) struct TargetSet {
 }
 
 impl TargetSet {
-    /// As [`crate::table::TlroaTable`] finds it: Lyapunov function of the
-    /// linearised final system with the settings' `Q`, the given level or
-    /// the automatic one.
+    /// The engine's initial set ([`crate::table::InitialSet`]).
     fn of(params: &SystemParams, f: &super::scenario::Fault, sc: &Scenario) -> Option<Self> {
         let engine = crate::model::Scenario {
             pre_fault: sc.pre_fault,
@@ -120,13 +116,11 @@ impl TargetSet {
             omega_scale_rad_s: 1.0,
         };
         let system = PostFault::new(params, &engine, f.ramp_a_per_s).ok()?;
-        let q = Mat2::new(sc.q[0][0], sc.q[0][1], sc.q[1][0], sc.q[1][1]);
-        let lyapunov = QuadraticLyapunov::for_system(&system, &q).ok()?;
-        let level = match sc.level {
-            Level::Given(c) => c,
-            Level::Auto => auto_level(&system, &lyapunov, 720, 1e3).level,
-        };
-        Some(TargetSet { lyapunov, level })
+        let set = crate::table::InitialSet::of(&system, sc.q, sc.level).ok()?;
+        Some(TargetSet {
+            lyapunov: set.lyapunov,
+            level: set.level,
+        })
     }
 
     /// V of the plane point (δ [rad], ω [rad/s]) from the nearest 2π image.
