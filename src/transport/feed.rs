@@ -39,9 +39,6 @@ pub struct Feed {
     /// then after a refusal (see [`Feed::send`]).
     #[cfg(feature = "ros2")]
     dds_paused_until: Option<std::time::Instant>,
-    /// Another transport carries every sample too.
-    #[cfg(feature = "ros2")]
-    dds_has_company: bool,
     #[cfg(not(feature = "zenoh"))]
     _no_zenoh: HashMap<String, ()>,
 }
@@ -86,16 +83,9 @@ impl Feed {
             dds_refused: 0,
             #[cfg(feature = "ros2")]
             dds_paused_until: None,
-            #[cfg(feature = "ros2")]
-            dds_has_company: config.zenoh,
             #[cfg(not(feature = "zenoh"))]
             _no_zenoh: HashMap::new(),
         })
-    }
-
-    /// Samples the DDS writer refused so far.
-    pub fn dds_refused(&self) -> u64 {
-        self.dds_refused
     }
 
     /// Wait until every open transport has a subscriber for `converter_id`'s
@@ -197,8 +187,10 @@ impl Feed {
         }
         #[cfg(feature = "ros2")]
         if let Some(FeedDds { publisher: p, .. }) = &self.dds {
-            let now = std::time::Instant::now();
-            if self.dds_paused_until.is_some_and(|t| now < t) {
+            if self
+                .dds_paused_until
+                .is_some_and(|t| std::time::Instant::now() < t)
+            {
                 self.dds_refused += 1;
             } else {
                 match p.async_publish(m.clone()).await {
@@ -220,8 +212,10 @@ impl Feed {
                             );
                         }
                         self.dds_refused += 1;
-                        if self.dds_has_company {
-                            self.dds_paused_until = Some(now + DDS_PAUSE);
+                        // Another transport carries every sample too.
+                        #[cfg(feature = "zenoh")]
+                        if self.zenoh.is_some() {
+                            self.dds_paused_until = Some(std::time::Instant::now() + DDS_PAUSE);
                         }
                     }
                     Err(e) => return Err(TransportError::Ros2(format!("publish: {e:?}"))),
