@@ -8,14 +8,12 @@
 //! - sustained ≥ 200 000 measurements/s across many converters.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
-use rand::SeedableRng;
 use std::hint::black_box;
 use std::sync::Arc;
 use tlroa::assessment::{all_windows, FaultOnPrediction};
 use tlroa::bench::{Scenario as BenchScenario, Simulation};
 use tlroa::lyapunov::QuadraticLyapunov;
 use tlroa::model::pll::PostFault;
-use tlroa::model::space::random_settings;
 use tlroa::model::{Mat2, Settings};
 use tlroa::monitor::{Monitor, MonitorConfig};
 use tlroa::table::TlroaTable;
@@ -26,28 +24,9 @@ fn paper() -> Settings {
     Settings::preset("paper-eq19").unwrap()
 }
 
-/// Draws of `model::space` benchmarked besides the presets: the first six
-/// of seed 20261215 (the seed of tests/engine_space.rs) that have a TLRoA
-/// within the caps (draw 2 exceeds them today), taken in order, not chosen
-/// for speed.
-const SPACE_SEED: u64 = 20261215;
-const SPACE_DRAWS: [usize; 6] = [0, 1, 3, 4, 5, 6];
-
-/// The parameter sets of the per-set benchmarks, named.
-fn parameter_sets() -> Vec<(String, Settings)> {
-    let mut sets: Vec<(String, Settings)> = ["paper-eq19", "paper-table1"]
-        .iter()
-        .map(|p| (p.to_string(), Settings::preset(p).unwrap()))
-        .collect();
-    let mut rng = rand::rngs::StdRng::seed_from_u64(SPACE_SEED);
-    let draws: Vec<Settings> = (0..=SPACE_DRAWS[SPACE_DRAWS.len() - 1])
-        .map(|_| random_settings(&mut rng))
-        .collect();
-    for k in SPACE_DRAWS {
-        sets.push((format!("space-{k}"), draws[k].clone()));
-    }
-    sets
-}
+#[path = "common/parameter_sets.rs"]
+mod parameter_sets;
+use parameter_sets::parameter_sets;
 
 fn one_tlroa(c: &mut Criterion) {
     let s = paper();

@@ -6,19 +6,17 @@
 //! SET is `paper-eq19`, `paper-table1`, `space-K` (draw K of seed 20261215)
 //! or `all` (the benchmark's eight).
 
-use rand::SeedableRng;
 use tlroa::assessment::{all_windows, FaultOnPrediction};
-use tlroa::model::space::random_settings;
 use tlroa::model::Settings;
 use tlroa::table::TlroaTable;
 
+#[path = "../benches/common/parameter_sets.rs"]
+mod parameter_sets;
+
 fn set(name: &str) -> Settings {
-    if let Some(k) = name.strip_prefix("space-") {
-        let k: usize = k.parse().expect("space-K");
-        let mut rng = rand::rngs::StdRng::seed_from_u64(20261215);
-        (0..=k).map(|_| random_settings(&mut rng)).last().unwrap()
-    } else {
-        Settings::preset(name).expect("a preset")
+    match name.strip_prefix("space-") {
+        Some(k) => parameter_sets::space_draw(k.parse().expect("space-K")),
+        None => Settings::preset(name).expect("a preset"),
     }
 }
 
@@ -57,19 +55,10 @@ fn main() {
     let dump = opt("--dump=");
     let compare = opt("--compare=");
     let names: Vec<String> = if name == "all" {
-        [
-            "paper-eq19",
-            "paper-table1",
-            "space-0",
-            "space-1",
-            "space-3",
-            "space-4",
-            "space-5",
-            "space-6",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect()
+        parameter_sets::parameter_sets()
+            .into_iter()
+            .map(|(n, _)| n)
+            .collect()
     } else {
         vec![name.to_string()]
     };
