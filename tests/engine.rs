@@ -6,11 +6,14 @@ use tlroa::table::TlroaTable;
 use tlroa::validate::validate;
 
 fn table(preset: &str) -> (TlroaTable, FaultOnPrediction) {
-    let s = Settings::preset(preset).unwrap();
+    table_of(&Settings::preset(preset).unwrap()).unwrap()
+}
+
+fn table_of(s: &Settings) -> Result<(TlroaTable, FaultOnPrediction), tlroa::Error> {
     let (p, sc) = (s.system(), s.scenario());
-    let t = TlroaTable::compute(&p, &sc, &|_| {}).unwrap();
-    let pred = FaultOnPrediction::from_pre_fault(&p, &sc, sc.horizon_s).unwrap();
-    (t, pred)
+    let t = TlroaTable::compute(&p, &sc, &|_| {})?;
+    let pred = FaultOnPrediction::from_pre_fault(&p, &sc, sc.horizon_s)?;
+    Ok((t, pred))
 }
 
 /// TLRoA windows equal brute force on a 1 ms clearing-time grid, except
@@ -75,8 +78,8 @@ fn paper_claims_hold_on_paper_eq19() {
 /// clearing time every 2 µs): also the slivers of a few µs where the
 /// post-clearing point grazes the boundary (paper-table1 has one of 12 µs
 /// at 0.405 s), each within 3 µs of the dense scan's edges.
-fn windows_equal_a_dense_scan(preset: &str) {
-    let (t, pred) = table(preset);
+fn windows_equal_a_dense_scan((t, pred): (TlroaTable, FaultOnPrediction)) -> usize {
+    let mut edges = 0;
     let pred = FaultOnPrediction::from_state(pred.model, pred.fault, 0.0, pred.state_at(0.0), 1.0)
         .unwrap();
     let w = all_windows(&pred, &t);
@@ -116,6 +119,7 @@ fn windows_equal_a_dense_scan(preset: &str) {
                 w.stable_intervals_s
             );
         }
+        edges += w.critical_clearing_times_s.len();
         // And the scan claims nothing the dense scan does not see (windows
         // narrower than its step aside).
         for s in &w.stable_intervals_s {
@@ -128,14 +132,35 @@ fn windows_equal_a_dense_scan(preset: &str) {
             );
         }
     }
+    edges
 }
 
 #[test]
 fn paper_table1_windows_and_slivers_equal_a_dense_scan() {
-    windows_equal_a_dense_scan("paper-table1");
+    windows_equal_a_dense_scan(table("paper-table1"));
 }
 
 #[test]
 fn paper_eq19_windows_equal_a_dense_scan() {
-    windows_equal_a_dense_scan("paper-eq19");
+    windows_equal_a_dense_scan(table("paper-eq19"));
+}
+
+/// The same on converters of the realistic space: the first six draws of
+/// tests/engine_space.rs's seed (five get a TLRoA; over the 1 s horizon from
+/// the pre-fault state only draw 3 has edges, 4 of them: of the first 20
+/// draws the only one).
+#[test]
+fn windows_of_converters_of_the_space_equal_a_dense_scan() {
+    use rand::SeedableRng;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(20261215);
+    let (mut scanned, mut edges) = (0, 0);
+    for k in 0..6 {
+        let s = tlroa::model::space::random_settings(&mut rng);
+        let Ok(tp) = table_of(&s) else { continue };
+        let e = windows_equal_a_dense_scan(tp);
+        eprintln!("space draw {k}: {e} edges");
+        scanned += 1;
+        edges += e;
+    }
+    assert!(scanned >= 5 && edges > 0, "{scanned} draws, {edges} edges");
 }
