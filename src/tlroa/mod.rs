@@ -345,10 +345,7 @@ impl Tlroa {
     /// distance to the band): nothing there is claimed stable.
     #[inline]
     pub fn signed_distance(&self, p: &Vec2) -> f64 {
-        match self.index.lookup(self.metric.scale(p)) {
-            Lookup::Known(d) => d,
-            Lookup::Unknown(d) => d.min(-f64::MIN_POSITIVE),
-        }
+        self.signed_distance_graded(p).0
     }
 
     /// As [`Self::signed_distance`], and how much its magnitude may exceed
