@@ -74,6 +74,24 @@ impl<const N: usize> DenseStep<N> {
 /// (`powf` twice per step was 11 % of a TLRoA's instructions).
 const LN_1E_4: f64 = -9.210_340_371_976_184;
 
+/// PI step-size control after an accepted step (Hairer's β = 0.04): the
+/// factor for the next step and the new ln of the previous error.
+#[inline]
+fn accepted_factor(err: f64, ln_err_prev: f64, reject_last: bool) -> (f64, f64) {
+    let ln_err = err.max(1e-10).ln();
+    let fac = 0.9 * (-0.17 * ln_err + 0.04 * ln_err_prev).exp();
+    (
+        fac.clamp(0.2, if reject_last { 1.0 } else { 10.0 }),
+        ln_err.max(LN_1E_4),
+    )
+}
+
+/// The step-size factor after a rejected step (`err` > 1).
+#[inline]
+fn rejected_factor(err: f64) -> f64 {
+    (0.9 * err.powf(-0.2)).clamp(0.2, 1.0)
+}
+
 // Dormand–Prince coefficients.
 const C2: f64 = 1.0 / 5.0;
 const C3: f64 = 3.0 / 10.0;
@@ -296,11 +314,8 @@ where
             t = t_new;
             x = x_new;
             k1 = k7;
-            // PI step-size control (Hairer's β = 0.04).
-            let ln_err = err.max(1e-10).ln();
-            let fac = 0.9 * (-0.17 * ln_err + 0.04 * ln_err_prev).exp();
-            let fac = fac.clamp(0.2, if reject_last { 1.0 } else { 10.0 });
-            ln_err_prev = ln_err.max(LN_1E_4);
+            let fac;
+            (fac, ln_err_prev) = accepted_factor(err, ln_err_prev, reject_last);
             reject_last = false;
             if last {
                 // Hand on the step the controller would take next.
@@ -308,8 +323,7 @@ where
             }
             h = (h * fac).min(tol.h_max);
         } else {
-            let fac = (0.9 * err.powf(-0.2)).clamp(0.2, 1.0);
-            h *= fac;
+            h *= rejected_factor(err);
             reject_last = true;
         }
         if h < 1e-14 * t.abs().max(1.0) {
@@ -526,11 +540,8 @@ impl<const N: usize> Run<N> {
                 self.t = t_new;
                 self.x = st.x_new;
                 self.k1 = st.k7;
-                // PI step-size control (Hairer's β = 0.04), as `segment`.
-                let ln_err = err.max(1e-10).ln();
-                let fac = 0.9 * (-0.17 * ln_err + 0.04 * self.ln_err_prev).exp();
-                let fac = fac.clamp(0.2, if reject_last { 1.0 } else { 10.0 });
-                self.ln_err_prev = ln_err.max(LN_1E_4);
+                let fac;
+                (fac, self.ln_err_prev) = accepted_factor(err, self.ln_err_prev, reject_last);
                 reject_last = false;
                 // A step cut to the stop hands on the one it would have taken.
                 self.h = (self.h.max(h) * fac).min(tol.h_max);
@@ -538,7 +549,7 @@ impl<const N: usize> Run<N> {
                     break;
                 }
             } else {
-                self.h = h * (0.9 * err.powf(-0.2)).clamp(0.2, 1.0);
+                self.h = h * rejected_factor(err);
                 reject_last = true;
             }
             if self.h < 1e-14 * self.t.abs().max(1.0) {
