@@ -1364,9 +1364,9 @@ fn load_run(dir: &Path, via_router: bool, converters: usize, seconds: f64) -> Lo
 
 /// `converters` at 1 kHz through the router to two sharded monitors and
 /// an operator, then the same peer to peer; latency and CPU reported
-/// (README). With `lossless`: every measurement accepted by the monitor of
-/// its shard, every margin published reaches the operator.
-fn load(name: &str, converters: usize, lossless: bool) {
+/// (README); none lost: every measurement accepted by the monitor of its
+/// shard, every margin published reaches the operator.
+fn load(name: &str, converters: usize) {
     let _one = serial();
     if !isolated(name) {
         return;
@@ -1393,14 +1393,8 @@ fn load(name: &str, converters: usize, lossless: bool) {
             l.cpu_feed_operator
         );
         assert_eq!(l.sent, (seconds * 1000.0) as u64 * converters as u64);
-        assert!(
-            l.accepted <= l.sent && l.margins_seen <= l.margins_published,
-            "{l:?}"
-        );
-        if lossless {
-            assert_eq!(l.accepted, l.sent, "{l:?}");
-            assert_eq!(l.margins_seen, l.margins_published, "{l:?}");
-        }
+        assert_eq!(l.accepted, l.sent, "{l:?}");
+        assert_eq!(l.margins_seen, l.margins_published, "{l:?}");
         assert!(l.latency_p50_ms.is_finite() && l.latency_p99_ms >= l.latency_p50_ms);
     }
 }
@@ -1411,19 +1405,18 @@ fn load_of_20_converters_through_the_router_and_peer_to_peer() {
     load(
         "load_of_20_converters_through_the_router_and_peer_to_peer",
         20,
-        true,
     );
 }
 
-/// The size, 100 converters at 1 kHz: measured, not held to
-/// lossless (on this 2-core machine it is more than the monitors can take:
-/// README). `cargo test --test deploy -- --ignored load_of_100`.
+/// The size, 100 converters at 1 kHz, none lost: five processes
+/// (bench, router, two monitors, operator) on one machine, so a release
+/// build (README: `cargo test --release --test deploy -- --ignored
+/// load_of_100`).
 #[test]
-#[ignore = "the full-size load: more than a shared 2-core machine takes; run by hand"]
+#[ignore = "the full-size load: a release build's figures, run by hand"]
 fn load_of_100_converters_through_the_router_and_peer_to_peer() {
     load(
         "load_of_100_converters_through_the_router_and_peer_to_peer",
         100,
-        false,
     );
 }

@@ -264,9 +264,11 @@ pub(crate) async fn start(
     let chunk = config.converters.key_chunk();
 
     let measurements = sink.clone();
+    let routes = RouteCache::start(&session)?;
     let subscriber = session
         .declare_subscriber(format!("tlroa/{chunk}/measurement"))
         .callback(move |sample| {
+            routes.see(sample.key_expr().as_str());
             let bytes = sample.payload().to_bytes();
             let decoded = wire::decode::<ConverterMeasurement>(&bytes)
                 .map_err(|e| format!("{}: {e}", sample.key_expr()));
@@ -361,6 +363,64 @@ pub(crate) async fn start(
         _closed: closed_tx,
     };
     Ok((lane, task))
+}
+
+/// Zenoh resolves the route of a sample whose key is not a resource of the
+/// session's routing tables by matching that key against every declared
+/// one, again for every sample (`Resource::get_matches`; perf: about half
+/// of a monitor's CPU at 100 converters × 1 kHz, more than all of our code).
+/// A key declared on the session (`declare_keyexpr`) is such a resource,
+/// and its route is computed once and cached. So each converter's
+/// measurement key is declared once, when its first sample arrives, on a
+/// thread of its own: a declaration takes the tables' write lock, which the
+/// receiving thread may be holding.
+struct RouteCache {
+    seen: Mutex<std::collections::HashSet<String>>,
+    declare: Mutex<std::sync::mpsc::Sender<String>>,
+}
+
+/// Keys declared at most (a stream of made-up converter ids must not grow
+/// the tables without end; past this, samples are routed uncached).
+const ROUTE_CACHE_KEYS: usize = 65_536;
+
+impl RouteCache {
+    fn start(session: &zenoh::Session) -> Result<RouteCache, TransportError> {
+        let (tx, rx) = std::sync::mpsc::channel::<String>();
+        let session = session.clone();
+        std::thread::Builder::new()
+            .name("tlroa-zenoh-keys".into())
+            .spawn(move || {
+                // Kept declared for the session's life; the thread ends
+                // when the subscriber (and with it the sender) is dropped.
+                let mut declared = Vec::new();
+                for key in rx {
+                    match session.declare_keyexpr(key).wait() {
+                        Ok(k) => declared.push(k),
+                        Err(e) => log::debug!("zenoh: declare key: {e}"),
+                    }
+                }
+            })
+            .map_err(|e| zerr("key thread", e))?;
+        Ok(RouteCache {
+            seen: Mutex::default(),
+            declare: Mutex::new(tx),
+        })
+    }
+
+    /// A sample arrived on `key`: declare it if it is new.
+    fn see(&self, key: &str) {
+        let Ok(mut seen) = self.seen.lock() else {
+            return;
+        };
+        if seen.len() >= ROUTE_CACHE_KEYS || seen.contains(key) {
+            return;
+        }
+        seen.insert(key.to_owned());
+        drop(seen);
+        if let Ok(tx) = self.declare.lock() {
+            let _ = tx.send(key.to_owned());
+        }
+    }
 }
 
 /// This monitor's place in its shard: its liveliness token, and the watch
