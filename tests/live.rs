@@ -914,6 +914,9 @@ fn farm_load_script_at_the_ci_size() {
         "every sample used once: {doc}"
     );
     assert_eq!(n(&r["duplicates"]), n(&r["accepted"]), "{doc}");
+    // The absurd samples came: not missing too (they were, 3 per turbine
+    // that lost synchronism).
+    assert_eq!(n(&r["missing"]), 0, "{doc}");
     assert!(n(&load["rss_peak_kb"]) > 10_000, "{doc}");
     assert!(
         r["tables_ready_s"].as_f64().is_some_and(f64::is_finite),
@@ -979,6 +982,7 @@ fn a_farm_bench_streams_every_turbine_to_a_farm_monitor() {
     // a late sample), and nothing is late: every sample came over both.
     assert_eq!(n(&r["duplicates"]), accepted, "{r}");
     assert_eq!(r["rejected"]["time_backwards"], 0, "{r}");
+    assert_eq!(r["missing"], 0, "{r}");
     assert!(r["summaries_published"].as_u64() > Some(20), "{r}");
     let mut verdicts = [0, 0];
     for (k, (scr, kp, ki)) in sets.iter().enumerate() {

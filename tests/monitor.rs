@@ -221,6 +221,9 @@ fn bad_input_is_counted_and_never_reported_stable() {
     m.pll_frequency = -1e4;
     assert!(never_stable(&monitor.push(&m)));
     assert_eq!(monitor.stats().absurd, 2);
+    // Missing: only the sample `next` skipped at the start. The rejected
+    // ones came, and are not counted missing too (they were: 5).
+    assert_eq!(monitor.stats().missing, 1);
     // Trust returns after enough good samples (inside the first window still).
     let mut last = Output::default();
     for _ in 0..30 {

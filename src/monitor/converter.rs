@@ -175,9 +175,15 @@ impl ConverterMonitor {
     }
 
     /// A sample that failed [`ConverterMonitor::check`]: not trusted for a while.
-    pub(super) fn garbage(&mut self, at: Received) {
+    /// It came, so it is counted as received (and not as missing).
+    pub(super) fn garbage(&mut self, m: &ConverterMeasurement, at: Received, stats: &mut Stats) {
         self.good_streak = 0;
         self.liveness.arrived(at.at_s);
+        let source = at.source.min(MAX_SOURCES - 1);
+        let (source_missing, missing) = self.intake.rejected(m.stamp.as_nanos(), source);
+        stats.sources[source].received += 1;
+        stats.sources[source].missing += source_missing;
+        stats.missing += missing;
     }
 
     /// One checked measurement, top to bottom.

@@ -21,6 +21,9 @@
 //!   clock step (a lagging DDS reader taken for a clock step re-synchronised
 //!   a converter 85 times in one fault under a CPU hog).
 //!
+//! A sample that fails the input check is not used, but it came
+//! ([`Intake::rejected`]): the gap it leaves is not counted as missing.
+//!
 //! Per source (transport) it also counts what arrived and the gaps in that
 //! source's own sequence, so that a transport that loses samples is seen
 //! even while the other one covers for it.
@@ -87,6 +90,9 @@ struct SourceSeq {
     last_ns: Option<i64>,
     /// Its own sequence went back since it last delivered a new sample.
     stepped_back: bool,
+    /// The newest stamp it delivered after `last_ns` that failed the input
+    /// check ([`Intake::rejected`]).
+    rejected_ns: Option<i64>,
     /// The gaps of its current sequence (stamps before and after each),
     /// ascending, at most [`MAX_GAPS`]; complete from `gaps_from_ns` on.
     gaps: VecDeque<(i64, i64)>,
@@ -148,7 +154,20 @@ pub struct Intake {
     /// gap (it may be a lone stamp far ahead: a glitch, or a clock stepped
     /// forward and back).
     jumped_from_ns: Option<i64>,
+    /// The newest stamp after the newest one used that came and failed the
+    /// input check ([`Intake::rejected`]).
+    rejected_ns: Option<i64>,
     sources: [SourceSeq; MAX_SOURCES],
+}
+
+/// Where the gap before a sample stamped `stamp_ns` starts: the last one
+/// used, or a rejected one after it (a rejected sample came: the gap it
+/// leaves is not samples that never came).
+fn gap_from(last_ns: i64, rejected_ns: Option<i64>, stamp_ns: i64) -> i64 {
+    match rejected_ns {
+        Some(r) if r > last_ns && r < stamp_ns => r,
+        _ => last_ns,
+    }
 }
 
 impl Intake {
@@ -160,8 +179,45 @@ impl Intake {
             slower: 0,
             streak: None,
             jumped_from_ns: None,
+            rejected_ns: None,
             sources: Default::default(),
         }
+    }
+
+    /// A sample stamped `stamp_ns` came from `source` and failed the input
+    /// check (the caller counts it as rejected): not used, and not missing
+    /// either: the gap it leaves before the next sample used is not counted
+    /// as samples that never came (a converter that lost synchronism sends
+    /// absurd frequencies; each run of them was counted twice, rejected and
+    /// missing). Its stamp moves nothing else: it may be as bad as its
+    /// values. Returns the samples missing just before it, for its source
+    /// and for the converter.
+    pub fn rejected(&mut self, stamp_ns: i64, source: usize) -> (u64, u64) {
+        // Only a stamp near the timeline counts (one far ahead is as absurd
+        // as the values: the gap to it is counted at the next sample used).
+        let max_gap_ns = (self.cfg.max_gap_s * 1e9) as i64;
+        let near = |from: i64| stamp_ns > from && stamp_ns - from <= max_gap_ns;
+        let s = &mut self.sources[source.min(MAX_SOURCES - 1)];
+        s.counts.received += 1;
+        let mut source_missing = 0;
+        if let Some(last) = s.last_ns {
+            let from = gap_from(last, s.rejected_ns, stamp_ns);
+            if near(from) {
+                source_missing = self.lost_in(stamp_ns - from);
+                let s = &mut self.sources[source.min(MAX_SOURCES - 1)];
+                s.counts.missing += source_missing;
+                s.rejected_ns = Some(stamp_ns);
+            }
+        }
+        let mut missing = 0;
+        if let Some(newest) = self.newest_ns() {
+            let from = gap_from(newest, self.rejected_ns, stamp_ns);
+            if near(from) {
+                missing = self.lost_in(stamp_ns - from);
+                self.rejected_ns = Some(stamp_ns);
+            }
+        }
+        (source_missing, missing)
     }
 
     /// The measured sample interval [s] (NaN until two samples).
@@ -196,10 +252,13 @@ impl Intake {
     fn count_source(&mut self, stamp_ns: i64, source: usize) -> u64 {
         let k = source.min(MAX_SOURCES - 1);
         let lost = match self.sources[k].last_ns {
-            Some(last) if stamp_ns > last => self.lost_in(stamp_ns - last),
+            Some(last) if stamp_ns > last => {
+                self.lost_in(stamp_ns - gap_from(last, self.sources[k].rejected_ns, stamp_ns))
+            }
             _ => 0,
         };
         let s = &mut self.sources[k];
+        s.rejected_ns = None;
         s.counts.received += 1;
         s.counts.missing += lost;
         match s.last_ns {
@@ -246,8 +305,11 @@ impl Intake {
         };
         if stamp_ns > newest {
             let gap = stamp_ns - newest;
-            let missing = self.lost_in(gap);
-            self.learn_interval(gap as f64 * 1e-9);
+            // The interval and what is missing from the last sample that
+            // came, used or rejected.
+            let came = stamp_ns - gap_from(newest, self.rejected_ns.take(), stamp_ns);
+            let missing = self.lost_in(came);
+            self.learn_interval(came as f64 * 1e-9);
             self.streak = None;
             self.jumped_from_ns = (gap as f64 * 1e-9 > self.cfg.max_gap_s).then_some(newest);
             self.sources[source].stepped_back = false;
@@ -377,6 +439,71 @@ mod tests {
         fn classify_(&mut self, stamp_ns: i64, source: usize) -> Arrival {
             self.classify(stamp_ns, source).0
         }
+    }
+
+    /// Classifies the stamps `k · 100 µs` of `ks` as used, those of
+    /// `rejected` as rejected; the total missing (converter, source 0).
+    fn missing_with_rejections(
+        ks: impl Iterator<Item = i64>,
+        rejected: impl Fn(i64) -> bool,
+    ) -> (u64, u64) {
+        let mut a = intake();
+        let mut missing = 0;
+        for k in ks {
+            if rejected(k) {
+                missing += a.rejected(k * US100, 0).1;
+            } else {
+                match a.classify(k * US100, 0).0 {
+                    Arrival::New { missing: m, .. } => missing += m,
+                    other => panic!("{other:?} at {k}"),
+                }
+            }
+        }
+        let source = a.sources().next().unwrap().missing;
+        (missing, source)
+    }
+
+    #[test]
+    fn rejected_samples_came_and_are_not_missing() {
+        // Samples 100..300 fail the input check: none missing.
+        assert_eq!(
+            missing_with_rejections(0..1000, |k| (100..300).contains(&k)),
+            (0, 0)
+        );
+        // One lost among the rejected and one among the used: two missing.
+        assert_eq!(
+            missing_with_rejections((0..1000).filter(|&k| k != 150 && k != 500), |k| {
+                (100..300).contains(&k)
+            }),
+            (2, 2)
+        );
+        // Received counts them.
+        let mut a = intake();
+        a.classify(0, 0);
+        a.rejected(US100, 0);
+        a.classify(2 * US100, 0);
+        assert_eq!(a.sources().next().unwrap().received, 3);
+    }
+
+    #[test]
+    fn a_rejected_stamp_far_ahead_moves_nothing() {
+        let mut a = intake();
+        for k in 0..100i64 {
+            a.classify(k * US100, 0);
+        }
+        // A sample with absurd values and an absurd stamp: nothing missing.
+        assert_eq!(a.rejected(1_000_000 * US100, 0), (0, 0));
+        for k in 100..200i64 {
+            assert_eq!(
+                a.classify(k * US100, 0).0,
+                Arrival::New {
+                    dt_s: Some(1e-4),
+                    missing: 0
+                },
+                "at {k}"
+            );
+        }
+        assert_eq!(a.newest_ns(), Some(199 * US100));
     }
 
     #[test]

@@ -677,7 +677,7 @@ impl Monitor {
         if let Err(b) = ConverterMonitor::check(&profile, m) {
             self.stats.reject(out, id, b);
             if let Some(c) = self.converters.get_mut(id) {
-                c.garbage(at);
+                c.garbage(m, at, &mut self.stats);
             }
             return false;
         }
