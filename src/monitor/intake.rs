@@ -197,11 +197,14 @@ impl Intake {
         // as the values: the gap to it is counted at the next sample used).
         let max_gap_ns = (self.cfg.max_gap_s * 1e9) as i64;
         let near = |from: i64| stamp_ns > from && stamp_ns - from <= max_gap_ns;
+        // From the last one that came (used or rejected): a copy of a
+        // rejected one over another transport counts nothing again.
+        let after = |last: i64, rejected: Option<i64>| rejected.map_or(last, |r| r.max(last));
         let s = &mut self.sources[source.min(MAX_SOURCES - 1)];
         s.counts.received += 1;
         let mut source_missing = 0;
         if let Some(last) = s.last_ns {
-            let from = gap_from(last, s.rejected_ns, stamp_ns);
+            let from = after(last, s.rejected_ns);
             if near(from) {
                 source_missing = self.lost_in(stamp_ns - from);
                 let s = &mut self.sources[source.min(MAX_SOURCES - 1)];
@@ -211,7 +214,7 @@ impl Intake {
         }
         let mut missing = 0;
         if let Some(newest) = self.newest_ns() {
-            let from = gap_from(newest, self.rejected_ns, stamp_ns);
+            let from = after(newest, self.rejected_ns);
             if near(from) {
                 missing = self.lost_in(stamp_ns - from);
                 self.rejected_ns = Some(stamp_ns);
@@ -483,6 +486,26 @@ mod tests {
         a.rejected(US100, 0);
         a.classify(2 * US100, 0);
         assert_eq!(a.sources().next().unwrap().received, 3);
+    }
+
+    #[test]
+    fn a_rejected_sample_over_two_transports_is_not_missing_either() {
+        let mut a = intake();
+        let mut missing = 0;
+        for k in 0..1000i64 {
+            for src in [0, 1] {
+                if (100..300).contains(&k) {
+                    missing += a.rejected(k * US100, src).1;
+                } else if let Arrival::New { missing: m, .. } = a.classify(k * US100, src).0 {
+                    missing += m;
+                }
+            }
+        }
+        assert_eq!(missing, 0);
+        assert!(a
+            .sources()
+            .take(2)
+            .all(|s| s.missing == 0 && s.received == 1000));
     }
 
     #[test]
