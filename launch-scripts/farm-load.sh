@@ -44,15 +44,10 @@ done
   echo "farm-load.sh: --converters is a positive multiple of 10, not $converters" >&2
   exit 2
 }
-for v in "$rate_hz" "$duration_s"; do
-  [[ "$v" =~ ^[0-9]+(\.[0-9]+)?$ ]] && awk -v x="$v" 'BEGIN { exit !(x > 0) }' || {
-    echo "farm-load.sh: --rate-hz and --duration-s are positive numbers, not $v" >&2
-    exit 2
-  }
-done
+source "$here/lib/tlroa.sh"
+tlroa_positive_numbers "--rate-hz and --duration-s" "$rate_hz" "$duration_s"
 
 if [[ "${TLROA_NETNS:-}" != 1 ]]; then
-  source "$here/lib/tlroa.sh"
   tlroa_build
   export TLROA_BIN="$TLROA"
   args=(--converters "$converters" --rate-hz "$rate_hz" --duration-s "$duration_s")
@@ -60,7 +55,6 @@ if [[ "${TLROA_NETNS:-}" != 1 ]]; then
   [[ -n "$out" ]] && args+=(--out "$out")
   exec "$here/netns-run.sh" "${BASH_SOURCE[0]}" "${args[@]}"
 fi
-source "$here/lib/tlroa.sh"
 tlroa_build
 
 tlroa_run_dir tlroa-farm-load

@@ -44,23 +44,17 @@ while (($#)); do
     *) echo "soak.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
   esac
 done
-for v in "$duration_s" "$rate_hz" "$fault_every_s"; do
-  [[ "$v" =~ ^[0-9]+(\.[0-9]+)?$ ]] && awk -v x="$v" 'BEGIN { exit !(x > 0) }' || {
-    echo "soak.sh: --duration-s, --rate-hz and --fault-every-s are positive numbers, not $v" >&2
-    exit 2
-  }
-done
+source "$here/lib/tlroa.sh"
+tlroa_positive_numbers "--duration-s, --rate-hz and --fault-every-s" "$duration_s" "$rate_hz" "$fault_every_s"
 
 # DDS stays inside a namespace of our own (re-exec there once, with the
 # binary found or built outside, where the registry is reachable).
 if [[ "${TLROA_NETNS:-}" != 1 ]]; then
-  source "$here/lib/tlroa.sh"
   tlroa_build
   export TLROA_BIN="$TLROA"
   exec "$here/netns-run.sh" "${BASH_SOURCE[0]}" --duration-s "$duration_s" --rate-hz "$rate_hz" \
     --fault-every-s "$fault_every_s" ${out:+--out "$out"} -- "${monitor_args[@]}"
 fi
-source "$here/lib/tlroa.sh"
 tlroa_build
 
 tlroa_run_dir tlroa-soak

@@ -1,4 +1,4 @@
-# Sourced by the launch scripts (demo.sh, monitor.sh, bench.sh, lab.sh):
+# Sourced by the launch scripts (demo.sh, monitor.sh, bench.sh, lab.sh, soak.sh, farm-load.sh):
 # finds the `tlroa` binary, building it first when needed.
 #
 #   TLROA_BIN          use this binary and build nothing
@@ -44,6 +44,20 @@ tlroa_find_viewer() {
     echo "tlroa: no Rerun viewer found: pip install $pin (the version tlroa logs with), or run launch-scripts/setup-python.sh" >&2
     exit 2
   fi
+}
+
+# tlroa_positive_numbers FLAGS VALUE...: each VALUE a positive decimal
+# number, else one line naming FLAGS (the script's options they came from)
+# and exit 2.
+tlroa_positive_numbers() {
+  local flags="$1" v
+  shift
+  for v in "$@"; do
+    [[ "$v" =~ ^[0-9]+(\.[0-9]+)?$ ]] && awk -v x="$v" 'BEGIN { exit !(x > 0) }' || {
+      echo "$(basename "$0"): $flags are positive numbers, not $v" >&2
+      exit 2
+    }
+  done
 }
 
 # Running (a child that ended stays a zombie until waited for).
