@@ -861,17 +861,7 @@ fn soak_60s_memory_stays_flat() {
     if !in_private_netns("soak_60s_memory_stays_flat") {
         return;
     }
-    let out = Command::new(repo().join("launch-scripts/soak.sh"))
-        .args(["--duration-s", "60"])
-        .env("TLROA_BIN", env!("CARGO_BIN_EXE_tlroa"))
-        .output()
-        .expect("soak.sh");
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    eprintln!("{stderr}");
-    assert!(out.status.success(), "soak.sh: {stdout}\n{stderr}");
-    let doc: Value = serde_json::from_str(stdout.lines().last().expect("summary")).expect("JSON");
-    eprintln!("{doc}");
+    let doc = script_summary("soak.sh", &["--duration-s", "60"]);
     let soak = &doc["soak"];
     let report = &doc["report"];
     assert!(soak["faults"].as_u64() >= Some(10), "{doc}");
@@ -879,6 +869,23 @@ fn soak_60s_memory_stays_flat() {
     assert!(report["accepted_share"].as_f64() >= Some(0.99), "{doc}");
     let growth_kb = soak["growth_kb"].as_i64().expect("growth");
     assert!(growth_kb < 4 * 1024, "{growth_kb} kB in 60 s: {doc}");
+}
+
+/// Runs `launch-scripts/<script>` with `args` on this build's binary; it
+/// must succeed, and its last line of stdout is its summary (JSON).
+fn script_summary(script: &str, args: &[&str]) -> Value {
+    let out = Command::new(repo().join("launch-scripts").join(script))
+        .args(args)
+        .env("TLROA_BIN", env!("CARGO_BIN_EXE_tlroa"))
+        .output()
+        .expect(script);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    eprintln!("{stderr}");
+    assert!(out.status.success(), "{script}: {stdout}\n{stderr}");
+    let doc: Value = serde_json::from_str(stdout.lines().last().expect("summary")).expect("JSON");
+    eprintln!("{doc}");
+    doc
 }
 
 /// `launch-scripts/farm-load.sh` at the CI size (its default is 100
@@ -893,17 +900,7 @@ fn farm_load_script_at_the_ci_size() {
     if !in_private_netns("farm_load_script_at_the_ci_size") {
         return;
     }
-    let out = Command::new(repo().join("launch-scripts/farm-load.sh"))
-        .args(["--converters", "10", "--duration-s", "2"])
-        .env("TLROA_BIN", env!("CARGO_BIN_EXE_tlroa"))
-        .output()
-        .expect("farm-load.sh");
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    eprintln!("{stderr}");
-    assert!(out.status.success(), "farm-load.sh: {stdout}\n{stderr}");
-    let doc: Value = serde_json::from_str(stdout.lines().last().expect("summary")).expect("JSON");
-    eprintln!("{doc}");
+    let doc = script_summary("farm-load.sh", &["--converters", "10", "--duration-s", "2"]);
     let (load, r) = (&doc["farm_load"], &doc["report"]);
     let n = |v: &Value| v.as_u64().unwrap_or(0);
     assert_eq!(n(&load["samples_sent"]), 20_010, "{doc}");
