@@ -181,8 +181,7 @@ impl ConverterMonitor {
         self.liveness.arrived(at.at_s);
         let source = at.source.min(MAX_SOURCES - 1);
         let (source_missing, missing) = self.intake.rejected(m.stamp.as_nanos(), source);
-        stats.sources[source].received += 1;
-        stats.sources[source].missing += source_missing;
+        stats.came(source, source_missing);
         stats.missing += missing;
     }
 
@@ -234,8 +233,7 @@ impl ConverterMonitor {
         self.liveness.arrived(at.at_s);
         let source = at.source.min(MAX_SOURCES - 1);
         let (arrival, source_missing) = self.intake.classify(m.stamp.as_nanos(), source);
-        stats.sources[source].received += 1;
-        stats.sources[source].missing += source_missing;
+        stats.came(source, source_missing);
         let id = &m.converter_id;
         match arrival {
             Arrival::Duplicate => {

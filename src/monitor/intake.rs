@@ -170,6 +170,40 @@ fn gap_from(last_ns: i64, rejected_ns: Option<i64>, stamp_ns: i64) -> i64 {
     }
 }
 
+/// Samples lost in a gap of `gap_ns` at a sample interval of `interval_s`
+/// (0 while the interval is unknown).
+fn lost_in(interval_s: f64, gap_ns: i64) -> u64 {
+    let iv = interval_s * 1e9;
+    let gap = gap_ns as f64;
+    if iv.is_finite() && iv > 0.0 && gap > GAP_FACTOR * iv {
+        // Saturating float → int: a gap of years stays a number.
+        ((gap / iv).round() - 1.0).max(0.0) as u64
+    } else {
+        0
+    }
+}
+
+/// The samples missing before a rejected one stamped `stamp_ns`, from the
+/// last one that came (`last_ns`, or the rejected one `*rejected` after
+/// it), which it then is. None for a copy of one rejected already (over
+/// the other transport); none, and not marked, for a stamp far off the
+/// timeline (as absurd as the values: the gap to it is counted at the next
+/// sample used).
+fn missing_before_rejected(
+    interval_s: f64,
+    max_gap_ns: i64,
+    last_ns: i64,
+    rejected: &mut Option<i64>,
+    stamp_ns: i64,
+) -> u64 {
+    let from = rejected.map_or(last_ns, |r| r.max(last_ns));
+    if stamp_ns <= from || stamp_ns - from > max_gap_ns {
+        return 0;
+    }
+    *rejected = Some(stamp_ns);
+    lost_in(interval_s, stamp_ns - from)
+}
+
 impl Intake {
     pub fn new(cfg: IntakeConfig) -> Self {
         Intake {
@@ -193,33 +227,18 @@ impl Intake {
     /// values. Returns the samples missing just before it, for its source
     /// and for the converter.
     pub fn rejected(&mut self, stamp_ns: i64, source: usize) -> (u64, u64) {
-        // Only a stamp near the timeline counts (one far ahead is as absurd
-        // as the values: the gap to it is counted at the next sample used).
+        let (interval_s, newest) = (self.interval_s, self.newest_ns());
         let max_gap_ns = (self.cfg.max_gap_s * 1e9) as i64;
-        let near = |from: i64| stamp_ns > from && stamp_ns - from <= max_gap_ns;
-        // From the last one that came (used or rejected): a copy of a
-        // rejected one over another transport counts nothing again.
-        let after = |last: i64, rejected: Option<i64>| rejected.map_or(last, |r| r.max(last));
+        let before = |last_ns: Option<i64>, rejected: &mut Option<i64>| {
+            last_ns.map_or(0, |last| {
+                missing_before_rejected(interval_s, max_gap_ns, last, rejected, stamp_ns)
+            })
+        };
         let s = &mut self.sources[source.min(MAX_SOURCES - 1)];
         s.counts.received += 1;
-        let mut source_missing = 0;
-        if let Some(last) = s.last_ns {
-            let from = after(last, s.rejected_ns);
-            if near(from) {
-                source_missing = self.lost_in(stamp_ns - from);
-                let s = &mut self.sources[source.min(MAX_SOURCES - 1)];
-                s.counts.missing += source_missing;
-                s.rejected_ns = Some(stamp_ns);
-            }
-        }
-        let mut missing = 0;
-        if let Some(newest) = self.newest_ns() {
-            let from = after(newest, self.rejected_ns);
-            if near(from) {
-                missing = self.lost_in(stamp_ns - from);
-                self.rejected_ns = Some(stamp_ns);
-            }
-        }
+        let source_missing = before(s.last_ns, &mut s.rejected_ns);
+        s.counts.missing += source_missing;
+        let missing = before(newest, &mut self.rejected_ns);
         (source_missing, missing)
     }
 
@@ -240,14 +259,7 @@ impl Intake {
 
     /// Samples lost in a gap of `gap_ns` (0 while the interval is unknown).
     fn lost_in(&self, gap_ns: i64) -> u64 {
-        let iv = self.interval_s * 1e9;
-        let gap = gap_ns as f64;
-        if iv.is_finite() && iv > 0.0 && gap > GAP_FACTOR * iv {
-            // Saturating float → int: a gap of years stays a number.
-            ((gap / iv).round() - 1.0).max(0.0) as u64
-        } else {
-            0
-        }
+        lost_in(self.interval_s, gap_ns)
     }
 
     /// Counts the sample for its source; returns the samples that

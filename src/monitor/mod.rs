@@ -270,6 +270,13 @@ impl Stats {
             + self.undecodable
     }
 
+    /// A sample came from `source`, `missing` samples of that source's own
+    /// sequence before it never did.
+    fn came(&mut self, source: usize, missing: u64) {
+        self.sources[source].received += 1;
+        self.sources[source].missing += missing;
+    }
+
     /// Count a bad input and say so in the output: every class, every path.
     fn reject(&mut self, out: &mut Output, id: &str, b: BadInput) {
         self.count(b);
