@@ -376,7 +376,7 @@ pub(crate) async fn start(
 /// receiving thread may be holding.
 struct RouteCache {
     seen: Mutex<std::collections::HashSet<String>>,
-    declare: Mutex<std::sync::mpsc::Sender<String>>,
+    declare: std::sync::mpsc::Sender<String>,
 }
 
 /// Keys declared at most (a stream of made-up converter ids must not grow
@@ -403,7 +403,7 @@ impl RouteCache {
             .map_err(|e| zerr("key thread", e))?;
         Ok(RouteCache {
             seen: Mutex::default(),
-            declare: Mutex::new(tx),
+            declare: tx,
         })
     }
 
@@ -416,10 +416,7 @@ impl RouteCache {
             return;
         }
         seen.insert(key.to_owned());
-        drop(seen);
-        if let Ok(tx) = self.declare.lock() {
-            let _ = tx.send(key.to_owned());
-        }
+        let _ = self.declare.send(key.to_owned());
     }
 }
 
