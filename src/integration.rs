@@ -252,22 +252,8 @@ where
     if span <= 4.0 * f64::EPSILON * t0.abs().max(t1.abs()) {
         return Ok((x0, h_hint.unwrap_or(0.0)));
     }
-    // Evaluate f only strictly inside the segment: at a breakpoint the
-    // inputs may step, and each side must see its own one-sided limit.
-    let eps = 1e-12 * t0.abs().max(t1.abs()).max(1.0);
-    let (lo, hi) = if dir > 0.0 {
-        (t0 + eps, t1 - eps)
-    } else {
-        (t1 + eps, t0 - eps)
-    };
-    let inner = |s: f64| {
-        if lo < hi {
-            s.clamp(lo, hi)
-        } else {
-            0.5 * (t0 + t1)
-        }
-    };
-    let f = |s: f64, y: &SVector<f64, N>| f(inner(s), y);
+    let seg = (t0.min(t1), t0.max(t1));
+    let f = |s: f64, y: &SVector<f64, N>| f(inner(seg, s), y);
     let mut t = t0;
     let mut x = x0;
     let mut k1 = f(t, &x);
