@@ -548,10 +548,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             (s.floor() as usize).min(n - 1),
             (s.ceil() as usize).min(n - 1),
         );
-        let h0 = match (f.hs[a], f.hs[b]) {
-            (Some(x), Some(y)) => Some(x.min(y)),
-            (x, y) => x.or(y),
-        };
+        let h0 = min_step(f.hs[a], f.hs[b]);
         let (y, h) = self.advance(on_polyline(&f.ys, s), h0, t_s, t)?;
         self.stats.rhs_family_splits += self.rhs.get() - r0;
         self.stats.family_splits += 1;
@@ -625,9 +622,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                     // Honest between honest points only: a guess is not where
                     // its parameter on the kept polyline would put it.
                     let honest = (need[i] || need[j]) && !pts[i].guessed && !pts[j].guessed;
-                    let mut p = self.split(pts, &plane, i, t, honest)?;
-                    p.q = self.scaled(t, &p.y);
-                    splits.push((i, p));
+                    splits.push((i, self.split(pts, &plane, i, t, honest)?));
                 }
             }
             if splits.is_empty() {
@@ -706,7 +701,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                     let (y, h) = self.integrate_from_family(fa, s, t)?;
                     return Ok(Point {
                         y,
-                        q: Vec2::zeros(),
+                        q: self.scaled(t, &y),
                         h: Some(h),
                         run: None,
                         fam: Some((fa.clone(), s)),
@@ -723,16 +718,13 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             [pts[idx[0]].y, pts[idx[1]].y, pts[idx[2]].y, pts[idx[3]].y],
             [plane[idx[0]], plane[idx[1]], plane[idx[2]], plane[idx[3]]],
         );
-        let h = match (pts[i].h, pts[j].h) {
-            (Some(a), Some(b)) => Some(a.min(b)),
-            (a, b) => a.or(b),
-        };
+        let h = min_step(pts[i].h, pts[j].h);
         // (A guess that lands near the band gets its honest place at the
         // next pass.)
         let guessed = fam.is_some();
         Ok(Point {
             y,
-            q: Vec2::zeros(),
+            q: self.scaled(t, &y),
             h,
             run: None,
             fam,
@@ -1028,6 +1020,14 @@ fn on_polyline(ys: &[Vec2], s: f64) -> Vec2 {
     let p0 = ys[i.saturating_sub(1)];
     let p3 = ys[(i + 2).min(n - 1)];
     catmull_rom([p0, ys[i], ys[i + 1], p3], [p0, ys[i], ys[i + 1], p3], f)
+}
+
+/// The smaller of two step sizes, either one if only it is known.
+fn min_step(a: Option<f64>, b: Option<f64>) -> Option<f64> {
+    match (a, b) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
+    }
 }
 
 /// The midpoint of the middle segment of four points.
