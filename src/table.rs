@@ -223,7 +223,7 @@ impl InitialSet {
             Level::Auto => {
                 let mut a = auto_level(system, &lyapunov, 720, 1e3);
                 if let Some(cap) = limit_level {
-                    a.level = a.level.min(0.81 * cap);
+                    a.level = a.level.min(AUTO_LEVEL_UNDER_LIMIT * cap);
                 }
                 (a.level, Some(a))
             }
@@ -247,6 +247,11 @@ impl InitialSet {
     }
 }
 
+/// With a frequency limit, the automatic level at most this share of the
+/// level where the ellipse reaches the limit: |ω| up to 0.9 × the limit on
+/// it (the level goes with ω², so 0.9²).
+const AUTO_LEVEL_UNDER_LIMIT: f64 = 0.81;
+
 /// The first line of an error message, for status lines and margins.
 fn one_line(s: &str) -> String {
     s.lines().next().unwrap_or_default().to_string()
@@ -256,40 +261,6 @@ fn one_line(s: &str) -> String {
 pub mod cache {
     use super::*;
     use crate::model::Settings;
-
-    /// The initial ellipse must clear the PLL's frequency limit: a given
-    /// level that reaches it is refused in one line, the automatic level is
-    /// held below it (max |ω| on the ellipse 0.9 × the limit).
-    #[test]
-    fn the_initial_set_stays_clear_of_the_frequency_limit() {
-        let mut s = Settings::preset("paper-eq19").unwrap();
-        s.level = Level::Auto;
-        let (free, _) = TlroaTable::prepare(&s.system(), &s.scenario()).unwrap();
-        // Auto level 0.016: |ω| up to 0.35 rad/s on its ellipse; limit it at 0.3 rad/s.
-        let lim = 0.3;
-        s.pll_freq_limit_hz = Some(lim / std::f64::consts::TAU);
-        let (t, _) = TlroaTable::prepare(&s.system(), &s.scenario()).unwrap();
-        let omega_max = |level: f64| (level * t.lyapunov.p.try_inverse().unwrap()[(1, 1)]).sqrt();
-        assert!(omega_max(free.level) > lim, "{}", free.level);
-        assert!((omega_max(t.level) - 0.9 * lim).abs() < 1e-9, "{}", t.level);
-        s.level = Level::Given(free.level);
-        let e = TlroaTable::prepare(&s.system(), &s.scenario()).unwrap_err();
-        let msg = e.to_string();
-        assert!(
-            msg.contains("limiter must be inactive") && !msg.contains('\n'),
-            "{msg}"
-        );
-        // Below the limit, a given level is kept.
-        let given = 0.5 * t.level;
-        s.level = Level::Given(given);
-        assert_eq!(
-            TlroaTable::prepare(&s.system(), &s.scenario())
-                .unwrap()
-                .0
-                .level,
-            given
-        );
-    }
     use crate::tlroa::StoredTlroa;
     use sha2::{Digest, Sha256};
     use std::path::{Path, PathBuf};
@@ -492,6 +463,40 @@ pub mod cache {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The initial ellipse must clear the PLL's frequency limit: a given
+    /// level that reaches it is refused in one line, the automatic level is
+    /// held below it (max |ω| on the ellipse 0.9 × the limit).
+    #[test]
+    fn the_initial_set_stays_clear_of_the_frequency_limit() {
+        let mut s = Settings::preset("paper-eq19").unwrap();
+        s.level = Level::Auto;
+        let (free, _) = TlroaTable::prepare(&s.system(), &s.scenario()).unwrap();
+        // Auto level 0.016: |ω| up to 0.35 rad/s on its ellipse; limit it at 0.3 rad/s.
+        let lim = 0.3;
+        s.pll_freq_limit_hz = Some(lim / std::f64::consts::TAU);
+        let (t, _) = TlroaTable::prepare(&s.system(), &s.scenario()).unwrap();
+        let omega_max = |level: f64| (level * t.lyapunov.p.try_inverse().unwrap()[(1, 1)]).sqrt();
+        assert!(omega_max(free.level) > lim, "{}", free.level);
+        assert!((omega_max(t.level) - 0.9 * lim).abs() < 1e-9, "{}", t.level);
+        s.level = Level::Given(free.level);
+        let e = TlroaTable::prepare(&s.system(), &s.scenario()).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("limiter must be inactive") && !msg.contains('\n'),
+            "{msg}"
+        );
+        // Below the limit, a given level is kept.
+        let given = 0.5 * t.level;
+        s.level = Level::Given(given);
+        assert_eq!(
+            TlroaTable::prepare(&s.system(), &s.scenario())
+                .unwrap()
+                .0
+                .level,
+            given
+        );
+    }
     use crate::model::Settings;
 
     #[test]
