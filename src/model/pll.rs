@@ -32,8 +32,9 @@
 //! The plane of the TLRoA is (δ, ω_u): the same chart as without the limiter,
 //! one to one (the actual δ̇ is constant on the saturated part and could not
 //! tell ξ apart there), and ω_u = δ̇ wherever the limiter is inactive: at the
-//! equilibria and on the initial ellipse (required, see [`PostFault::new`]'s
-//! caller `Tlroa::compute`).
+//! equilibria and on the initial ellipse (required: `table::InitialSet::of`
+//! refuses a level that reaches the limit and holds the automatic one
+//! below it).
 //!
 //! At a current step the Dirac in v_q saturates the limiter: δ̇ stays bounded
 //! by ω_max and ξ̇ by `(k_i/k_p)(ω_max + |ξ|)`, so over a current transient

@@ -195,8 +195,8 @@ impl BandIndex {
     fn seg(&self, (s, dx): (u32, f64)) -> (Vec2, Vec2) {
         let s = s as usize;
         let d = Vec2::new(dx, 0.0);
-        // (A branch, not `%`: an integer division per segment read was a
-        // tenth of the index build.)
+        // (A branch, not `%`: no integer division per segment read, on the
+        // lookup's path.)
         let next = if s + 1 == self.verts.len() { 0 } else { s + 1 };
         (self.verts[s] + d, self.verts[next] + d)
     }
