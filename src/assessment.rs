@@ -203,14 +203,30 @@ impl RampWindows {
 pub fn clearing_windows(pred: &FaultOnPrediction, entry: &RampEntry) -> RampWindows {
     let tl = &entry.tlroa;
     let g = |t: f64| tl.signed_distance(&pred.post_clearing_point(entry, t));
-    // The edge between `a` (on the side of sign `inside_a`) and `b`.
-    let edge = |mut a: f64, mut b: f64, inside_a: bool| {
-        while (b - a).abs() > EDGE_TOL_S {
-            let m = 0.5 * (a + b);
-            if (g(m) > 0.0) == inside_a {
-                a = m;
+    // The edge between `a` and `b`, where g is `ga` and `gb` on either side
+    // of it (`ga > 0` inside, or `gb > 0`): false position with the
+    // Illinois halving, the bracket kept. Near the boundary g is the exact
+    // distance to a polyline, nearly linear in t, so it takes 4–6
+    // evaluations where bisection to the same 1 µs took 10–13.
+    let edge = |mut a: f64, mut ga: f64, mut b: f64, mut gb: f64| {
+        let inside_a = ga > 0.0;
+        let mut last_side = 0i8;
+        while b - a > EDGE_TOL_S {
+            let q = 0.25 * EDGE_TOL_S;
+            let m = (a + (b - a) * ga / (ga - gb)).clamp(a + q, b - q);
+            let gm = g(m);
+            if (gm > 0.0) == inside_a {
+                (a, ga) = (m, gm);
+                if last_side == -1 {
+                    gb *= 0.5;
+                }
+                last_side = -1;
             } else {
-                b = m;
+                (b, gb) = (m, gm);
+                if last_side == 1 {
+                    ga *= 0.5;
+                }
+                last_side = 1;
             }
         }
         0.5 * (a + b)
@@ -260,7 +276,7 @@ pub fn clearing_windows(pred: &FaultOnPrediction, entry: &RampEntry) -> RampWind
         speed = Some(v);
         let inside = gt > 0.0;
         if (gn > 0.0) != inside {
-            toggle(edge(t, tn, inside), &mut edges);
+            toggle(edge(t, gt, tn, gn), &mut edges);
             before = None;
         } else {
             // A grazing pass: |g| has a minimum at t between samples on the
@@ -273,9 +289,9 @@ pub fn clearing_windows(pred: &FaultOnPrediction, entry: &RampEntry) -> RampWind
             if let Some((ta, ga, unsafe_before)) = before {
                 if (unsafe_before || unsafe_step) && gt.abs() < ga.abs() && gt.abs() <= gn.abs() {
                     let side = if inside { 1.0 } else { -1.0 };
-                    if let Some(tm) = dip_across(|s| side * g(s), ta, tn, t, gt * side) {
-                        toggle(edge(ta, tm, inside), &mut edges);
-                        toggle(edge(tm, tn, !inside), &mut edges);
+                    if let Some((tm, hm)) = dip_across(|s| side * g(s), ta, tn, t, gt * side) {
+                        toggle(edge(ta, ga, tm, side * hm), &mut edges);
+                        toggle(edge(tm, side * hm, tn, gn), &mut edges);
                     }
                 }
             }
@@ -297,8 +313,8 @@ pub fn clearing_windows(pred: &FaultOnPrediction, entry: &RampEntry) -> RampWind
 
 /// Golden-section search for the minimum of `h` on `[a, b]` (given its
 /// value `hm` at `m` inside), stopping at the first point where `h` ≤ 0 (or
-/// when the bracket is [`EDGE_TOL_S`] wide): that point, if any.
-fn dip_across(h: impl Fn(f64) -> f64, a: f64, b: f64, m: f64, hm: f64) -> Option<f64> {
+/// when the bracket is [`EDGE_TOL_S`] wide): that point and `h` there, if any.
+fn dip_across(h: impl Fn(f64) -> f64, a: f64, b: f64, m: f64, hm: f64) -> Option<(f64, f64)> {
     const R: f64 = 0.381_966_011_250_105_1; // 2 − φ
     let (mut a, mut b) = (a, b);
     let (mut x, mut hx) = (m, hm);
@@ -311,7 +327,7 @@ fn dip_across(h: impl Fn(f64) -> f64, a: f64, b: f64, m: f64, hm: f64) -> Option
         };
         let hu = h(u);
         if hu <= 0.0 {
-            return Some(u);
+            return Some((u, hu));
         }
         if hu < hx {
             if u < x {

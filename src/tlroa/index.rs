@@ -217,6 +217,17 @@ impl BandIndex {
     ) -> (f64, Option<(u32, f64)>, bool) {
         let mut best = (f64::INFINITY, None);
         let max_r = self.nx.max(self.ny);
+        // How far q is inside its own cell: ring r's box reaches at least
+        // r cells plus this beyond q on every side, so a segment not yet
+        // seen is at least that far.
+        let own = {
+            let (cx, cy) = (
+                self.lo[0] + i as f64 * self.cell,
+                self.lo[1] + j as f64 * self.cell,
+            );
+            let (dx, dy) = (q[0] - cx, q[1] - cy);
+            dx.min(self.cell - dx).min(dy).min(self.cell - dy).max(0.0)
+        };
         for r in 0..=max_rings.min(max_r) {
             let (i0, i1) = (i.saturating_sub(r), (i + r).min(self.nx - 1));
             let (j0, j1) = (j.saturating_sub(r), (j + r).min(self.ny - 1));
@@ -234,7 +245,7 @@ impl BandIndex {
                     }
                 }
             }
-            if best.0 <= r as f64 * self.cell {
+            if best.0 <= r as f64 * self.cell + own {
                 return (best.0, best.1, true);
             }
         }
