@@ -1,6 +1,6 @@
 //! Speed targets of the engine and the monitor (release, this 2-core machine):
 //! - one TLRoA (tolerance 0.02), one core: ≤ 20 ms on paper-eq19, paper-table1
-//!   and six draws of the realistic space (`per_set`), median ≤ 10 ms;
+//!   and seven draws of the realistic space (`per_set`), median ≤ 10 ms;
 //! - clearing windows over a 1 s horizon for two ramp rates, given the TLRoAs:
 //!   ≤ 0.5 ms on each of them;
 //! - a table over many ramp rates uses both cores (rayon);

@@ -275,7 +275,9 @@ pub mod cache {
     // points near the band dropped.
     // 5: straight in-band segments tracked up to 2 tolerances (split to the
     // tolerance at t = 0); far family points guessed on the current curve.
-    const ENGINE_VERSION: u32 = 5;
+    // 6: the convergence test on the cylinder (δ folded); a skip that
+    // mattered resumes from the front at the skip when that is cheaper.
+    const ENGINE_VERSION: u32 = 6;
 
     #[derive(serde::Serialize, serde::Deserialize)]
     struct Stored {

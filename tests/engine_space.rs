@@ -2,11 +2,11 @@
 //! only the paper's: every TLRoA computed agrees with brute force away from
 //! edges, and refusals are rare and say why.
 //!
-//! Known gap (issue 9): a PLL whose backward front winds onto a rotating
-//! periodic orbit that dips into the band (set 2 of this seed: a new winding
-//! every ~70 ms of backward time, each a few 10⁻⁴ from the last) still
-//! exceeds the work cap (`Error::Boundary`, loud, never a wrong answer).
-//! The test fails if any other set does.
+//! Set 2 of this seed is the hard one: its backward front winds onto a
+//! rotating periodic orbit that dips into the band (a new winding every
+//! ~70 ms of backward time, each a few 10⁻⁴ from the last); it exceeded the
+//! work cap until the convergence test compared fronts folded onto one
+//! period of δ. No set may exceed the caps now.
 
 use rand::SeedableRng;
 use tlroa::assessment::FaultOnPrediction;
@@ -66,8 +66,5 @@ fn random_converters_get_tlroas_that_agree_with_brute_force() {
         checked >= SETS / 2,
         "only {checked} of {SETS} sets had a TLRoA"
     );
-    assert!(
-        over_cap.iter().all(|&k| k == 2),
-        "sets {over_cap:?} exceeded the caps (only set 2 is known to)"
-    );
+    assert!(over_cap.is_empty(), "sets {over_cap:?} exceeded the caps");
 }

@@ -1,15 +1,15 @@
 //! The parameter sets of the per-set engine benchmarks (`benches/engine.rs`,
 //! `per_set`), shared with `examples/per_set.rs` (`#[path]`): the presets
-//! and draws of `model::space`: the first six of seed 20261215 (the seed of
-//! tests/engine_space.rs) that have a TLRoA within the caps (draw 2 exceeds
-//! them today), taken in order, not chosen for speed.
+//! and the first seven draws of `model::space` with seed 20261215 (the seed
+//! of tests/engine_space.rs), taken in order, not chosen for speed (draw 2,
+//! whose front winds onto a rotating periodic orbit, is the slowest).
 
 use rand::SeedableRng;
 use tlroa::model::space::random_settings;
 use tlroa::model::Settings;
 
 pub const SPACE_SEED: u64 = 20261215;
-const SPACE_DRAWS: [usize; 6] = [0, 1, 3, 4, 5, 6];
+const SPACE_DRAWS: [usize; 7] = [0, 1, 2, 3, 4, 5, 6];
 
 /// Draw `k` of `model::space` with [`SPACE_SEED`].
 pub fn space_draw(k: usize) -> Settings {

@@ -296,7 +296,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         &mut self,
         lyap: &QuadraticLyapunov,
         t_end: f64,
-        allow_skip: bool,
+        mut allow_skip: bool,
     ) -> Result<Trace, Error> {
         let n0 = self.opts.initial_samples.max(8);
         // The ellipse itself, resolved exactly (its points are exact).
@@ -314,139 +314,172 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         let mut fronts: std::collections::VecDeque<(f64, NearFront)> =
             std::collections::VecDeque::new();
         let mut skipped = false;
-        while t > 0.0 {
-            let mut t_b = (t - dt).max(0.0);
-            if let Some(&b) = self
-                .sys
-                .breakpoints()
-                .iter()
-                .rev()
-                .find(|&&b| b < t && b > t_b)
-            {
-                t_b = b;
-            }
-            let mut moved = pts.clone();
-            for p in moved.iter_mut() {
-                self.advance_point(p, t, t_b, t_end)?;
-            }
-            self.stats.work += moved.len();
-            // The longest resolved segment, in tolerances, after the interval.
-            let stretch = self.worst_resolved(&pts, &moved);
-            if stretch > REDO_STRETCH && t - t_b > MIN_INTERVAL_S {
-                self.stats.redone += 1;
-                dt = (t - t_b) * (0.9 * REDO_STRETCH.ln() / stretch.ln()).clamp(0.1, 0.5);
-                continue;
-            }
-            self.stats.intervals += 1;
-            if (t > ramp_end) && !skipped {
-                self.stats.settle_integrated_s += t - t_b;
-            }
-            dt = if stretch > 1.0 {
-                (t - t_b) * (TARGET_STRETCH.ln() / stretch.ln()).clamp(0.5, 1.5)
-            } else {
-                (t - t_b) * 1.5
-            }
-            .clamp(MIN_INTERVAL_S, MAX_INTERVAL_S);
-            t = t_b;
-            pts = moved;
-            self.refine(&mut pts, t, t == 0.0)?;
-            self.make_families(&mut pts, t);
-            self.thin(&mut pts);
-            self.coarsen(&mut pts);
-            self.stats.points_max = self.stats.points_max.max(pts.len());
-            if log::log_enabled!(log::Level::Trace) {
-                let near = pts
+        // The front as it was at the skip, with its families' times then:
+        // should the skip turn out to matter, the trace resumes from there
+        // without skipping when the rest of the settling time is shorter
+        // than what was traced before it (cheaper than a trace from the
+        // start with a wider margin).
+        let mut at_skip: Option<(f64, Vec<Point>, Vec<(Rc<Family>, f64)>)> = None;
+        loop {
+            while t > 0.0 {
+                let mut t_b = (t - dt).max(0.0);
+                if let Some(&b) = self
+                    .sys
+                    .breakpoints()
                     .iter()
-                    .filter(|p| !self.band.far(self.band.excess(&p.q)))
-                    .count();
-                log::trace!(
+                    .rev()
+                    .find(|&&b| b < t && b > t_b)
+                {
+                    t_b = b;
+                }
+                let mut moved = pts.clone();
+                for p in moved.iter_mut() {
+                    self.advance_point(p, t, t_b, t_end)?;
+                }
+                self.stats.work += moved.len();
+                // The longest resolved segment, in tolerances, after the interval.
+                let stretch = self.worst_resolved(&pts, &moved);
+                if stretch > REDO_STRETCH && t - t_b > MIN_INTERVAL_S {
+                    self.stats.redone += 1;
+                    dt = (t - t_b) * (0.9 * REDO_STRETCH.ln() / stretch.ln()).clamp(0.1, 0.5);
+                    continue;
+                }
+                self.stats.intervals += 1;
+                if (t > ramp_end) && !skipped {
+                    self.stats.settle_integrated_s += t - t_b;
+                }
+                dt = if stretch > 1.0 {
+                    (t - t_b) * (TARGET_STRETCH.ln() / stretch.ln()).clamp(0.5, 1.5)
+                } else {
+                    (t - t_b) * 1.5
+                }
+                .clamp(MIN_INTERVAL_S, MAX_INTERVAL_S);
+                t = t_b;
+                pts = moved;
+                self.refine(&mut pts, t, t == 0.0)?;
+                self.make_families(&mut pts, t);
+                self.thin(&mut pts);
+                self.coarsen(&mut pts);
+                self.stats.points_max = self.stats.points_max.max(pts.len());
+                if log::log_enabled!(log::Level::Trace) {
+                    let near = pts
+                        .iter()
+                        .filter(|p| !self.band.far(self.band.excess(&p.q)))
+                        .count();
+                    log::trace!(
                     "t {t:.4} s, next interval {dt:.5} s: {} points ({near} near the band), work {}",
                     pts.len(),
                     self.stats.work
                 );
-            }
-            self.check_caps(pts.len())?;
-            // Settling phase: skip the rest once the in-band front is still.
-            if allow_skip && !skipped && t > ramp_end + CHECK_EVERY_S && t <= next_check {
-                // How far the in-band front moved, as a set (Hausdorff,
-                // against a finely interpolated copy of the other front).
-                // Not the normal speed f·n: where the flow runs fast along
-                // the front (hundreds of units/s at high ω) a chord's
-                // tangent error alone makes f·n look far from zero.
-                let front = NearFront::new(self, &pts);
-                next_check = t - CHECK_EVERY_S;
-                let remaining = t - ramp_end;
-                let allowed =
-                    (CONVERGED_FRACTION * self.band.tol).min(STILL_RELATIVE * front.extent);
-                // Still if, at its pace over a span of earlier checks, the
-                // front would move less than `allowed` in the skipped time:
-                // over the longest span kept (the points' integration
-                // error, which does not add up, then weighs little) or a
-                // shorter one (a transient has just left the band).
-                let n = fronts.len();
-                let still = n >= CONVERGED_CHECKS
-                    && [CONVERGED_CHECKS, (CONVERGED_CHECKS + n) / 2, n]
-                        .iter()
-                        .any(|&back| {
-                            let (t_old, old) = &fronts[n - back];
-                            front.within(old, allowed * (t_old - t) / remaining)
-                        });
-                log::trace!(
-                    "t {t:.3} s: {} points, in-band front still: {still}",
-                    pts.len()
-                );
-                if fronts.len() == KEPT_FRONTS {
-                    fronts.pop_front();
                 }
-                fronts.push_back((t, front));
-                if still {
-                    // Autonomous after the ramp: the front at backward time
-                    // t_end − t is, in the band, the front at the ramp's end.
-                    let shift = t - ramp_end;
-                    let mut seen: Vec<*const Family> = Vec::new();
-                    for p in pts.iter_mut() {
-                        // Its run is ahead in time that is now skipped.
-                        p.run = None;
-                        // (The plane is the same at ramp_end: the inputs
-                        // are final there.)
-                        let d = self.band.excess(&p.q);
-                        p.far_at_skip = if d > self.band.compare { d } else { 0.0 };
-                        if let Some((f, _)) = &p.fam {
-                            if !seen.contains(&Rc::as_ptr(f)) {
-                                seen.push(Rc::as_ptr(f));
-                                f.t_s.set(f.t_s.get() - shift);
+                self.check_caps(pts.len())?;
+                // Settling phase: skip the rest once the in-band front is still.
+                if allow_skip && !skipped && t > ramp_end + CHECK_EVERY_S && t <= next_check {
+                    // How far the in-band front moved, as a set (Hausdorff,
+                    // against a finely interpolated copy of the other front).
+                    // Not the normal speed f·n: where the flow runs fast along
+                    // the front (hundreds of units/s at high ω) a chord's
+                    // tangent error alone makes f·n look far from zero.
+                    let front = NearFront::new(self, &pts);
+                    next_check = t - CHECK_EVERY_S;
+                    let remaining = t - ramp_end;
+                    let allowed =
+                        (CONVERGED_FRACTION * self.band.tol).min(STILL_RELATIVE * front.extent);
+                    // Still if, at its pace over a span of earlier checks, the
+                    // front would move less than `allowed` in the skipped time:
+                    // over the longest span kept (the points' integration
+                    // error, which does not add up, then weighs little) or a
+                    // shorter one (a transient has just left the band).
+                    let n = fronts.len();
+                    let still = n >= CONVERGED_CHECKS
+                        && [CONVERGED_CHECKS, (CONVERGED_CHECKS + n) / 2, n]
+                            .iter()
+                            .any(|&back| {
+                                let (t_old, old) = &fronts[n - back];
+                                front.within(old, allowed * (t_old - t) / remaining)
+                            });
+                    log::trace!(
+                        "t {t:.3} s: {} points, in-band front still: {still}",
+                        pts.len()
+                    );
+                    if fronts.len() == KEPT_FRONTS {
+                        fronts.pop_front();
+                    }
+                    fronts.push_back((t, front));
+                    if still {
+                        // Autonomous after the ramp: the front at backward time
+                        // t_end − t is, in the band, the front at the ramp's end.
+                        let shift = t - ramp_end;
+                        let mut seen: Vec<*const Family> = Vec::new();
+                        let mut families = Vec::new();
+                        for p in pts.iter() {
+                            if let Some((f, _)) = &p.fam {
+                                if !families
+                                    .iter()
+                                    .any(|(g, _): &(Rc<Family>, f64)| Rc::ptr_eq(f, g))
+                                {
+                                    families.push((f.clone(), f.t_s.get()));
+                                }
                             }
                         }
+                        at_skip = Some((t, pts.clone(), families));
+                        for p in pts.iter_mut() {
+                            // Its run is ahead in time that is now skipped.
+                            p.run = None;
+                            // (The plane is the same at ramp_end: the inputs
+                            // are final there.)
+                            let d = self.band.excess(&p.q);
+                            p.far_at_skip = if d > self.band.compare { d } else { 0.0 };
+                            if let Some((f, _)) = &p.fam {
+                                if !seen.contains(&Rc::as_ptr(f)) {
+                                    seen.push(Rc::as_ptr(f));
+                                    f.t_s.set(f.t_s.get() - shift);
+                                }
+                            }
+                        }
+                        t = ramp_end;
+                        skipped = true;
+                        dt = MAX_INTERVAL_S;
                     }
-                    t = ramp_end;
-                    skipped = true;
-                    dt = MAX_INTERVAL_S;
                 }
             }
-        }
-        // To the tolerance everywhere near the band at t = 0 (already so
-        // unless the settling phase was skipped straight to t = 0).
-        self.refine(&mut pts, 0.0, true)?;
-        log::debug!("front tracking: {:?}", self.stats);
-        let curve: Vec<Vec2> = pts
-            .iter()
-            .map(|p| self.sys.to_plane(0.0, &(p.y + self.x_eq)))
-            .collect();
-        if skipped {
-            let tol = self.band.tol;
-            let mattered = pts
+            // To the tolerance everywhere near the band at t = 0 (already so
+            // unless the settling phase was skipped straight to t = 0).
+            self.refine(&mut pts, 0.0, true)?;
+            log::debug!("front tracking: {:?}", self.stats);
+            let curve: Vec<Vec2> = pts
                 .iter()
-                .zip(&curve)
-                .filter(|(p, c)| {
-                    p.far_at_skip > 0.0 && self.band.excess(&self.metric.scale(c)) < tol
-                })
-                .map(|(p, _)| p.far_at_skip)
-                .fold(0.0f64, f64::max);
-            if mattered > 0.0 {
-                return Ok(Trace::SkipMattered(mattered));
+                .map(|p| self.sys.to_plane(0.0, &(p.y + self.x_eq)))
+                .collect();
+            if skipped {
+                let tol = self.band.tol;
+                let mattered = pts
+                    .iter()
+                    .zip(&curve)
+                    .filter(|(p, c)| {
+                        p.far_at_skip > 0.0 && self.band.excess(&self.metric.scale(c)) < tol
+                    })
+                    .map(|(p, _)| p.far_at_skip)
+                    .fold(0.0f64, f64::max);
+                if mattered > 0.0 {
+                    match at_skip.take() {
+                        Some((t_skip, front, families)) if t_skip - ramp_end < t_end - t_skip => {
+                            log::debug!(
+                            "front tracking: the skip at t = {t_skip:.3} s mattered; resumed there"
+                        );
+                            for (f, t_s) in families {
+                                f.t_s.set(t_s);
+                            }
+                            (t, pts, skipped, allow_skip) = (t_skip, front, false, false);
+                            dt = MAX_INTERVAL_S;
+                            continue;
+                        }
+                        _ => return Ok(Trace::SkipMattered(mattered)),
+                    }
+                }
             }
+            return Ok(Trace::Done(curve));
         }
-        Ok(Trace::Done(curve))
     }
 
     /// The ellipse at `t_end`, halved in θ until every segment is within
@@ -878,6 +911,11 @@ struct NearFront {
     grid: CellMap,
     /// Diagonal of the compared vertices' bounding box.
     extent: f64,
+    /// x₁ is folded onto [0, period): on the cylinder a front that winds
+    /// onto a rotating periodic orbit adds windings within a hair of the
+    /// last ones, still as a set there, though it grows without end in
+    /// the unrolled plane.
+    period: Option<f64>,
 }
 
 /// A [`NearFront`]'s cells: keyed by two small integers, hashed by one
@@ -920,6 +958,17 @@ fn floor_i64(x: f64) -> i64 {
 
 /// Subdivisions of each segment of a [`NearFront`].
 const FRONT_SUBDIVISIONS: usize = 4;
+/// A [`NearFront`] query's limit is at most this many cells.
+const NEAR_MAX_RINGS: f64 = 8.0;
+
+/// `q` with x₁ in [0, period), if there is a period.
+#[inline]
+fn fold(q: Vec2, period: Option<f64>) -> Vec2 {
+    match period {
+        Some(p) => Vec2::new(q[0].rem_euclid(p), q[1]),
+        None => q,
+    }
+}
 
 impl NearFront {
     fn new<S: PlanarSystem + ?Sized>(tr: &Tracer<'_, S>, pts: &[Point]) -> NearFront {
@@ -929,9 +978,10 @@ impl NearFront {
         // The band and beyond it the compared region: a point beyond that
         // at the skip that the ramp then carries into the band makes the
         // trace retry with the region widened to reach it.
+        let period = tr.sys.period();
         let inside: Vec<Vec2> = (0..n)
             .filter(|&k| excess[k] <= tr.band.compare)
-            .map(|k| plane[k])
+            .map(|k| fold(plane[k], period))
             .collect();
         let (mut lo, mut hi) = (Vec2::repeat(f64::INFINITY), Vec2::repeat(f64::NEG_INFINITY));
         for p in &inside {
@@ -963,6 +1013,25 @@ impl NearFront {
             }
         }
         let cell = tr.band.tol.max(1e-12);
+        if let Some(p) = period {
+            // Each segment folded, and copied one period either way where
+            // it comes within the queries' reach of the fold.
+            let reach = (NEAR_MAX_RINGS + 2.0) * cell;
+            let mut folded = Vec::with_capacity(segs.len());
+            for (a, b) in segs {
+                let shift = Vec2::new(p * (a[0] / p).floor(), 0.0);
+                let (a, b) = (a - shift, b - shift);
+                folded.push((a, b));
+                let (lo, hi) = (a[0].min(b[0]), a[0].max(b[0]));
+                for d in [-p, p] {
+                    if hi + d > -reach && lo + d < p + reach {
+                        let d = Vec2::new(d, 0.0);
+                        folded.push((a + d, b + d));
+                    }
+                }
+            }
+            segs = folded;
+        }
         let mut grid = CellMap::default();
         let at = |v: f64| floor_i64(v / cell);
         for (e, (a, b)) in segs.iter().enumerate() {
@@ -978,14 +1047,15 @@ impl NearFront {
             cell,
             grid,
             extent,
+            period,
         }
     }
 
     /// Whether `q` is within `limit` of the fine polyline (a limit beyond
     /// eight cells is taken as that).
     fn near(&self, q: Vec2, limit: f64) -> bool {
-        const MAX_RINGS: f64 = 8.0;
-        let limit = limit.min(MAX_RINGS * self.cell);
+        let q = fold(q, self.period);
+        let limit = limit.min(NEAR_MAX_RINGS * self.cell);
         let rings = (limit / self.cell).ceil() as i64 + 1;
         let (ci, cj) = (floor_i64(q[0] / self.cell), floor_i64(q[1] / self.cell));
         (ci - rings..=ci + rings).any(|i| {
