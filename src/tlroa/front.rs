@@ -127,6 +127,14 @@ struct Point {
     guessed: bool,
 }
 
+/// The front at a settling-phase skip and its families' times then, to
+/// resume from should the skip matter.
+struct AtSkip {
+    t: f64,
+    front: Vec<Point>,
+    families: Vec<(Rc<Family>, f64)>,
+}
+
 /// The reachable ω band in scaled units and the tolerance that goes with it.
 #[derive(Debug, Clone, Copy)]
 struct Band {
@@ -319,7 +327,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         // without skipping when the rest of the settling time is shorter
         // than what was traced before it (cheaper than a trace from the
         // start with a wider margin).
-        let mut at_skip: Option<(f64, Vec<Point>, Vec<(Rc<Family>, f64)>)> = None;
+        let mut at_skip: Option<AtSkip> = None;
         loop {
             while t > 0.0 {
                 let mut t_b = (t - dt).max(0.0);
@@ -422,7 +430,11 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                                 }
                             }
                         }
-                        at_skip = Some((t, pts.clone(), families));
+                        at_skip = Some(AtSkip {
+                            t,
+                            front: pts.clone(),
+                            families,
+                        });
                         for p in pts.iter_mut() {
                             // Its run is ahead in time that is now skipped.
                             p.run = None;
@@ -463,7 +475,11 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                     .fold(0.0f64, f64::max);
                 if mattered > 0.0 {
                     match at_skip.take() {
-                        Some((t_skip, front, families)) if t_skip - ramp_end < t_end - t_skip => {
+                        Some(AtSkip {
+                            t: t_skip,
+                            front,
+                            families,
+                        }) if t_skip - ramp_end < t_end - t_skip => {
                             log::debug!(
                             "front tracking: the skip at t = {t_skip:.3} s mattered; resumed there"
                         );
