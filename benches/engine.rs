@@ -4,14 +4,16 @@
 //! - clearing windows over a 1 s horizon for two ramp rates, given the TLRoAs:
 //!   ≤ 0.5 ms on each of them;
 //! - a table over many ramp rates uses both cores (rayon);
-//! - monitor cost per measurement, transport excluded: ≤ 2 µs median;
+//! - monitor cost per measurement, transport excluded: ≤ 2 µs median, on
+//!   every set of `per_set`;
 //! - sustained ≥ 200 000 measurements/s across many converters.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
 use std::hint::black_box;
 use std::sync::Arc;
 use tlroa::assessment::{all_windows, FaultOnPrediction};
-use tlroa::bench::{Scenario as BenchScenario, Simulation};
+use tlroa::bench::edges::overrides_of;
+use tlroa::bench::{FaultFile, ScenarioFile, Simulation};
 use tlroa::lyapunov::QuadraticLyapunov;
 use tlroa::model::pll::PostFault;
 use tlroa::model::{Mat2, Settings};
@@ -87,23 +89,24 @@ fn windows(c: &mut Criterion) {
     g.finish();
 }
 
-fn samples(converters: usize) -> Vec<ConverterMeasurement> {
-    let sc = BenchScenario::from_toml_str(
-        r#"
-converter_id = "wt"
-duration_s = 1.2
-output_rate_hz = 10000
-[system]
-preset = "paper-eq19"
-[[fault]]
-inception_s = 0.1
-clearing_s = 0.4
-ramp_ka_per_s = 28.4
-[plant]
-kind = "reduced-order"
-"#,
-    )
-    .unwrap();
+/// The bench plant's stream of one fault on converter `s` (fault at 0.1 s,
+/// cleared at 0.4 s, its first ramp rate, 10 kHz), copied for
+/// `converters` converters.
+fn samples(s: &Settings, converters: usize) -> Vec<ConverterMeasurement> {
+    let file = ScenarioFile {
+        converter_id: Some("wt".into()),
+        duration_s: 1.2,
+        output_rate_hz: Some(10_000.0),
+        system: overrides_of(s),
+        faults: vec![FaultFile {
+            inception_s: 0.1,
+            clearing_s: 0.4,
+            ramp_ka_per_s: Some(s.ramp_ka_per_s[0]),
+            ..FaultFile::default()
+        }],
+        ..ScenarioFile::default()
+    };
+    let sc = file.resolve().unwrap();
     let base: Vec<_> = Simulation::new(&sc)
         .unwrap()
         .map(|r| r.unwrap().sample)
@@ -120,41 +123,74 @@ kind = "reduced-order"
     out
 }
 
+/// Per measurement in each phase, on every parameter set of `per_set`
+/// (the median over a whole fault event is what the target speaks of;
+/// NORMAL dominates a real stream), and 50 converters through a whole
+/// event on `paper-eq19`.
 fn monitor(c: &mut Criterion) {
-    let s = paper();
-    let table = Arc::new(TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}).unwrap());
-    let stream = samples(1);
     let mut g = c.benchmark_group("monitor");
-    // Per measurement in each phase: the median over a whole fault event is
-    // what the target speaks of; NORMAL dominates a real stream.
-    for (name, range) in [
-        ("normal", 0..900),
-        ("fault", 1100..3900),
-        ("recovery", 4200..7000),
-    ] {
-        g.bench_function(format!("per_measurement_{name}"), |b| {
-            b.iter_batched_ref(
-                || {
+    for (set, s) in parameter_sets() {
+        let table = Arc::new(TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}).unwrap());
+        let stream = samples(&s, 1);
+        for (name, range) in [
+            ("normal", 0..900),
+            ("fault", 1100..3900),
+            ("recovery", 4200..7000),
+        ] {
+            // The target is a median: criterion reports means, which in
+            // FAULT carry the in-line window refresh of every 50th sample
+            // (the node runs it on its pool). Each push timed alone, five
+            // runs, the median of their medians.
+            let mut medians: Vec<f64> = (0..5)
+                .map(|_| {
                     let mut m = Monitor::new(table.clone(), MonitorConfig::default());
                     for x in &stream[..range.start] {
                         m.push(x);
                     }
-                    (m, range.start)
-                },
-                // The output is dropped inside, as the node does: returning
-                // it made criterion keep 900 of them per batch, and glibc's
-                // heap trimming then faulted fresh pages in for the next
-                // batch (measured: NORMAL 1.1 µs or 2.1 µs depending on an
-                // unrelated 8-byte change of `Output`).
-                |(m, k)| {
-                    std::hint::black_box(m.push(&stream[*k]));
-                    *k = (*k + 1).min(range.end);
-                },
-                BatchSize::NumIterations(range.len() as u64),
-            )
-        });
+                    let mut ns: Vec<u128> = stream[range.clone()]
+                        .iter()
+                        .map(|x| {
+                            let t0 = std::time::Instant::now();
+                            black_box(m.push(x));
+                            t0.elapsed().as_nanos()
+                        })
+                        .collect();
+                    ns.sort_unstable();
+                    ns[ns.len() / 2] as f64 * 1e-3
+                })
+                .collect();
+            medians.sort_by(f64::total_cmp);
+            println!(
+                "monitor/{set}/per_measurement_{name}: median {:.2} µs (per-push timing, median of 5 runs)",
+                medians[2]
+            );
+            g.bench_function(format!("{set}/per_measurement_{name}"), |b| {
+                b.iter_batched_ref(
+                    || {
+                        let mut m = Monitor::new(table.clone(), MonitorConfig::default());
+                        for x in &stream[..range.start] {
+                            m.push(x);
+                        }
+                        (m, range.start)
+                    },
+                    // The output is dropped inside, as the node does:
+                    // returning it made criterion keep 900 of them per
+                    // batch, and glibc's heap trimming then faulted fresh
+                    // pages in for the next batch (measured: NORMAL 1.1 µs
+                    // or 2.1 µs depending on an unrelated 8-byte change of
+                    // `Output`).
+                    |(m, k)| {
+                        std::hint::black_box(m.push(&stream[*k]));
+                        *k = (*k + 1).min(range.end);
+                    },
+                    BatchSize::NumIterations(range.len() as u64),
+                )
+            });
+        }
     }
-    let many = samples(50);
+    let s = paper();
+    let table = Arc::new(TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}).unwrap());
+    let many = samples(&s, 50);
     g.throughput(Throughput::Elements(many.len() as u64));
     g.sample_size(10);
     g.bench_function("sustained_50_converters_whole_event", |b| {
