@@ -146,9 +146,9 @@ fn paper_eq19_windows_equal_a_dense_scan() {
 }
 
 /// The same on converters of the realistic space: the first six draws of
-/// tests/engine_space.rs's seed (five get a TLRoA; over the 1 s horizon from
-/// the pre-fault state only draw 3 has edges, 4 of them: of the first 20
-/// draws the only one).
+/// tests/engine_space.rs's seed (all get a TLRoA, draw 2 since the
+/// convergence test folds δ; over the 1 s horizon from the pre-fault state
+/// only draw 3 has edges, 4 of them: of the first 20 draws the only one).
 #[test]
 fn windows_of_converters_of_the_space_equal_a_dense_scan() {
     use rand::SeedableRng;
@@ -162,5 +162,5 @@ fn windows_of_converters_of_the_space_equal_a_dense_scan() {
         scanned += 1;
         edges += e;
     }
-    assert!(scanned >= 5 && edges > 0, "{scanned} draws, {edges} edges");
+    assert!(scanned == 6 && edges > 0, "{scanned} draws, {edges} edges");
 }
