@@ -418,17 +418,16 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                         // Autonomous after the ramp: the front at backward time
                         // t_end − t is, in the band, the front at the ramp's end.
                         let shift = t - ramp_end;
-                        let mut seen: Vec<*const Family> = Vec::new();
-                        let mut families = Vec::new();
-                        for p in pts.iter() {
-                            if let Some((f, _)) = &p.fam {
-                                if !families
-                                    .iter()
-                                    .any(|(g, _): &(Rc<Family>, f64)| Rc::ptr_eq(f, g))
-                                {
-                                    families.push((f.clone(), f.t_s.get()));
-                                }
-                            }
+                        // Each family once, with its time before the shift.
+                        let mut seen = std::collections::HashSet::new();
+                        let families: Vec<(Rc<Family>, f64)> = pts
+                            .iter()
+                            .filter_map(|p| p.fam.as_ref())
+                            .filter(|(f, _)| seen.insert(Rc::as_ptr(f)))
+                            .map(|(f, _)| (f.clone(), f.t_s.get()))
+                            .collect();
+                        for (f, t_s) in &families {
+                            f.t_s.set(t_s - shift);
                         }
                         at_skip = Some(AtSkip {
                             t,
@@ -442,12 +441,6 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                             // are final there.)
                             let d = self.band.excess(&p.q);
                             p.far_at_skip = if d > self.band.compare { d } else { 0.0 };
-                            if let Some((f, _)) = &p.fam {
-                                if !seen.contains(&Rc::as_ptr(f)) {
-                                    seen.push(Rc::as_ptr(f));
-                                    f.t_s.set(f.t_s.get() - shift);
-                                }
-                            }
                         }
                         t = ramp_end;
                         skipped = true;
