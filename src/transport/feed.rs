@@ -16,6 +16,14 @@ use std::collections::HashMap;
 use super::{Config, TransportError};
 use crate::wire::{self, ConverterMeasurement};
 
+/// How long a closing feed keeps its liveliness tokens after its last put.
+/// Zenoh sends a token's undeclaration ahead of data still queued in its
+/// transmission pipeline: without the wait, a monitor heard "the feed is
+/// gone" and then the last 0–4 ms of samples, at the end of every `lab.sh`
+/// run at 10 kHz.
+#[cfg(feature = "zenoh")]
+const TOKEN_LINGER: std::time::Duration = std::time::Duration::from_millis(50);
+
 /// One converter's Zenoh publisher and its liveliness token.
 #[cfg(feature = "zenoh")]
 struct ZenohFeed {
@@ -226,7 +234,9 @@ impl Feed {
         Ok(())
     }
 
-    /// Close the sessions (pending puts are flushed).
+    /// Close the sessions (pending puts are flushed). Over Zenoh the
+    /// liveliness tokens are kept [`TOKEN_LINGER`] after the last put
+    /// before they are undeclared.
     pub async fn close(self) {
         if self.dds_refused > 0 {
             log::warn!(
@@ -236,6 +246,9 @@ impl Feed {
         }
         #[cfg(feature = "zenoh")]
         if let Some((session, pubs)) = self.zenoh {
+            if !pubs.is_empty() {
+                tokio::time::sleep(TOKEN_LINGER).await;
+            }
             drop(pubs);
             let _ = session.close().await;
         }
