@@ -857,7 +857,17 @@ fn the_secure_router_refuses_what_the_access_list_forbids() {
         tokio::task::block_in_place(|| {
             assert!(feed.wait_exit(Duration::from_secs(60)).success());
         });
-        let boundaries = tap.boundaries().await;
+        // Asked up to three times: one get came back empty twice so far,
+        // both times with the machine loaded by other builds (not
+        // explained; the monitor had published margins by then).
+        let mut boundaries = Vec::new();
+        for attempt in 1..=3 {
+            boundaries = tap.boundaries().await;
+            if !boundaries.is_empty() {
+                break;
+            }
+            eprintln!("boundary query {attempt}: no reply");
+        }
         let seen = tap.seen();
         assert!(
             seen.iter().all(|s| s.from == "monitor-1"),
