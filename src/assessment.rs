@@ -212,8 +212,15 @@ pub fn clearing_windows(pred: &FaultOnPrediction, entry: &RampEntry) -> RampWind
         let inside_a = ga > 0.0;
         let mut last_side = 0i8;
         while b - a > EDGE_TOL_S {
+            // The secant where the ends straddle the boundary, else (g = 0
+            // exactly at an end, counted outside) the midpoint: the bracket
+            // then halves instead of creeping by a quarter tolerance.
             let q = 0.25 * EDGE_TOL_S;
-            let m = (a + (b - a) * ga / (ga - gb)).clamp(a + q, b - q);
+            let m = if (gb > 0.0) != inside_a {
+                (a + (b - a) * ga / (ga - gb)).clamp(a + q, b - q)
+            } else {
+                0.5 * (a + b)
+            };
             let gm = g(m);
             if (gm > 0.0) == inside_a {
                 (a, ga) = (m, gm);
