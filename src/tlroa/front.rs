@@ -920,11 +920,6 @@ struct NearFront {
     grid: CellMap,
     /// Diagonal of the compared vertices' bounding box.
     extent: f64,
-    /// x₁ is folded onto [0, period): on the cylinder a front that winds
-    /// onto a rotating periodic orbit adds windings within a hair of the
-    /// last ones, still as a set there, though it grows without end in
-    /// the unrolled plane.
-    period: Option<f64>,
 }
 
 /// A [`NearFront`]'s cells: keyed by two small integers, hashed by one
@@ -970,15 +965,6 @@ const FRONT_SUBDIVISIONS: usize = 4;
 /// A [`NearFront`] query's limit is at most this many cells.
 const NEAR_MAX_RINGS: f64 = 8.0;
 
-/// `q` with x₁ in [0, period), if there is a period.
-#[inline]
-fn fold(q: Vec2, period: Option<f64>) -> Vec2 {
-    match period {
-        Some(p) => Vec2::new(q[0].rem_euclid(p), q[1]),
-        None => q,
-    }
-}
-
 impl NearFront {
     fn new<S: PlanarSystem + ?Sized>(tr: &Tracer<'_, S>, pts: &[Point]) -> NearFront {
         let n = pts.len();
@@ -987,10 +973,14 @@ impl NearFront {
         // The band and beyond it the compared region: a point beyond that
         // at the skip that the ramp then carries into the band makes the
         // trace retry with the region widened to reach it.
+        // x₁ folded onto [0, period), vertices and segments: on the cylinder
+        // a front that winds onto a rotating periodic orbit adds windings
+        // within a hair of the last ones, still as a set there, though it
+        // grows without end in the unrolled plane.
         let period = tr.sys.period();
         let inside: Vec<Vec2> = (0..n)
             .filter(|&k| excess[k] <= tr.band.compare)
-            .map(|k| fold(plane[k], period))
+            .map(|k| super::index::fold(plane[k], period))
             .collect();
         let (mut lo, mut hi) = (Vec2::repeat(f64::INFINITY), Vec2::repeat(f64::NEG_INFINITY));
         for p in &inside {
@@ -1056,14 +1046,13 @@ impl NearFront {
             cell,
             grid,
             extent,
-            period,
         }
     }
 
-    /// Whether `q` is within `limit` of the fine polyline (a limit beyond
-    /// eight cells is taken as that).
+    /// Whether `q` (folded, as the vertices of [`Self::within`]) is within
+    /// `limit` of the fine polyline (a limit beyond eight cells is taken as
+    /// that).
     fn near(&self, q: Vec2, limit: f64) -> bool {
-        let q = fold(q, self.period);
         let limit = limit.min(NEAR_MAX_RINGS * self.cell);
         let rings = (limit / self.cell).ceil() as i64 + 1;
         let (ci, cj) = (floor_i64(q[0] / self.cell), floor_i64(q[1] / self.cell));

@@ -444,11 +444,7 @@ impl BandIndex {
                 false,
             );
         }
-        let x = match self.period {
-            Some(p) => q[0].rem_euclid(p),
-            None => q[0],
-        };
-        let q = Vec2::new(x, q[1]);
+        let q = fold(q, self.period);
         let fx = (q[0] - self.lo[0]) / self.cell;
         let fy = (q[1] - self.lo[1]) / self.cell;
         if fx < 0.0 || fy < 0.0 || fx >= self.nx as f64 || fy >= self.ny as f64 {
@@ -521,6 +517,15 @@ impl BandIndex {
     /// Number of indexed segment copies (the cost of the index, not of a query).
     pub fn indexed_segments(&self) -> usize {
         self.entries.len()
+    }
+}
+
+/// `q` with x₁ in [0, period), if there is a period.
+#[inline]
+pub fn fold(q: Vec2, period: Option<f64>) -> Vec2 {
+    match period {
+        Some(p) => Vec2::new(q[0].rem_euclid(p), q[1]),
+        None => q,
     }
 }
 
