@@ -321,8 +321,8 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         let mut next_check = t_end - CHECK_EVERY_S;
         let mut fronts: std::collections::VecDeque<(f64, NearFront)> =
             std::collections::VecDeque::new();
-        let mut skipped = false;
-        // The front as it was at the skip, with its families' times then:
+        // The front as it was at the skip (none: nothing skipped), with its
+        // families' times then:
         // should the skip turn out to matter, the trace resumes from there
         // without skipping when the rest of the settling time is shorter
         // than what was traced before it (cheaper than a trace from the
@@ -353,7 +353,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                     continue;
                 }
                 self.stats.intervals += 1;
-                if (t > ramp_end) && !skipped {
+                if (t > ramp_end) && at_skip.is_none() {
                     self.stats.settle_integrated_s += t - t_b;
                 }
                 dt = if stretch > 1.0 {
@@ -382,7 +382,11 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                 }
                 self.check_caps(pts.len())?;
                 // Settling phase: skip the rest once the in-band front is still.
-                if allow_skip && !skipped && t > ramp_end + CHECK_EVERY_S && t <= next_check {
+                if allow_skip
+                    && at_skip.is_none()
+                    && t > ramp_end + CHECK_EVERY_S
+                    && t <= next_check
+                {
                     // How far the in-band front moved, as a set (Hausdorff,
                     // against a finely interpolated copy of the other front).
                     // Not the normal speed f·n: where the flow runs fast along
@@ -443,7 +447,6 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                             p.far_at_skip = if d > self.band.compare { d } else { 0.0 };
                         }
                         t = ramp_end;
-                        skipped = true;
                         dt = MAX_INTERVAL_S;
                     }
                 }
@@ -456,7 +459,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                 .iter()
                 .map(|p| self.sys.to_plane(0.0, &(p.y + self.x_eq)))
                 .collect();
-            if skipped {
+            if at_skip.is_some() {
                 let tol = self.band.tol;
                 let mattered = pts
                     .iter()
@@ -479,7 +482,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                             for (f, t_s) in families {
                                 f.t_s.set(t_s);
                             }
-                            (t, pts, skipped, allow_skip) = (t_skip, front, false, false);
+                            (t, pts, allow_skip) = (t_skip, front, false);
                             dt = MAX_INTERVAL_S;
                             continue;
                         }
