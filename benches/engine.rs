@@ -132,6 +132,14 @@ fn monitor(c: &mut Criterion) {
     for (set, s) in parameter_sets() {
         let table = Arc::new(TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}).unwrap());
         let stream = samples(&s, 1);
+        // A monitor that has seen the stream up to `k`.
+        let primed = |k: usize| {
+            let mut m = Monitor::new(table.clone(), MonitorConfig::default());
+            for x in &stream[..k] {
+                m.push(x);
+            }
+            m
+        };
         for (name, range) in [
             ("normal", 0..900),
             ("fault", 1100..3900),
@@ -143,10 +151,7 @@ fn monitor(c: &mut Criterion) {
             // runs, the median of their medians.
             let mut medians: Vec<f64> = (0..5)
                 .map(|_| {
-                    let mut m = Monitor::new(table.clone(), MonitorConfig::default());
-                    for x in &stream[..range.start] {
-                        m.push(x);
-                    }
+                    let mut m = primed(range.start);
                     let mut ns: Vec<u128> = stream[range.clone()]
                         .iter()
                         .map(|x| {
@@ -166,13 +171,7 @@ fn monitor(c: &mut Criterion) {
             );
             g.bench_function(format!("{set}/per_measurement_{name}"), |b| {
                 b.iter_batched_ref(
-                    || {
-                        let mut m = Monitor::new(table.clone(), MonitorConfig::default());
-                        for x in &stream[..range.start] {
-                            m.push(x);
-                        }
-                        (m, range.start)
-                    },
+                    || (primed(range.start), range.start),
                     // The output is dropped inside, as the node does:
                     // returning it made criterion keep 900 of them per
                     // batch, and glibc's heap trimming then faulted fresh
