@@ -24,6 +24,14 @@ use crate::wire::{self, ConverterMeasurement};
 #[cfg(feature = "zenoh")]
 const TOKEN_LINGER: std::time::Duration = std::time::Duration::from_millis(50);
 
+/// How long a closing feed keeps its DDS writer after its last write. A
+/// reliable writer repairs a lost datagram only when a reader asks, after
+/// the writer's next heartbeat (every 100 ms while a reader is behind);
+/// dropped at once, it took its unsent or lost tail with it: 38 of 35,001
+/// samples never arrived in one CI run on a loaded machine.
+#[cfg(feature = "ros2")]
+const DDS_LINGER: std::time::Duration = std::time::Duration::from_millis(300);
+
 /// One converter's Zenoh publisher and its liveliness token.
 #[cfg(feature = "zenoh")]
 struct ZenohFeed {
@@ -235,8 +243,8 @@ impl Feed {
     }
 
     /// Close the sessions (pending puts are flushed). Over Zenoh the
-    /// liveliness tokens are kept [`TOKEN_LINGER`] after the last put
-    /// before they are undeclared.
+    /// liveliness tokens are kept [`TOKEN_LINGER`] after the last put,
+    /// over DDS the writer [`DDS_LINGER`], both lingering at once.
     pub async fn close(self) {
         if self.dds_refused > 0 {
             log::warn!(
@@ -244,11 +252,23 @@ impl Feed {
                 self.dds_refused
             );
         }
+        #[allow(unused_mut)]
+        let mut linger = std::time::Duration::ZERO;
+        #[cfg(feature = "zenoh")]
+        if self
+            .zenoh
+            .as_ref()
+            .is_some_and(|(_, pubs)| !pubs.is_empty())
+        {
+            linger = linger.max(TOKEN_LINGER);
+        }
+        #[cfg(feature = "ros2")]
+        if self.dds.is_some() {
+            linger = linger.max(DDS_LINGER);
+        }
+        tokio::time::sleep(linger).await;
         #[cfg(feature = "zenoh")]
         if let Some((session, pubs)) = self.zenoh {
-            if !pubs.is_empty() {
-                tokio::time::sleep(TOKEN_LINGER).await;
-            }
             drop(pubs);
             let _ = session.close().await;
         }
