@@ -628,8 +628,10 @@ pub fn demo(cmd: &DemoCmd) -> Result<()> {
 }
 
 /// Several observers of one node, in order (the recording, the status line).
+#[cfg(feature = "zenoh")]
 struct Observers(Vec<Box<dyn tlroa::monitor::Observer>>);
 
+#[cfg(feature = "zenoh")]
 impl tlroa::monitor::Observer for Observers {
     fn table(&mut self, table: &tlroa::table::TlroaTable) {
         for o in &mut self.0 {

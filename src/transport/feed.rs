@@ -296,7 +296,7 @@ const DDS_HISTORY: usize = 4096;
 
 /// How long DDS is not offered samples after a refusal, when another
 /// transport carries them too.
-#[cfg(feature = "ros2")]
+#[cfg(all(feature = "ros2", feature = "zenoh"))]
 const DDS_PAUSE: std::time::Duration = std::time::Duration::from_millis(100);
 
 #[cfg(feature = "ros2")]
