@@ -20,7 +20,7 @@ use tlroa::model::{Mat2, Settings};
 use tlroa::monitor::{Monitor, MonitorConfig};
 use tlroa::table::TlroaTable;
 use tlroa::tlroa::{Tlroa, TlroaOptions};
-use tlroa::wire::ConverterMeasurement;
+use tlroa::wire::{ConverterMeasurement, Phase};
 
 fn paper() -> Settings {
     Settings::preset("paper-eq19").unwrap()
@@ -140,11 +140,27 @@ fn monitor(c: &mut Criterion) {
             }
             m
         };
-        for (name, range) in [
-            ("normal", 0..900),
-            ("fault", 1100..3900),
-            ("recovery", 4200..7000),
+        for (name, phase, range) in [
+            ("normal", Phase::Normal, 0..900),
+            ("fault", Phase::Fault, 1100..3900),
+            ("recovery", Phase::Recovery, 4200..7000),
         ] {
+            // Which share of these samples the monitor spends in that phase
+            // (a set whose converter is back in NORMAL early is timed in
+            // NORMAL there). Outside NORMAL every sample has a margin; in
+            // NORMAL, only 10 a second.
+            let share = {
+                let mut m = primed(range.start);
+                let n = range.len();
+                let within = stream[range.clone()]
+                    .iter()
+                    .filter(|x| {
+                        let p = m.push(x).margin.map_or(Phase::Normal as u8, |g| g.phase);
+                        p == phase as u8
+                    })
+                    .count();
+                within as f64 / n as f64
+            };
             // The target is a median: criterion reports means, which in
             // FAULT carry the in-line window refresh of every 50th sample
             // (the node runs it on its pool). Each push timed alone, five
@@ -166,8 +182,9 @@ fn monitor(c: &mut Criterion) {
                 .collect();
             medians.sort_by(f64::total_cmp);
             println!(
-                "monitor/{set}/per_measurement_{name}: median {:.2} µs (per-push timing, median of 5 runs)",
-                medians[2]
+                "monitor/{set}/per_measurement_{name}: median {:.2} µs (per-push timing, median of 5 runs; {:.0} % of the samples in {name})",
+                medians[2],
+                100.0 * share
             );
             g.bench_function(format!("{set}/per_measurement_{name}"), |b| {
                 b.iter_batched_ref(

@@ -774,3 +774,71 @@ fn at_the_pll_frequency_limit_verdicts_follow_the_limited_engine_or_are_not_know
         "a clearing time stable for both ramp rates was tested"
     );
 }
+
+/// A shallow fault (0.84 pu left, inside the 0–0.9 pu the engine covers)
+/// is a fault for the monitor too: FAULT over the fault, its clearing
+/// verdict the offline one, back to NORMAL. At the default 0.8 pu threshold
+/// it read NORMAL throughout, its TLRoAs computed and never used.
+#[test]
+fn a_shallow_fault_is_a_fault_too() {
+    let mut s = Settings::preset("paper-eq19").unwrap();
+    s.fault_vg_pu = 0.84;
+    let t = Arc::new(TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}).unwrap());
+    let sc = BenchScenario::from_toml_str(
+        r#"
+converter_id = "wt-01"
+duration_s = 3.0
+output_rate_hz = 10000
+[system]
+preset = "paper-eq19"
+fault_vg_pu = 0.84
+[[fault]]
+inception_s = 0.1
+clearing_s = 0.35
+ramp_ka_per_s = 28.4
+[plant]
+kind = "reduced-order"
+"#,
+    )
+    .unwrap();
+    let mut monitor = Monitor::new(t.clone(), MonitorConfig::default());
+    let outs = run(&mut monitor, &sc);
+    // The phase of the first margin at or after sample k (10 kHz).
+    let phase_from = |k: usize| {
+        outs[k..]
+            .iter()
+            .find_map(|o| o.margin.as_ref())
+            .map(|m| m.phase)
+    };
+    assert_eq!(phase_from(500), Some(Phase::Normal as u8));
+    assert_eq!(phase_from(2000), Some(Phase::Fault as u8));
+    assert_eq!(phase_from(3400), Some(Phase::Fault as u8));
+    let ev = events(&outs);
+    let predicted = ev
+        .iter()
+        .find_map(|e| match e {
+            Event::FaultCleared {
+                predicted_stable_ramps_a_per_s,
+                ..
+            } => Some(predicted_stable_ramps_a_per_s.clone()),
+            _ => None,
+        })
+        .expect("a clearing event");
+    let pred = FaultOnPrediction::from_pre_fault(&t.params, &t.scenario, 1.0).unwrap();
+    let offline: Vec<f64> = all_windows(&pred, &t)
+        .iter()
+        .filter(|w| {
+            w.stable_intervals_s
+                .iter()
+                .any(|iv| (iv[0]..=iv[1]).contains(&0.25))
+        })
+        .map(|w| w.ramp_a_per_s)
+        .collect();
+    assert!(!offline.is_empty());
+    assert_eq!(predicted, offline);
+    assert!(
+        ev.iter().any(|e| matches!(e, Event::Settled { .. })),
+        "{ev:?}"
+    );
+    assert_eq!(phase_from(outs.len() - 3000), Some(Phase::Normal as u8));
+}

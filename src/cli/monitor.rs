@@ -106,7 +106,9 @@ impl TransportArgs {
 /// Thresholds of the monitor (per-unit of the converter's base at this edge).
 #[derive(Debug, Clone, Args)]
 pub struct MonitorArgs {
-    /// Estimated grid voltage below which a fault starts [pu].
+    /// Estimated grid voltage below which a fault starts [pu] (raised for a
+    /// converter whose configured fault would not cross it: then halfway
+    /// between that fault's residual voltage and the pre-fault voltage).
     #[arg(long = "fault-enter-pu", default_value_t = MonitorConfig::default().fault_enter_pu)]
     pub fault_enter_pu: f64,
     /// … above which it ends [pu].

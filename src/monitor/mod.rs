@@ -67,7 +67,9 @@ use tables::{TableKey, TableRequest, TableSet};
 /// (the edge) and converted to SI once in [`Monitor::new`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct MonitorConfig {
-    /// Estimated |v_g| below this starts a fault [pu].
+    /// Estimated |v_g| below this starts a fault [pu]; raised per converter
+    /// where its configured fault would not cross it
+    /// (`profile::fault_thresholds_pu`).
     pub fault_enter_pu: f64,
     /// … above this ends it [pu].
     pub fault_exit_pu: f64,

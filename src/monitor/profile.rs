@@ -68,6 +68,32 @@ pub struct ConverterModel {
     pub(super) stable_delta_rad: f64,
 }
 
+/// A dip must go this far below the FAULT threshold [pu] to be taken for
+/// the configured fault.
+const DETECT_MARGIN_PU: f64 = 0.02;
+
+/// The |v_g| thresholds [pu] that start and end a fault: the configured
+/// ones, raised where the converter's own configured fault would not cross
+/// them. A dip to 0.84 pu (the engine covers residual voltages up to
+/// 0.9 pu) never entered FAULT at the default 0.8 pu, so that converter's
+/// TLRoAs were computed and never used, and it read NORMAL through its
+/// fault. Raised, FAULT starts halfway between the residual and the
+/// pre-fault voltage, and ends halfway between that and the pre-fault
+/// voltage. A fault with no real dip (within 0.05 pu of the pre-fault
+/// voltage) keeps the configured thresholds.
+pub(super) fn fault_thresholds_pu(
+    enter_pu: f64,
+    exit_pu: f64,
+    pre_fault_pu: f64,
+    residual_pu: f64,
+) -> (f64, f64) {
+    if residual_pu + DETECT_MARGIN_PU <= enter_pu || residual_pu > pre_fault_pu - 0.05 {
+        return (enter_pu, exit_pu);
+    }
+    let enter = 0.5 * (pre_fault_pu + residual_pu);
+    (enter, exit_pu.max(0.5 * (pre_fault_pu + enter)))
+}
+
 impl ConverterModel {
     fn new(
         params: SystemParams,
@@ -84,9 +110,15 @@ impl ConverterModel {
             .copied()
             .fold(f64::INFINITY, f64::min);
         let ramp_s = (scenario.post_fault.i_d_a - scenario.fault.i_d_a).abs() / slowest_ramp;
+        let (fault_enter_pu, fault_exit_pu) = fault_thresholds_pu(
+            cfg.fault_enter_pu,
+            cfg.fault_exit_pu,
+            scenario.pre_fault.v_g_v / v,
+            scenario.fault.v_g_v / v,
+        );
         let phase = PhaseConfig {
-            fault_enter_v: cfg.fault_enter_pu * v,
-            fault_exit_v: cfg.fault_exit_pu * v,
+            fault_enter_v: fault_enter_pu * v,
+            fault_exit_v: fault_exit_pu * v,
             debounce_samples: cfg.debounce_samples.max(1),
             settle_delta_rad: 0.05,
             settle_omega_rad_s: 1.0,
@@ -105,5 +137,24 @@ impl ConverterModel {
             phase,
             stable_delta_rad,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::fault_thresholds_pu;
+
+    #[test]
+    fn thresholds_are_raised_only_for_a_dip_they_would_miss() {
+        // The paper's deep fault: the configured thresholds.
+        assert_eq!(fault_thresholds_pu(0.8, 0.85, 1.0, 0.2), (0.8, 0.85));
+        assert_eq!(fault_thresholds_pu(0.8, 0.85, 1.0, 0.78), (0.8, 0.85));
+        // A shallow one: halfway to the pre-fault voltage, exit beyond.
+        let (enter, exit) = fault_thresholds_pu(0.8, 0.85, 1.0, 0.84);
+        assert!((enter - 0.92).abs() < 1e-12 && (exit - 0.96).abs() < 1e-12);
+        // A user's higher exit is kept.
+        assert_eq!(fault_thresholds_pu(0.8, 0.97, 1.0, 0.84).1, 0.97);
+        // No real dip: nothing to detect, nothing raised.
+        assert_eq!(fault_thresholds_pu(0.8, 0.85, 1.0, 0.97), (0.8, 0.85));
     }
 }
