@@ -181,6 +181,8 @@ struct Tracer<'a, S: PlanarSystem + ?Sized> {
     stats: TraceStats,
     /// Vector-field evaluations (what the time goes into).
     rhs: Cell<usize>,
+    /// Where the trace starts (the end of the settling time) [s].
+    t_end: f64,
 }
 
 /// Outcome of one trace: the curve at t = 0 (plane units) or a retry.
@@ -234,6 +236,7 @@ pub(super) fn trace<S: PlanarSystem + ?Sized>(
                 ..TraceStats::default()
             },
             rhs: Cell::new(stats.rhs_evaluations),
+            t_end,
         };
         let allow_skip = attempt < NEAR_RETRIES;
         let out = tr.run(lyap, t_end, allow_skip)?;
@@ -380,7 +383,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                     self.stats.work
                 );
                 }
-                self.check_caps(pts.len())?;
+                self.check_caps(pts.len(), t)?;
                 // Settling phase: skip the rest once the in-band front is still.
                 if allow_skip
                     && at_skip.is_none()
@@ -539,7 +542,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                     .collect());
             }
             thetas = next;
-            self.check_caps(thetas.len())?;
+            self.check_caps(thetas.len(), t_end)?;
         }
     }
 
@@ -697,7 +700,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             *pts = out;
             look = next_look;
             self.stats.points_created += inserted;
-            self.check_caps(pts.len())?;
+            self.check_caps(pts.len(), t)?;
         }
         Err(Error::Boundary(format!(
             "front tracking: a segment could not be resolved to {} in {MAX_PASSES} halvings at t = {t:.4} s",
@@ -894,20 +897,27 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         self.stats.points_coarsened += before - pts.len();
     }
 
-    fn check_caps(&self, points: usize) -> Result<(), Error> {
-        if points > self.opts.max_samples {
-            return Err(Error::Boundary(format!(
-                "more than {} boundary points needed for tolerance {} (raise --boundary-tol)",
+    /// The caps, at time `t` of the trace: the error says how far back
+    /// it got, which tells the user what settling time is affordable.
+    fn check_caps(&self, points: usize, t: f64) -> Result<(), Error> {
+        let over = if points > self.opts.max_samples {
+            format!(
+                "more than {} boundary points needed for tolerance {}",
                 self.opts.max_samples, self.opts.boundary_tol
-            )));
-        }
-        if self.stats.work > self.opts.max_work {
-            return Err(Error::Boundary(format!(
-                "more than {} point-intervals of backward integration for tolerance {} (raise --boundary-tol or shorten --settle-s)",
+            )
+        } else if self.stats.work > self.opts.max_work {
+            format!(
+                "more than {} point-intervals of backward integration for tolerance {}",
                 self.opts.max_work, self.opts.boundary_tol
-            )));
-        }
-        Ok(())
+            )
+        } else {
+            return Ok(());
+        };
+        Err(Error::Boundary(format!(
+            "{over}, {:.2} s into the {:.2} s traced back from the end of the settling time ({points} points; shorten --settle-s or raise --boundary-tol)",
+            self.t_end - t,
+            self.t_end
+        )))
     }
 }
 
