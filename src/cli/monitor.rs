@@ -107,8 +107,8 @@ impl TransportArgs {
 #[derive(Debug, Clone, Args)]
 pub struct MonitorArgs {
     /// Estimated grid voltage below which a fault starts [pu] (raised for a
-    /// converter whose configured fault would not cross it: then halfway
-    /// between that fault's residual voltage and the pre-fault voltage).
+    /// converter whose configured fault would not cross it: then 0.9 of the
+    /// pre-fault voltage, or just above a shallower fault's residual).
     #[arg(long = "fault-enter-pu", default_value_t = MonitorConfig::default().fault_enter_pu)]
     pub fault_enter_pu: f64,
     /// … above which it ends [pu].

@@ -77,10 +77,13 @@ const DETECT_MARGIN_PU: f64 = 0.02;
 /// them. A dip to 0.84 pu (the engine covers residual voltages up to
 /// 0.9 pu) never entered FAULT at the default 0.8 pu, so that converter's
 /// TLRoAs were computed and never used, and it read NORMAL through its
-/// fault. Raised, FAULT starts halfway between the residual and the
-/// pre-fault voltage, and ends halfway between that and the pre-fault
-/// voltage. A fault with no real dip (within 0.05 pu of the pre-fault
-/// voltage) keeps the configured thresholds.
+/// fault. Raised, FAULT starts at 0.9 of the pre-fault voltage (where grid
+/// codes start a low-voltage ride-through; a grid in normal operation stays
+/// above it), or, for a fault that leaves more than that, just above the
+/// residual voltage, never beyond halfway to the pre-fault voltage; it
+/// ends halfway between that and the pre-fault voltage. A fault with no
+/// real dip (within 0.05 pu of the pre-fault voltage) keeps the configured
+/// thresholds.
 pub(super) fn fault_thresholds_pu(
     enter_pu: f64,
     exit_pu: f64,
@@ -90,7 +93,9 @@ pub(super) fn fault_thresholds_pu(
     if residual_pu + DETECT_MARGIN_PU <= enter_pu || residual_pu > pre_fault_pu - 0.05 {
         return (enter_pu, exit_pu);
     }
-    let enter = 0.5 * (pre_fault_pu + residual_pu);
+    let enter = (0.9 * pre_fault_pu)
+        .max(residual_pu + 2.0 * DETECT_MARGIN_PU)
+        .min(0.5 * (pre_fault_pu + residual_pu));
     (enter, exit_pu.max(0.5 * (pre_fault_pu + enter)))
 }
 
@@ -149,9 +154,18 @@ mod tests {
         // The paper's deep fault: the configured thresholds.
         assert_eq!(fault_thresholds_pu(0.8, 0.85, 1.0, 0.2), (0.8, 0.85));
         assert_eq!(fault_thresholds_pu(0.8, 0.85, 1.0, 0.78), (0.8, 0.85));
-        // A shallow one: halfway to the pre-fault voltage, exit beyond.
+        // A shallow one: at the grid codes' 0.9 pu, exit beyond.
         let (enter, exit) = fault_thresholds_pu(0.8, 0.85, 1.0, 0.84);
-        assert!((enter - 0.92).abs() < 1e-12 && (exit - 0.96).abs() < 1e-12);
+        assert!((enter - 0.9).abs() < 1e-12 && (exit - 0.95).abs() < 1e-12);
+        // Shallower than that: just above the residual voltage …
+        let (enter, exit) = fault_thresholds_pu(0.8, 0.85, 1.0, 0.9);
+        assert!((enter - 0.94).abs() < 1e-12 && (exit - 0.97).abs() < 1e-12);
+        // … never beyond halfway to the pre-fault voltage.
+        let (enter, _) = fault_thresholds_pu(0.8, 0.85, 1.0, 0.94);
+        assert!((enter - 0.97).abs() < 1e-12);
+        // Relative to the pre-fault voltage.
+        let (enter, _) = fault_thresholds_pu(0.8, 0.85, 1.05, 0.84);
+        assert!((enter - 0.945).abs() < 1e-12);
         // A user's higher exit is kept.
         assert_eq!(fault_thresholds_pu(0.8, 0.97, 1.0, 0.84).1, 0.97);
         // No real dip: nothing to detect, nothing raised.
