@@ -239,7 +239,7 @@ pub(super) fn trace<S: PlanarSystem + ?Sized>(
             t_end,
         };
         let allow_skip = attempt < NEAR_RETRIES;
-        let out = tr.run(lyap, t_end, allow_skip)?;
+        let out = tr.run(lyap, allow_skip)?;
         stats = tr.stats;
         stats.rhs_evaluations = tr.rhs.get();
         match out {
@@ -261,7 +261,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
     /// Carry `p` from `t` back to `t_b` (no breakpoint strictly between)
     /// on its own run, started afresh where it has none or its run ended
     /// at a breakpoint.
-    fn advance_point(&self, p: &mut Point, t: f64, t_b: f64, t_end: f64) -> Result<(), Error> {
+    fn advance_point(&self, p: &mut Point, t: f64, t_b: f64) -> Result<(), Error> {
         let bps = self.sys.breakpoints();
         let lo = bps
             .iter()
@@ -272,7 +272,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             .iter()
             .copied()
             .filter(|&b| b >= t)
-            .fold(t_end, f64::min);
+            .fold(self.t_end, f64::min);
         let f = |t: f64, y: &Vec2| {
             self.rhs.set(self.rhs.get() + 1);
             self.sys.derivative(t, &(y + self.x_eq))
@@ -303,15 +303,11 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         )?)
     }
 
-    fn run(
-        &mut self,
-        lyap: &QuadraticLyapunov,
-        t_end: f64,
-        mut allow_skip: bool,
-    ) -> Result<Trace, Error> {
+    fn run(&mut self, lyap: &QuadraticLyapunov, mut allow_skip: bool) -> Result<Trace, Error> {
+        let t_end = self.t_end;
         let n0 = self.opts.initial_samples.max(8);
         // The ellipse itself, resolved exactly (its points are exact).
-        let mut pts = self.refine_ellipse(lyap, t_end, n0)?;
+        let mut pts = self.refine_ellipse(lyap, n0)?;
         let ramp_end = self
             .sys
             .breakpoints()
@@ -345,7 +341,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                 }
                 let mut moved = pts.clone();
                 for p in moved.iter_mut() {
-                    self.advance_point(p, t, t_b, t_end)?;
+                    self.advance_point(p, t, t_b)?;
                 }
                 self.stats.work += moved.len();
                 // The longest resolved segment, in tolerances, after the interval.
@@ -499,12 +495,8 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
 
     /// The ellipse at `t_end`, halved in θ until every segment is within
     /// the tolerance (exact points: the ellipse is known in closed form).
-    fn refine_ellipse(
-        &mut self,
-        lyap: &QuadraticLyapunov,
-        t_end: f64,
-        n0: usize,
-    ) -> Result<Vec<Point>, Error> {
+    fn refine_ellipse(&mut self, lyap: &QuadraticLyapunov, n0: usize) -> Result<Vec<Point>, Error> {
+        let t_end = self.t_end;
         let at = |theta: f64| {
             let p = lyap.level_point(self.opts.level, theta);
             self.sys.from_plane(t_end, &p) - self.x_eq
