@@ -122,6 +122,22 @@ fn events(outs: &[Output]) -> Vec<&Event> {
     outs.iter().flat_map(|o| o.events.iter()).collect()
 }
 
+/// The first clearing's verdict: the ramp rates predicted stable [A/s] and
+/// the fault's duration [s].
+fn first_cleared(outs: &[Output]) -> (Vec<f64>, f64) {
+    events(outs)
+        .iter()
+        .find_map(|e| match e {
+            Event::FaultCleared {
+                predicted_stable_ramps_a_per_s,
+                fault_duration_s,
+                ..
+            } => Some((predicted_stable_ramps_a_per_s.clone(), *fault_duration_s)),
+            _ => None,
+        })
+        .expect("a clearing event")
+}
+
 #[test]
 fn phases_and_verdicts_follow_the_true_outcome() {
     let t = table();
@@ -139,15 +155,7 @@ fn phases_and_verdicts_follow_the_true_outcome() {
         let mut monitor = Monitor::new(t.clone(), MonitorConfig::default());
         let outs = run(&mut monitor, &scenario(0.1 + clear_after, ramp, ""));
         let ev = events(&outs);
-        let cleared = ev.iter().find_map(|e| match e {
-            Event::FaultCleared {
-                predicted_stable_ramps_a_per_s,
-                fault_duration_s,
-                ..
-            } => Some((predicted_stable_ramps_a_per_s.clone(), *fault_duration_s)),
-            _ => None,
-        });
-        let (predicted, duration) = cleared.expect("a clearing event");
+        let (predicted, duration) = first_cleared(&outs);
         assert!((duration - clear_after).abs() < 1e-3, "{duration}");
         assert_eq!(predicted, stable_ramps, "cleared after {clear_after} s");
         let settled = ev.iter().any(|e| matches!(e, Event::Settled { .. }));
@@ -598,22 +606,9 @@ fn a_clock_stepped_back_is_resynchronised() {
         .unwrap()
         .map(|r| measurement(&r.unwrap().sample))
         .collect();
-    let cleared = |outs: &[Output]| {
-        outs.iter()
-            .flat_map(|o| &o.events)
-            .find_map(|e| match e {
-                Event::FaultCleared {
-                    predicted_stable_ramps_a_per_s,
-                    fault_duration_s,
-                    ..
-                } => Some((predicted_stable_ramps_a_per_s.clone(), *fault_duration_s)),
-                _ => None,
-            })
-            .expect("cleared")
-    };
     let mut reference = Monitor::new(t.clone(), MonitorConfig::default());
     let ref_outs: Vec<Output> = samples.iter().map(|m| reference.push(m)).collect();
-    let (want, want_s) = cleared(&ref_outs);
+    let (want, want_s) = first_cleared(&ref_outs);
     // Back by 100 s from sample 500 (NORMAL) on; by 30 s more from sample
     // 2000 (inside the fault, 0.1–0.4 s) in the second run.
     for in_fault in [false, true] {
@@ -650,7 +645,7 @@ fn a_clock_stepped_back_is_resynchronised() {
         }
         // 49 samples late before each re-synchronisation, no more.
         assert_eq!(monitor.stats().time_backwards, 49 * want_steps.len() as u64);
-        let (got, got_s) = cleared(&outs);
+        let (got, got_s) = first_cleared(&outs);
         assert!((got_s - want_s).abs() < 1e-3, "{got_s} vs {want_s}");
         if in_fault {
             assert!(got.iter().all(|r| want.contains(r)), "{got:?} vs {want:?}");
@@ -697,18 +692,7 @@ fn at_the_pll_frequency_limit_verdicts_follow_the_limited_engine_or_are_not_know
     let pred = FaultOnPrediction::from_pre_fault(&t.params, &t.scenario, 1.0).unwrap();
     let offline = all_windows(&pred, &t);
     let lim = 2.0 * std::f64::consts::PI * 3.0;
-    let cleared = |outs: &[Output]| {
-        events(outs)
-            .iter()
-            .find_map(|e| match e {
-                Event::FaultCleared {
-                    predicted_stable_ramps_a_per_s,
-                    ..
-                } => Some(predicted_stable_ramps_a_per_s.clone()),
-                _ => None,
-            })
-            .expect("a clearing event")
-    };
+    let cleared = |outs: &[Output]| first_cleared(outs).0;
     let mut seen_both = false;
     for clear_after in [0.60, 0.70, 0.84] {
         let expected: Vec<f64> = offline
@@ -813,17 +797,7 @@ kind = "reduced-order"
     assert_eq!(phase_from(500), Some(Phase::Normal as u8));
     assert_eq!(phase_from(2000), Some(Phase::Fault as u8));
     assert_eq!(phase_from(3400), Some(Phase::Fault as u8));
-    let ev = events(&outs);
-    let predicted = ev
-        .iter()
-        .find_map(|e| match e {
-            Event::FaultCleared {
-                predicted_stable_ramps_a_per_s,
-                ..
-            } => Some(predicted_stable_ramps_a_per_s.clone()),
-            _ => None,
-        })
-        .expect("a clearing event");
+    let (predicted, _) = first_cleared(&outs);
     let pred = FaultOnPrediction::from_pre_fault(&t.params, &t.scenario, 1.0).unwrap();
     let offline: Vec<f64> = all_windows(&pred, &t)
         .iter()
@@ -836,6 +810,7 @@ kind = "reduced-order"
         .collect();
     assert!(!offline.is_empty());
     assert_eq!(predicted, offline);
+    let ev = events(&outs);
     assert!(
         ev.iter().any(|e| matches!(e, Event::Settled { .. })),
         "{ev:?}"
