@@ -71,6 +71,8 @@ pub struct ConverterModel {
 /// A dip must go this far below the FAULT threshold [pu] to be taken for
 /// the configured fault.
 const DETECT_MARGIN_PU: f64 = 0.02;
+/// A configured "fault" less deep than this [pu] is no dip to detect.
+const NO_DIP_PU: f64 = 0.05;
 
 /// The |v_g| thresholds [pu] that start and end a fault: the configured
 /// ones, raised where the converter's own configured fault would not cross
@@ -90,7 +92,7 @@ pub(super) fn fault_thresholds_pu(
     pre_fault_pu: f64,
     residual_pu: f64,
 ) -> (f64, f64) {
-    if residual_pu + DETECT_MARGIN_PU <= enter_pu || residual_pu > pre_fault_pu - 0.05 {
+    if residual_pu + DETECT_MARGIN_PU <= enter_pu || residual_pu > pre_fault_pu - NO_DIP_PU {
         return (enter_pu, exit_pu);
     }
     let enter = (0.9 * pre_fault_pu)
