@@ -90,6 +90,11 @@ const STRAIGHT_BEND: f64 = 0.05;
 /// Neighbours on each side of a point in the compared region whose exact
 /// place matters (Catmull–Rom reads two on each side).
 const ACCURATE_REACH: usize = 2;
+/// A point integrated from a family's kept polyline is trusted wherever it
+/// lands while the integration error amplified by the stretch since then
+/// stays below this fraction of the tolerance ([`Tracer::family_conditioned`]).
+/// Beyond, it is trusted near the segment it splits only.
+const FAMILY_CONDITION: f64 = 0.1;
 /// Refinement passes per interval before giving up.
 const MAX_PASSES: usize = 48;
 
@@ -715,7 +720,8 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
     }
 
     /// A new point between `i` and `i + 1`: on the kept polyline of their
-    /// family when both belong to the same one, else on the current curve.
+    /// family when both belong to the same one (unless it scattered: see
+    /// [`Self::family_conditioned`]), else on the current curve.
     /// Far from the band (`honest` false) a family's new point is placed on
     /// the current curve too, and only marked as guessed: integrating it
     /// from the family's time was 40–60 % of the vector-field evaluations
@@ -739,17 +745,31 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                 let s = 0.5 * (sa + sb);
                 if honest {
                     let (y, h) = self.integrate_from_family(fa, s, t)?;
-                    return Ok(Point {
-                        y,
-                        q: self.scaled(t, &y),
-                        h: Some(h),
-                        run: None,
-                        fam: Some((fa.clone(), s)),
-                        far_at_skip,
-                        guessed: false,
-                    });
+                    let q = self.scaled(t, &y);
+                    let chord = (plane[i] - plane[j]).norm();
+                    if self.family_conditioned(fa, *sa, *sb, plane[i], plane[j])
+                        || super::index::point_segment_distance(q, plane[i], plane[j]) <= chord
+                    {
+                        return Ok(Point {
+                            y,
+                            q,
+                            h: Some(h),
+                            run: None,
+                            fam: Some((fa.clone(), s)),
+                            far_at_skip,
+                            guessed: false,
+                        });
+                    }
+                    // Scattered: a piece of the family straddling the
+                    // stable manifold of a saddle, stretched 10⁹ times
+                    // since it was kept, put its points anywhere along
+                    // the front, and the halvings never resolved (seed 7
+                    // draw 2 of the space: 200,000 points in one
+                    // interval). The current curve is the better source.
+                    self.stats.family_scattered += 1;
+                } else {
+                    fam = Some((fa.clone(), s));
                 }
-                fam = Some((fa.clone(), s));
             }
         }
         let k = |d: isize| (i as isize + d).rem_euclid(n as isize) as usize;
@@ -771,6 +791,21 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             far_at_skip,
             guessed,
         })
+    }
+
+    /// Whether the family's kept polyline is still a sound source for a
+    /// point between parameters `sa` and `sb`, now at `qa`, `qb` (scaled):
+    /// the integration error (≈ rtol) is amplified by the stretch of that
+    /// piece since the family was kept, and while that stays below
+    /// [`FAMILY_CONDITION`] of the tolerance the point is trusted wherever it
+    /// lands. Beyond, a point that lands farther from the segment than its
+    /// length has scattered ([`Tracer::split`]).
+    fn family_conditioned(&self, f: &Family, sa: f64, sb: f64, qa: Vec2, qb: Vec2) -> bool {
+        let t_s = f.t_s.get();
+        let was =
+            self.scaled(t_s, &on_polyline(&f.ys, sa)) - self.scaled(t_s, &on_polyline(&f.ys, sb));
+        let stretch = (qa - qb).norm() / was.norm();
+        stretch <= FAMILY_CONDITION * self.band.tol / self.opts.integration.rtol
     }
 
     /// Runs of far points that belong to no family become one.

@@ -72,6 +72,10 @@ pub struct TraceStats {
     /// Far runs kept as families, and points taken from their polylines.
     pub families: usize,
     pub family_splits: usize,
+    /// ... and points that a family's polyline placed far from the segment
+    /// they were to split, put on the current curve instead.
+    #[serde(default)]
+    pub family_scattered: usize,
     /// Far family points dropped (recomputed from the family when needed).
     pub points_thinned: usize,
     /// Crowded points near the band dropped (put back by interpolation
