@@ -6,7 +6,8 @@
 //! rotating periodic orbit that dips into the band (a new winding every
 //! ~70 ms of backward time, each a few 10⁻⁴ from the last); it exceeded the
 //! work cap until the convergence test compared fronts folded onto one
-//! period of δ. No set may exceed the caps now.
+//! period of δ. No set may exceed the caps now. Draw 2 of seed 7 has its
+//! own test below (a family stretched past its precision).
 
 use rand::SeedableRng;
 use tlroa::assessment::FaultOnPrediction;
@@ -67,4 +68,33 @@ fn random_converters_get_tlroas_that_agree_with_brute_force() {
         "only {checked} of {SETS} sets had a TLRoA"
     );
     assert!(over_cap.is_empty(), "sets {over_cap:?} exceeded the caps");
+}
+
+/// Draw 2 of seed 7 (SCR 8, X/R 3.2, ω_n 84 rad/s, ζ 0.6): a family's kept
+/// piece straddled the stable manifold of a saddle and was stretched 10⁹
+/// times by the time it swung back into the band, so points integrated from
+/// it scattered along the front and their halvings went past 200,000 points
+/// in one interval. Now computed, and brute force agrees.
+#[test]
+fn a_family_stretched_past_its_precision_does_not_scatter_the_front() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+    let s = (0..=2).map(|_| random_settings(&mut rng)).last().unwrap();
+    let flags = as_flags(&s);
+    eprintln!("tlroa windows {flags}");
+    let table = TlroaTable::compute(&s.system(), &s.scenario(), &|_| {})
+        .unwrap_or_else(|e| panic!("{e}\n  tlroa windows {flags}"));
+    let pred =
+        FaultOnPrediction::from_pre_fault(&table.params, &table.scenario, s.horizon_s).unwrap();
+    for r in validate(&table, &pred, 2e-3, 0.5e-3, &|| {}).unwrap() {
+        assert_eq!(
+            (
+                r.disagreements_away_from_edges,
+                r.window_midpoints_unstable,
+                r.eventual_violations
+            ),
+            (0, 0, 0),
+            "{} A/s disagrees with brute force\n  tlroa validate {flags} --grid-step-s 0.002",
+            r.ramp_a_per_s
+        );
+    }
 }
