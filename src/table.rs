@@ -277,7 +277,8 @@ pub mod cache {
     // tolerance at t = 0); far family points guessed on the current curve.
     // 6: the convergence test on the cylinder (δ folded); a skip that
     // mattered resumes from the front at the skip when that is cheaper.
-    const ENGINE_VERSION: u32 = 6;
+    // 7: a family's scattered points put on the current curve instead.
+    const ENGINE_VERSION: u32 = 7;
 
     #[derive(serde::Serialize, serde::Deserialize)]
     struct Stored {

@@ -119,10 +119,11 @@ fn presets_with_a_3_hz_limiter_agree_with_brute_force() {
 #[test]
 fn converters_of_the_space_with_an_engaged_limiter_agree_with_brute_force() {
     const SEED: u64 = 9_2026;
-    // Set 12 (17.8 Hz, at the limit 0.36 s, 6 edges); 5, 7 before it are
-    // stable throughout, 2 over the cap with and without the limiter. Later draws that engage a limit, 38, 52, 67, 71
-    // and 77, exceed the work cap with it (52 and 71 without it too):
-    // ARCHITECTURE.md, known gap.
+    // Set 12 (17.8 Hz, at the limit 0.36 s, 6 edges); 2, 5, 7 before it are
+    // stable throughout (2 needs 3.7 M point-intervals: over the work cap
+    // until it was raised to 4 M). Later draws that engage a limit: 67
+    // stable throughout; 38, 52, 71 and 77 exceed the caps with it (52 and
+    // 71 without it too): ARCHITECTURE.md, known gap.
     const WANTED: usize = 1;
     let mut rng = rand::rngs::StdRng::seed_from_u64(SEED);
     let mut checked = 0;
@@ -162,8 +163,7 @@ fn converters_of_the_space_with_an_engaged_limiter_agree_with_brute_force() {
                 continue;
             }
             // Known gap: a limited TLRoA can exceed the work cap where the
-            // unlimited one does too (set 2 since the integrator runs of
-            // ENGINE_VERSION 5; 52 and 71). Loud, never wrong; what the
+            // unlimited one does too (52 and 71). Loud, never wrong; what the
             // limiter alone makes fail is this test's failure.
             Err(e @ tlroa::Error::Boundary(_)) => {
                 let unlimited = Settings {

@@ -133,6 +133,9 @@ pub struct TlroaOptions {
     /// Hard cap on boundary points held at once; exceeding it is an error.
     pub max_samples: usize,
     /// Hard cap on point-intervals integrated; exceeding it is an error.
+    /// 4·10⁶ is 3–5 s of one core here: draw 2 of the space's seed 92026
+    /// needs 3.7·10⁶ (4.9 s; brute force agrees); the draws still over it
+    /// need 10⁷ and more.
     pub max_work: usize,
     /// Integrator settings of each backward trajectory.
     pub integration: Tolerances,
@@ -148,7 +151,7 @@ impl TlroaOptions {
             band_x2: None,
             initial_samples: 64,
             max_samples: 200_000,
-            max_work: 2_000_000,
+            max_work: 4_000_000,
             // rtol 1e-5 puts the points within ~1e-3 (metric units) of a
             // rtol 1e-12 reference on paper-eq19: the post-clearing point
             // moves that far in about 0.1 ms, well inside the 0.5 ms that
