@@ -134,8 +134,8 @@ pub struct TlroaOptions {
     pub max_samples: usize,
     /// Hard cap on point-intervals integrated; exceeding it is an error.
     /// 4·10⁶ is 3–5 s of one core here: draw 2 of the space's seed 92026
-    /// needs 3.7·10⁶ (4.9 s; brute force agrees); the draws still over it
-    /// need 10⁷ and more.
+    /// needs 3.7·10⁶ (4.9 s; brute force agrees); seed 7's draw 7 needs
+    /// 1.7·10⁷ (19 s); its draw 10 is not resolved within 5·10⁷.
     pub max_work: usize,
     /// Integrator settings of each backward trajectory.
     pub integration: Tolerances,
