@@ -2,11 +2,15 @@
 //! (`tlroa::model::space`) and the presets: time, points, refusals, and
 //! optionally brute-force agreement. Release build recommended:
 //!
-//!     cargo run --release --no-default-features --example survey -- 20 [seed] [--validate] [--no-presets]
+//!     cargo run --release --no-default-features --example survey -- 20 [seed] [--validate] [--no-presets] [--limiter]
+//!
+//! `--limiter`: each draw with a PLL frequency limit at 60 % of its
+//! fault-on peak (`model::space::sweep_limit_hz`, as `tests/engine_limiter.rs`),
+//! and only the draws that such a limit engages (≥ 1.2 Hz).
 
 use rand::SeedableRng;
 use tlroa::assessment::FaultOnPrediction;
-use tlroa::model::space::{as_flags, random_settings};
+use tlroa::model::space::{as_flags, random_settings, sweep_limit_hz};
 use tlroa::model::Settings;
 use tlroa::table::TlroaTable;
 use tlroa::validate::validate;
@@ -29,10 +33,20 @@ fn main() {
         }
     }
     for k in 0..n {
-        let s = random_settings(&mut rng);
-        if only.is_none_or(|o| o == k) {
-            sets.push((format!("random-{k}"), s));
+        let mut s = random_settings(&mut rng);
+        if only.is_some_and(|o| o != k) {
+            continue;
         }
+        if flag("--limiter") {
+            let limit = FaultOnPrediction::from_pre_fault(&s.system(), &s.scenario(), s.horizon_s)
+                .ok()
+                .and_then(|pred| sweep_limit_hz(pred.peak_omega_rad_s()));
+            let Some(hz) = limit else {
+                continue;
+            };
+            s.pll_freq_limit_hz = Some(hz);
+        }
+        sets.push((format!("random-{k}"), s));
     }
     let (mut ok, mut refused, mut failed, mut disagree) = (0, 0, 0, 0);
     for (name, s) in &sets {
@@ -46,7 +60,13 @@ fn main() {
             }
             Err(e) => {
                 failed += 1;
-                println!("{name}: FAILED {e} [{ms:.0} ms]\n    {}", as_flags(s));
+                let limit = s
+                    .pll_freq_limit_hz
+                    .map_or(String::new(), |hz| format!(" --pll-freq-limit-hz {hz:.4}"));
+                println!(
+                    "{name}: FAILED {e} [{ms:.0} ms]\n    {}{limit}",
+                    as_flags(s)
+                );
             }
             Ok(t) => {
                 ok += 1;
@@ -73,7 +93,10 @@ fn main() {
                         )
                     })
                     .collect();
-                let mut line = format!("{name}: {ms:.0} ms; {}", per.join("; "));
+                let limit = s
+                    .pll_freq_limit_hz
+                    .map_or(String::new(), |hz| format!(" (limit {hz:.2} Hz)"));
+                let mut line = format!("{name}{limit}: {ms:.0} ms; {}", per.join("; "));
                 if flag("--windows") {
                     let pred =
                         FaultOnPrediction::from_pre_fault(&t.params, &t.scenario, s.horizon_s)

@@ -111,6 +111,19 @@ impl FaultOnPrediction {
         self.trajectory.at(t)
     }
 
+    /// The largest unlimited PLL frequency deviation |ω_u| [rad/s] over the
+    /// fault-on trajectory, at 1001 instants from its start to the horizon:
+    /// how far the fault drives the PLL, which is what a limiter would cut.
+    pub fn peak_omega_rad_s(&self) -> f64 {
+        let span = self.horizon_s - self.start_s;
+        (0..=1000)
+            .map(|j| {
+                let x = self.state_at(self.start_s + j as f64 * 1e-3 * span);
+                self.model.omega(&x, &self.fault).abs()
+            })
+            .fold(0.0, f64::max)
+    }
+
     /// Fault-on (δ, ω) at `t`, for plots (Fig. 8's blue curve).
     pub fn plane_at(&self, t: f64) -> Vec2 {
         self.model.plane(&self.state_at(t), &self.fault)

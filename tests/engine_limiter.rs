@@ -6,7 +6,7 @@
 use rand::SeedableRng;
 use std::process::Command;
 use tlroa::assessment::{all_windows, FaultOnPrediction};
-use tlroa::model::space::{as_flags, random_settings};
+use tlroa::model::space::{as_flags, random_settings, sweep_limit_hz};
 use tlroa::model::Settings;
 use tlroa::table::{cache, TlroaTable};
 use tlroa::validate::validate;
@@ -143,18 +143,9 @@ fn converters_of_the_space_with_an_engaged_limiter_agree_with_brute_force() {
         if tlroa::model::PostFault::new(&s.system(), &s.scenario(), post).is_err() {
             continue;
         }
-        let peak = (0..=1000)
-            .map(|j| {
-                let x = pred.state_at(j as f64 * 1e-3 * s.horizon_s);
-                pred.model.omega(&x, &pred.fault).abs()
-            })
-            .fold(0.0, f64::max);
-        // Real limiters sit at a few Hz and more: a fault that does not reach
-        // 2 Hz has nothing for them to engage.
-        let hz = 0.6 * peak / std::f64::consts::TAU;
-        if hz < 1.2 {
+        let Some(hz) = sweep_limit_hz(pred.peak_omega_rad_s()) else {
             continue;
-        }
+        };
         s.pll_freq_limit_hz = Some(hz);
         let table = match TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}) {
             Ok(t) => t,

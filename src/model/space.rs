@@ -46,6 +46,15 @@ pub fn random_settings<R: Rng + ?Sized>(rng: &mut R) -> Settings {
     s
 }
 
+/// The PLL frequency limit [Hz] that limiter sweeps give a draw whose
+/// fault-on PLL peaks at `peak_omega_rad_s`: 60 % of the peak, so that the
+/// limit engages; `None` below 1.2 Hz (real limiters sit at a few Hz: a
+/// fault that drives the PLL less has nothing for one to cut).
+pub fn sweep_limit_hz(peak_omega_rad_s: f64) -> Option<f64> {
+    let hz = 0.6 * peak_omega_rad_s / std::f64::consts::TAU;
+    (hz >= 1.2).then_some(hz)
+}
+
 /// The same settings as command-line flags (for reports a user can rerun).
 pub fn as_flags(s: &Settings) -> String {
     let ramps: Vec<String> = s
