@@ -278,7 +278,8 @@ pub mod cache {
     // 6: the convergence test on the cylinder (δ folded); a skip that
     // mattered resumes from the front at the skip when that is cheaper.
     // 7: a family's scattered points put on the current curve instead.
-    const ENGINE_VERSION: u32 = 7;
+    // 8: far points' tolerance grows 4× faster with their distance.
+    const ENGINE_VERSION: u32 = 8;
 
     #[derive(serde::Serialize, serde::Deserialize)]
     struct Stored {

@@ -51,8 +51,12 @@ const TARGET_STRETCH: f64 = 1.6;
 const REDO_STRETCH: f64 = 3.0;
 /// Beyond the band by more than this (scaled units), points are far.
 const NEAR_MARGIN: f64 = 0.25;
-/// Far points' tolerance grows by this much per unit of distance.
-const FAR_TOL_SLOPE: f64 = 0.25;
+/// Far points' tolerance grows by this much per unit of distance. (0.25
+/// until 2026-12-17: 1.0 takes 17–42 % fewer vector-field evaluations on
+/// five of the nine benchmark sets, the in-band boundaries within 0.05 ε
+/// and every window edge of the presets the same; the points that matter
+/// come back from far out through their families' kept polylines.)
+const FAR_TOL_SLOPE: f64 = 1.0;
 /// Segments farther beyond the band than this many band heights (and at
 /// least [`FREEZE_MIN`] scaled units) are no longer refined: the backward
 /// flow carries them outwards, and their count would grow as e^(σt).
