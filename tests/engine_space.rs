@@ -43,23 +43,7 @@ fn random_converters_get_tlroas_that_agree_with_brute_force() {
             }
             Err(e) => panic!("set {k} failed: {e}\n  tlroa windows {flags}"),
         };
-        let pred =
-            FaultOnPrediction::from_pre_fault(&table.params, &table.scenario, s.horizon_s).unwrap();
-        let report = validate(&table, &pred, 2e-3, 0.5e-3, &|| {}).unwrap();
-        for r in &report {
-            eprintln!(
-                "set {k} {:.1} kA/s: tlroa {:?} brute {:?}",
-                r.ramp_a_per_s / 1e3,
-                r.tlroa.stable_intervals_s,
-                r.brute_force_intervals_s
-            );
-            assert_eq!(
-                (r.disagreements_away_from_edges, r.window_midpoints_unstable, r.eventual_violations),
-                (0, 0, 0),
-                "set {k}, {} A/s disagrees with brute force\n  tlroa validate {flags} --grid-step-s 0.002",
-                r.ramp_a_per_s
-            );
-        }
+        agrees_with_brute_force(&format!("set {k}"), &table, s.horizon_s, &flags);
         checked += 1;
     }
     // The space is mostly solvable: most draws were checked, not refused.
@@ -83,17 +67,26 @@ fn a_family_stretched_past_its_precision_does_not_scatter_the_front() {
     eprintln!("tlroa windows {flags}");
     let table = TlroaTable::compute(&s.system(), &s.scenario(), &|_| {})
         .unwrap_or_else(|e| panic!("{e}\n  tlroa windows {flags}"));
+    agrees_with_brute_force("seed 7 draw 2", &table, s.horizon_s, &flags);
+}
+
+/// Brute force on a 2 ms grid agrees with `table`'s windows away from edges
+/// (±0.5 ms), every window is stable at its middle, and time-limited stable
+/// implies eventually stable.
+fn agrees_with_brute_force(name: &str, table: &TlroaTable, horizon_s: f64, flags: &str) {
     let pred =
-        FaultOnPrediction::from_pre_fault(&table.params, &table.scenario, s.horizon_s).unwrap();
-    for r in validate(&table, &pred, 2e-3, 0.5e-3, &|| {}).unwrap() {
+        FaultOnPrediction::from_pre_fault(&table.params, &table.scenario, horizon_s).unwrap();
+    for r in validate(table, &pred, 2e-3, 0.5e-3, &|| {}).unwrap() {
+        eprintln!(
+            "{name} {:.1} kA/s: tlroa {:?} brute {:?}",
+            r.ramp_a_per_s / 1e3,
+            r.tlroa.stable_intervals_s,
+            r.brute_force_intervals_s
+        );
         assert_eq!(
-            (
-                r.disagreements_away_from_edges,
-                r.window_midpoints_unstable,
-                r.eventual_violations
-            ),
+            (r.disagreements_away_from_edges, r.window_midpoints_unstable, r.eventual_violations),
             (0, 0, 0),
-            "{} A/s disagrees with brute force\n  tlroa validate {flags} --grid-step-s 0.002",
+            "{name}, {} A/s disagrees with brute force\n  tlroa validate {flags} --grid-step-s 0.002",
             r.ramp_a_per_s
         );
     }

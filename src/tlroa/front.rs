@@ -751,8 +751,9 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                     let (y, h) = self.integrate_from_family(fa, s, t)?;
                     let q = self.scaled(t, &y);
                     let chord = (plane[i] - plane[j]).norm();
-                    if self.family_conditioned(fa, *sa, *sb, plane[i], plane[j])
-                        || super::index::point_segment_distance(q, plane[i], plane[j]) <= chord
+                    // (The landing, a distance, is cheaper to check first.)
+                    if super::index::point_segment_distance(q, plane[i], plane[j]) <= chord
+                        || self.family_conditioned(fa, *sa, *sb, plane[i], plane[j])
                     {
                         return Ok(Point {
                             y,
