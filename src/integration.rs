@@ -15,6 +15,9 @@
 
 use nalgebra::SVector;
 
+/// Four f64 lanes: [`runs_at`] advances four solutions abreast.
+pub type Lanes = wide::f64x4;
+
 /// Error control and limits of one integration.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Tolerances {
@@ -487,61 +490,92 @@ impl<const N: usize> Run<N> {
     where
         F: Fn(f64, &SVector<f64, N>) -> SVector<f64, N>,
     {
-        let dir = self.dir;
-        let stop = self.stop();
         let seg = self.seg;
         let f = |s: f64, y: &SVector<f64, N>| f(inner(seg, s), y);
         let mut steps = 0usize;
         let mut reject_last = false;
         // Passed already: in the last step (or at its end).
-        while (t_out - self.t) * dir > 0.0 {
-            steps += 1;
-            if steps > tol.max_steps {
-                return Err(IntegrationError::TooManySteps {
-                    t: self.t,
-                    max_steps: tol.max_steps,
-                });
-            }
-            let (t, x, k1) = (self.t, self.x, self.k1);
-            let remaining = (stop - t).abs();
-            let mut h = self.h.min(tol.h_max);
-            let last = h >= remaining * (1.0 - 1e-12);
-            if last {
-                h = remaining;
-            }
-            let hs = h * dir;
-            let t_new = if last { stop } else { t + hs };
-            let st = attempt(&f, t, &x, &k1, hs, t_new, tol);
-            let err = st.err;
-            if !err.is_finite() || !st.x_new.iter().all(|v| v.is_finite()) {
-                self.h = h * 0.1;
-                reject_last = true;
-                if self.h < 1e-14 * t.abs().max(1.0) {
-                    return Err(IntegrationError::NotFinite { t });
-                }
-                continue;
-            }
-            if err <= 1.0 {
-                self.last = Some(st.dense(t, t_new, &x, &k1, hs));
-                self.t = t_new;
-                self.x = st.x_new;
-                self.k1 = st.k7;
-                let fac;
-                (fac, self.ln_err_prev) = accepted_factor(err, self.ln_err_prev, reject_last);
-                reject_last = false;
-                // A step cut to the stop hands on the one it would have taken.
-                self.h = (self.h.max(h) * fac).min(tol.h_max);
-                if last {
-                    break;
-                }
-            } else {
-                self.h = h * rejected_factor(err);
-                reject_last = true;
-            }
-            if self.h < 1e-14 * self.t.abs().max(1.0) {
-                return Err(IntegrationError::StepUnderflow { t: self.t });
+        while (t_out - self.t) * self.dir > 0.0 {
+            let (hs, t_new, last) = self.next_step(&mut steps, tol)?;
+            let st = attempt(&f, self.t, &self.x, &self.k1, hs, t_new, tol);
+            if self.take(st, hs, t_new, &mut reject_last, tol)? && last {
+                break;
             }
         }
+        self.read(t_out)
+    }
+
+    /// The next attempt's signed step, end time, and whether it ends at the
+    /// stop; counts it against `tol.max_steps`.
+    #[inline]
+    fn next_step(
+        &self,
+        steps: &mut usize,
+        tol: &Tolerances,
+    ) -> Result<(f64, f64, bool), IntegrationError> {
+        *steps += 1;
+        if *steps > tol.max_steps {
+            return Err(IntegrationError::TooManySteps {
+                t: self.t,
+                max_steps: tol.max_steps,
+            });
+        }
+        let stop = self.stop();
+        let remaining = (stop - self.t).abs();
+        let mut h = self.h.min(tol.h_max);
+        let last = h >= remaining * (1.0 - 1e-12);
+        if last {
+            h = remaining;
+        }
+        let hs = h * self.dir;
+        Ok((hs, if last { stop } else { self.t + hs }, last))
+    }
+
+    /// Accept or reject an attempt of signed step `hs` ending at `t_new`;
+    /// true if it was accepted.
+    #[inline]
+    fn take(
+        &mut self,
+        st: Attempt<N>,
+        hs: f64,
+        t_new: f64,
+        reject_last: &mut bool,
+        tol: &Tolerances,
+    ) -> Result<bool, IntegrationError> {
+        let (t, h) = (self.t, hs.abs());
+        let err = st.err;
+        if !err.is_finite() || !st.x_new.iter().all(|v| v.is_finite()) {
+            self.h = h * 0.1;
+            *reject_last = true;
+            if self.h < 1e-14 * t.abs().max(1.0) {
+                return Err(IntegrationError::NotFinite { t });
+            }
+            return Ok(false);
+        }
+        let accepted = err <= 1.0;
+        if accepted {
+            self.last = Some(st.dense(t, t_new, &self.x, &self.k1, hs));
+            self.t = t_new;
+            self.x = st.x_new;
+            self.k1 = st.k7;
+            let fac;
+            (fac, self.ln_err_prev) = accepted_factor(err, self.ln_err_prev, *reject_last);
+            *reject_last = false;
+            // A step cut to the stop hands on the one it would have taken.
+            self.h = (self.h.max(h) * fac).min(tol.h_max);
+        } else {
+            self.h = h * rejected_factor(err);
+            *reject_last = true;
+        }
+        if self.h < 1e-14 * self.t.abs().max(1.0) {
+            return Err(IntegrationError::StepUnderflow { t: self.t });
+        }
+        Ok(accepted)
+    }
+
+    /// The solution at `t_out`, which the last step has passed or reached.
+    fn read(&self, t_out: f64) -> Result<SVector<f64, N>, IntegrationError> {
+        let dir = self.dir;
         if t_out == self.t {
             return Ok(self.x);
         }
@@ -552,10 +586,296 @@ impl<const N: usize> Run<N> {
             // Before the last step (asked for an instant already passed):
             // not how the run is used.
             _ => panic!(
-                "Run::at({t_out}) outside its last step (run at {}, stop {stop})",
-                self.t
+                "Run::at({t_out}) outside its last step (run at {}, stop {})",
+                self.t,
+                self.stop()
             ),
         }
+    }
+}
+
+/// Advance planar runs to `t_out` four abreast; returns their states there
+/// and the vector-field evaluations made for them.
+///
+/// Each lane steps its own run with its own step size, by the arithmetic of
+/// [`Run::at`] (the same operations in the same order, so the same steps
+/// and states up to the field's own rounding), and takes up the next run
+/// once its run has passed `t_out`. `f` evaluates the field at four
+/// (t, x) at once: a vectorised field (`sin` of four angles) made front
+/// tracking about twice as fast as one solution at a time.
+pub fn runs_at<F>(
+    f: F,
+    runs: &mut [&mut Run<2>],
+    t_out: f64,
+    tol: &Tolerances,
+) -> Result<(Vec<SVector<f64, 2>>, usize), IntegrationError>
+where
+    F: Fn(Lanes, [Lanes; 2]) -> [Lanes; 2],
+{
+    let t_outs = vec![t_out; runs.len()];
+    runs_to(f, runs, &t_outs, tol)
+}
+
+/// Integrate planar solutions, each from its own `(t0, x0)` and first step,
+/// to a common `t1`, four abreast: for each, the steps of
+/// [`integrate_resuming`] (restarting exactly at every breakpoint between,
+/// the last step cut to end at `t1`). Returns `(x(t1), last step)` of each
+/// and the evaluations of `g` (those of `f`, one or two per start, are the
+/// caller's to count).
+pub fn integrate_many<F, G>(
+    f: F,
+    g: G,
+    jobs: &[(f64, SVector<f64, 2>, Option<f64>)],
+    t1: f64,
+    breakpoints: &[f64],
+    tol: &Tolerances,
+) -> Result<(Vec<(SVector<f64, 2>, f64)>, usize), IntegrationError>
+where
+    F: Fn(f64, &SVector<f64, 2>) -> SVector<f64, 2>,
+    G: Fn(Lanes, [Lanes; 2]) -> [Lanes; 2],
+{
+    let mut cur = jobs.to_vec();
+    let mut evaluations = 0;
+    loop {
+        // Each unfinished solution's next smooth piece: to the nearest
+        // breakpoint strictly between, or to t1.
+        let (mut which, mut runs, mut stops) = (Vec::new(), Vec::new(), Vec::new());
+        for (k, job) in cur.iter_mut().enumerate() {
+            let (t, x, h) = *job;
+            if t == t1 {
+                continue;
+            }
+            let dir = if t1 >= t { 1.0 } else { -1.0 };
+            let stop = breakpoints
+                .iter()
+                .copied()
+                .filter(|&b| (b - t) * dir > 0.0 && (t1 - b) * dir > 0.0)
+                .min_by(|a, b| ((a - t) * dir).total_cmp(&((b - t) * dir)))
+                .unwrap_or(t1);
+            // Shorter than the rounding of its ends: nothing to integrate.
+            if (stop - t).abs() <= 4.0 * f64::EPSILON * t.abs().max(stop.abs()) {
+                job.0 = stop;
+                continue;
+            }
+            runs.push(Run::start(&f, t, x, stop, t, h, tol));
+            which.push(k);
+            stops.push(stop);
+        }
+        if which.is_empty() {
+            if cur.iter().all(|j| j.0 == t1) {
+                break;
+            }
+            continue;
+        }
+        let mut refs: Vec<&mut Run<2>> = runs.iter_mut().collect();
+        let (ys, e) = runs_to(&g, &mut refs, &stops, tol)?;
+        evaluations += e;
+        for (((&k, y), r), &stop) in which.iter().zip(ys).zip(&runs).zip(&stops) {
+            cur[k] = (stop, y, Some(r.step_size()));
+        }
+    }
+    Ok((
+        cur.into_iter()
+            .map(|(_, x, h)| (x, h.unwrap_or(0.0)))
+            .collect(),
+        evaluations,
+    ))
+}
+
+/// [`runs_at`] with an instant per run.
+fn runs_to<F>(
+    f: F,
+    runs: &mut [&mut Run<2>],
+    t_outs: &[f64],
+    tol: &Tolerances,
+) -> Result<(Vec<SVector<f64, 2>>, usize), IntegrationError>
+where
+    F: Fn(Lanes, [Lanes; 2]) -> [Lanes; 2],
+{
+    const W: usize = 4;
+    let n = runs.len();
+    let mut out = vec![SVector::<f64, 2>::zeros(); n];
+    let mut evaluations = 0usize;
+    /// A lane's run: its index, steps and whether its last attempt was
+    /// rejected (both per call, as in [`Run::at`]).
+    #[derive(Clone, Copy)]
+    struct Lane {
+        run: usize,
+        steps: usize,
+        reject_last: bool,
+    }
+    let mut lanes: [Option<Lane>; W] = [None; W];
+    let mut next = 0usize;
+    loop {
+        // Fill idle lanes with runs that still have to step.
+        for lane in lanes.iter_mut().filter(|l| l.is_none()) {
+            while next < n {
+                let k = next;
+                next += 1;
+                if (t_outs[k] - runs[k].t) * runs[k].dir > 0.0 {
+                    *lane = Some(Lane {
+                        run: k,
+                        steps: 0,
+                        reject_last: false,
+                    });
+                    break;
+                }
+                out[k] = runs[k].read(t_outs[k])?;
+            }
+        }
+        let Some(first) = lanes.iter().flatten().next().map(|l| l.run) else {
+            return Ok((out, evaluations));
+        };
+        // Gather: idle lanes repeat the first busy one (results unused).
+        let mut t = [0.0; W];
+        let mut hs = [0.0; W];
+        let mut t_new = [0.0; W];
+        let mut last = [false; W];
+        let mut x = [[0.0; W]; 2];
+        let mut k1 = [[0.0; W]; 2];
+        let mut seg = [(0.0, 0.0); W];
+        for (l, lane) in lanes.iter_mut().enumerate() {
+            let k = lane.as_ref().map_or(first, |l| l.run);
+            let r = &runs[k];
+            (hs[l], t_new[l], last[l]) = match lane {
+                Some(lane) => r.next_step(&mut lane.steps, tol)?,
+                None => r.next_step(&mut 0, tol)?,
+            };
+            t[l] = r.t;
+            seg[l] = r.seg;
+            for i in 0..2 {
+                x[i][l] = r.x[i];
+                k1[i][l] = r.k1[i];
+            }
+        }
+        let busy = lanes.iter().flatten().count();
+        evaluations += 6 * busy;
+        let at = |c: f64| {
+            let mut s = [0.0; W];
+            for l in 0..W {
+                s[l] = inner(seg[l], t[l] + c * hs[l]);
+            }
+            Lanes::new(s)
+        };
+        let mut te = [0.0; W];
+        for l in 0..W {
+            te[l] = inner(seg[l], t_new[l]);
+        }
+        let st = attempt_lanes(
+            &f,
+            [at(C2), at(C3), at(C4), at(C5), at(1.0), Lanes::new(te)],
+            [Lanes::new(x[0]), Lanes::new(x[1])],
+            [Lanes::new(k1[0]), Lanes::new(k1[1])],
+            Lanes::new(hs),
+            tol,
+        );
+        // Scatter: each busy lane takes its attempt as `Run::at` would.
+        let arr = |v: &[Lanes; 2]| [v[0].to_array(), v[1].to_array()];
+        let (x_new, k7, k3, k4, k5, k6) = (
+            arr(&st.x_new),
+            arr(&st.k7),
+            arr(&st.k3),
+            arr(&st.k4),
+            arr(&st.k5),
+            arr(&st.k6),
+        );
+        let err = st.err.to_array();
+        let v = |a: &[[f64; W]; 2], l: usize| SVector::<f64, 2>::new(a[0][l], a[1][l]);
+        for (l, slot) in lanes.iter_mut().enumerate() {
+            let Some(lane) = slot else { continue };
+            let r = &mut *runs[lane.run];
+            let one = Attempt {
+                x_new: v(&x_new, l),
+                k7: v(&k7, l),
+                err: err[l],
+                k3: v(&k3, l),
+                k4: v(&k4, l),
+                k5: v(&k5, l),
+                k6: v(&k6, l),
+            };
+            let accepted = r.take(one, hs[l], t_new[l], &mut lane.reject_last, tol)?;
+            if (accepted && last[l]) || (t_outs[lane.run] - r.t) * r.dir <= 0.0 {
+                out[lane.run] = r.read(t_outs[lane.run])?;
+                *slot = None;
+            }
+        }
+    }
+}
+
+/// [`attempt`] four abreast (planar): the stage times are given, already
+/// kept inside each lane's segment.
+struct LaneAttempt {
+    x_new: [Lanes; 2],
+    k7: [Lanes; 2],
+    err: Lanes,
+    k3: [Lanes; 2],
+    k4: [Lanes; 2],
+    k5: [Lanes; 2],
+    k6: [Lanes; 2],
+}
+
+#[inline(always)]
+fn attempt_lanes<F>(
+    f: &F,
+    ts: [Lanes; 6],
+    x: [Lanes; 2],
+    k1: [Lanes; 2],
+    hs: Lanes,
+    tol: &Tolerances,
+) -> LaneAttempt
+where
+    F: Fn(Lanes, [Lanes; 2]) -> [Lanes; 2],
+{
+    // Component by component, each sum in `attempt`'s order.
+    macro_rules! c {
+        (|$i:ident| $e:expr) => {
+            [
+                {
+                    let $i = 0;
+                    $e
+                },
+                {
+                    let $i = 1;
+                    $e
+                },
+            ]
+        };
+    }
+    let k2 = f(ts[0], c!(|i| x[i] + k1[i] * (hs * A21)));
+    let k3 = f(ts[1], c!(|i| x[i] + (k1[i] * A31 + k2[i] * A32) * hs));
+    let k4 = f(
+        ts[2],
+        c!(|i| x[i] + (k1[i] * A41 + k2[i] * A42 + k3[i] * A43) * hs),
+    );
+    let k5 = f(
+        ts[3],
+        c!(|i| x[i] + (k1[i] * A51 + k2[i] * A52 + k3[i] * A53 + k4[i] * A54) * hs),
+    );
+    let k6 = f(
+        ts[4],
+        c!(|i| {
+            x[i] + (k1[i] * A61 + k2[i] * A62 + k3[i] * A63 + k4[i] * A64 + k5[i] * A65) * hs
+        }),
+    );
+    let x_new = c!(|i| {
+        x[i] + (k1[i] * A71 + k3[i] * A73 + k4[i] * A74 + k5[i] * A75 + k6[i] * A76) * hs
+    });
+    let k7 = f(ts[5], x_new);
+    let mut err = Lanes::ZERO;
+    for i in 0..2 {
+        let e = (k1[i] * E1 + k3[i] * E3 + k4[i] * E4 + k5[i] * E5 + k6[i] * E6 + k7[i] * E7) * hs;
+        let r =
+            e / (Lanes::splat(tol.atol) + Lanes::splat(tol.rtol) * x[i].abs().max(x_new[i].abs()));
+        err += r * r;
+    }
+    LaneAttempt {
+        x_new,
+        k7,
+        err: (err / Lanes::splat(2.0)).sqrt(),
+        k3,
+        k4,
+        k5,
+        k6,
     }
 }
 

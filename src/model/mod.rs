@@ -19,6 +19,8 @@ pub use params::{
 pub use pll::{Inputs, PllModel, PostFault};
 pub use vanderpol::ReversedVanDerPol;
 
+use crate::integration::Lanes;
+
 /// A point of a planar system.
 pub type Vec2 = nalgebra::Vector2<f64>;
 /// A 2×2 matrix (Jacobians, Lyapunov matrices).
@@ -33,6 +35,20 @@ pub type Mat2 = nalgebra::Matrix2<f64>;
 pub trait PlanarSystem: Sync {
     /// Time derivative of the state at `t`.
     fn derivative(&self, t: f64, x: &Vec2) -> Vec2;
+
+    /// [`Self::derivative`] at four (t, x) at once, lane by lane (front
+    /// tracking advances its points four abreast). This default asks
+    /// `derivative` lane by lane; a model whose field has a vectorised form
+    /// gives it (the PLL: the `sin` of four angles at once).
+    fn derivative_lanes(&self, t: Lanes, x: [Lanes; 2]) -> [Lanes; 2] {
+        let (t, a, b) = (t.to_array(), x[0].to_array(), x[1].to_array());
+        let mut o = [[0.0; 4]; 2];
+        for l in 0..4 {
+            let d = self.derivative(t[l], &Vec2::new(a[l], b[l]));
+            (o[0][l], o[1][l]) = (d[0], d[1]);
+        }
+        [Lanes::new(o[0]), Lanes::new(o[1])]
+    }
 
     /// Instants (s, ascending) where the inputs have a kink or a step.
     fn breakpoints(&self) -> &[f64] {

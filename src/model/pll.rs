@@ -44,8 +44,10 @@
 
 use super::params::{OperatingPoint, Scenario, SystemParams};
 use super::{Mat2, PlanarSystem, Vec2};
+use crate::integration::Lanes;
 use crate::Error;
 use std::f64::consts::PI;
+use wide::{CmpGe, CmpGt, CmpLt};
 
 /// Grid voltage and converter currents at one instant, SI.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -355,6 +357,38 @@ impl PlanarSystem for PostFault {
     #[inline]
     fn derivative(&self, t: f64, x: &Vec2) -> Vec2 {
         self.model.derivative(x, &self.inputs(t))
+    }
+    /// [`PllModel::derivative`] with [`Self::inputs`], four abreast, the
+    /// same operations in the same order (only `sin` is `wide`'s, within an
+    /// ulp or two of libm's).
+    #[inline]
+    fn derivative_lanes(&self, t: Lanes, x: [Lanes; 2]) -> [Lanes; 2] {
+        let m = &self.model;
+        let s = Lanes::splat;
+        let dir = (self.i_d_target - self.i_d_start).signum();
+        let on_ramp = s(self.i_d_start) + s(dir * self.ramp_a_per_s) * t.max(Lanes::ZERO);
+        let i_d = t
+            .cmp_ge(s(self.breakpoints[0]))
+            .blend(s(self.i_d_target), on_ramp);
+        let (delta, xi) = (x[0], x[1]);
+        let num = s(-self.v_g) * delta.sin()
+            + s(m.r_ohm * self.i_q)
+            + s(m.l_h * 0.0)
+            + s(m.omega_g_rad_s * m.l_h) * i_d
+            + s(m.l_h) * i_d * xi;
+        let vq = num / (s(1.0) - s(m.kp * m.l_h) * i_d);
+        let w = s(m.kp) * vq + xi;
+        match m.omega_limit_rad_s {
+            Some(lim) => {
+                let sat = w.abs().cmp_gt(s(lim));
+                let ws = w.cmp_lt(Lanes::ZERO).blend(s(-lim), s(lim));
+                [
+                    sat.blend(ws, w),
+                    sat.blend(s(m.ki / m.kp) * (ws - xi), s(m.ki) * vq),
+                ]
+            }
+            None => [w, s(m.ki) * vq],
+        }
     }
     fn breakpoints(&self) -> &[f64] {
         &self.breakpoints

@@ -30,7 +30,7 @@
 //!   again with a wider margin, the last time without skipping.
 
 use super::{Metric, TlroaOptions, TraceStats};
-use crate::integration::{integrate_resuming, Run};
+use crate::integration::{integrate_many, runs_at, Lanes, Run};
 use crate::lyapunov::QuadraticLyapunov;
 use crate::model::{PlanarSystem, Vec2};
 use crate::Error;
@@ -267,10 +267,10 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         self.metric.scale(&self.sys.to_plane(t, &(y + self.x_eq)))
     }
 
-    /// Carry `p` from `t` back to `t_b` (no breakpoint strictly between)
-    /// on its own run, started afresh where it has none or its run ended
-    /// at a breakpoint.
-    fn advance_point(&self, p: &mut Point, t: f64, t_b: f64) -> Result<(), Error> {
+    /// Carry the points from `t` back to `t_b` (no breakpoint strictly
+    /// between), four abreast, each on its own run, started afresh where it
+    /// has none or its run ended at a breakpoint.
+    fn advance_points(&self, pts: &mut [Point], t: f64, t_b: f64) -> Result<(), Error> {
         let bps = self.sys.breakpoints();
         let lo = bps
             .iter()
@@ -287,29 +287,25 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             self.sys.derivative(t, &(y + self.x_eq))
         };
         let tol = &self.opts.integration;
-        let run = match &mut p.run {
-            Some(r) if r.stop() == lo => r,
-            r => r.insert(Run::start(f, t, p.y, lo, hi, p.h, tol)),
-        };
-        p.y = run.at(f, t_b, tol)?;
-        p.h = Some(run.step_size());
-        p.q = self.scaled(t_b, &p.y);
+        for p in pts.iter_mut() {
+            if !p.run.as_ref().is_some_and(|r| r.stop() == lo) {
+                p.run = Some(Run::start(f, t, p.y, lo, hi, p.h, tol));
+            }
+        }
+        let (e0, e1) = (Lanes::splat(self.x_eq[0]), Lanes::splat(self.x_eq[1]));
+        let g = |t: Lanes, y: [Lanes; 2]| self.sys.derivative_lanes(t, [y[0] + e0, y[1] + e1]);
+        let mut runs: Vec<&mut Run<2>> = pts
+            .iter_mut()
+            .map(|p| p.run.as_mut().expect("started above"))
+            .collect();
+        let (ys, evaluations) = runs_at(g, &mut runs, t_b, tol)?;
+        self.rhs.set(self.rhs.get() + evaluations);
+        for (p, y) in pts.iter_mut().zip(ys) {
+            p.y = y;
+            p.h = p.run.as_ref().map(|r| r.step_size());
+            p.q = self.scaled(t_b, &p.y);
+        }
         Ok(())
-    }
-
-    fn advance(&self, y: Vec2, h: Option<f64>, t_a: f64, t_b: f64) -> Result<(Vec2, f64), Error> {
-        Ok(integrate_resuming(
-            |t, y| {
-                self.rhs.set(self.rhs.get() + 1);
-                self.sys.derivative(t, &(y + self.x_eq))
-            },
-            t_a,
-            y,
-            t_b,
-            self.sys.breakpoints(),
-            &self.opts.integration,
-            h,
-        )?)
     }
 
     fn run(&mut self, lyap: &QuadraticLyapunov, mut allow_skip: bool) -> Result<Trace, Error> {
@@ -349,9 +345,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                     t_b = b;
                 }
                 let mut moved = pts.clone();
-                for p in moved.iter_mut() {
-                    self.advance_point(p, t, t_b)?;
-                }
+                self.advance_points(&mut moved, t, t_b)?;
                 self.stats.work += moved.len();
                 // The longest resolved segment, in tolerances, after the interval.
                 let stretch = self.worst_resolved(&pts, &moved);
@@ -587,22 +581,65 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         need
     }
 
-    /// The point at parameter `s` of family `f`, integrated from the
-    /// family's kept polyline to `t`.
-    fn integrate_from_family(&mut self, f: &Family, s: f64, t: f64) -> Result<(Vec2, f64), Error> {
-        let t_s = f.t_s.get();
+    /// The points at parameters `s` of families `f`, integrated from the
+    /// families' kept polylines to `t` (four abreast).
+    fn integrate_from_families(
+        &mut self,
+        wanted: &[(Rc<Family>, f64)],
+        t: f64,
+    ) -> Result<Vec<(Vec2, f64)>, Error> {
+        if wanted.is_empty() {
+            return Ok(Vec::new());
+        }
         let r0 = self.rhs.get();
-        let n = f.hs.len();
-        let (a, b) = (
-            (s.floor() as usize).min(n - 1),
-            (s.ceil() as usize).min(n - 1),
-        );
-        let h0 = min_step(f.hs[a], f.hs[b]);
-        let (y, h) = self.advance(on_polyline(&f.ys, s), h0, t_s, t)?;
+        let jobs: Vec<(f64, Vec2, Option<f64>)> = wanted
+            .iter()
+            .map(|(f, s)| {
+                let n = f.hs.len();
+                let (a, b) = (
+                    (s.floor() as usize).min(n - 1),
+                    (s.ceil() as usize).min(n - 1),
+                );
+                (
+                    f.t_s.get(),
+                    on_polyline(&f.ys, *s),
+                    min_step(f.hs[a], f.hs[b]),
+                )
+            })
+            .collect();
+        let f = |t: f64, y: &Vec2| {
+            self.rhs.set(self.rhs.get() + 1);
+            self.sys.derivative(t, &(y + self.x_eq))
+        };
+        let (e0, e1) = (Lanes::splat(self.x_eq[0]), Lanes::splat(self.x_eq[1]));
+        let g = |t: Lanes, y: [Lanes; 2]| self.sys.derivative_lanes(t, [y[0] + e0, y[1] + e1]);
+        let (out, evaluations) = integrate_many(
+            f,
+            g,
+            &jobs,
+            t,
+            self.sys.breakpoints(),
+            &self.opts.integration,
+        )?;
+        self.rhs.set(self.rhs.get() + evaluations);
         self.stats.rhs_family_splits += self.rhs.get() - r0;
-        self.stats.family_splits += 1;
-        self.stats.work += ((t_s - t) / MAX_INTERVAL_S).ceil() as usize + 1;
-        Ok((y, h))
+        self.stats.family_splits += wanted.len();
+        for (t_s, _, _) in &jobs {
+            self.stats.work += ((t_s - t) / MAX_INTERVAL_S).ceil() as usize + 1;
+        }
+        Ok(out)
+    }
+
+    /// The family and parameter a new point between `i` and `i + 1` would
+    /// be taken from: both in the same family, at distinct parameters.
+    fn family_split_of(pts: &[Point], i: usize) -> Option<(Rc<Family>, f64)> {
+        let j = (i + 1) % pts.len();
+        match (&pts[i].fam, &pts[j].fam) {
+            (Some((fa, sa)), Some((fb, sb))) if Rc::ptr_eq(fa, fb) && (sb - sa).abs() > 1e-9 => {
+                Some((fa.clone(), 0.5 * (sa + sb)))
+            }
+            _ => None,
+        }
     }
 
     /// Guessed points that now need an honest place get it from their
@@ -614,19 +651,24 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         }
         let excess: Vec<f64> = pts.iter().map(|p| self.band.excess(&p.q)).collect();
         let need = self.needs_honest(&excess);
-        let mut moved = Vec::new();
-        for (k, (p, need)) in pts.iter_mut().zip(need).enumerate() {
-            if p.guessed && need {
-                let (f, s) = p.fam.clone().expect("guessed points belong to a family");
-                (p.y, p.h) = {
-                    let (y, h) = self.integrate_from_family(&f, s, t)?;
-                    (y, Some(h))
-                };
-                p.q = self.scaled(t, &p.y);
-                p.run = None;
-                p.guessed = false;
-                moved.push(k);
-            }
+        let moved: Vec<usize> = (0..pts.len())
+            .filter(|&k| pts[k].guessed && need[k])
+            .collect();
+        let wanted: Vec<(Rc<Family>, f64)> = moved
+            .iter()
+            .map(|&k| {
+                pts[k]
+                    .fam
+                    .clone()
+                    .expect("guessed points belong to a family")
+            })
+            .collect();
+        for (&k, (y, h)) in moved.iter().zip(self.integrate_from_families(&wanted, t)?) {
+            let p = &mut pts[k];
+            (p.y, p.h) = (y, Some(h));
+            p.q = self.scaled(t, &p.y);
+            p.run = None;
+            p.guessed = false;
         }
         Ok(moved)
     }
@@ -652,7 +694,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             let plane: Vec<Vec2> = pts.iter().map(|p| p.q).collect();
             let excess: Vec<f64> = plane.iter().map(|p| self.band.excess(p)).collect();
             let need = self.needs_honest(&excess);
-            let mut splits: Vec<(usize, Point)> = Vec::new();
+            let mut wanted: Vec<(usize, bool)> = Vec::new();
             for i in (0..n).filter(|&i| look[i]) {
                 let j = (i + 1) % n;
                 let tol = self.band.tol_at(excess[i].min(excess[j]));
@@ -671,8 +713,25 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                     // Honest between honest points only: a guess is not where
                     // its parameter on the kept polyline would put it.
                     let honest = (need[i] || need[j]) && !pts[i].guessed && !pts[j].guessed;
-                    splits.push((i, self.split(pts, &plane, i, t, honest)?));
+                    wanted.push((i, honest));
                 }
+            }
+            // The honest splits of families, integrated four abreast first.
+            let from: Vec<(usize, (Rc<Family>, f64))> = wanted
+                .iter()
+                .filter(|(_, honest)| *honest)
+                .filter_map(|&(i, _)| Self::family_split_of(pts, i).map(|fs| (i, fs)))
+                .collect();
+            let fams: Vec<(Rc<Family>, f64)> = from.iter().map(|(_, fs)| fs.clone()).collect();
+            let mut integrated = from
+                .iter()
+                .map(|(i, _)| *i)
+                .zip(self.integrate_from_families(&fams, t)?)
+                .peekable();
+            let mut splits: Vec<(usize, Point)> = Vec::with_capacity(wanted.len());
+            for (i, honest) in wanted {
+                let landed = integrated.next_if(|(k, _)| *k == i).map(|(_, yh)| yh);
+                splits.push((i, self.split(pts, &plane, i, t, honest, landed)));
             }
             if splits.is_empty() {
                 return Ok(());
@@ -739,7 +798,8 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         i: usize,
         t: f64,
         honest: bool,
-    ) -> Result<Point, Error> {
+        landed: Option<(Vec2, f64)>,
+    ) -> Point {
         let n = pts.len();
         let j = (i + 1) % n;
         let far_at_skip = pts[i].far_at_skip.min(pts[j].far_at_skip);
@@ -747,15 +807,14 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         if let (Some((fa, sa)), Some((fb, sb))) = (&pts[i].fam, &pts[j].fam) {
             if Rc::ptr_eq(fa, fb) && (sb - sa).abs() > 1e-9 {
                 let s = 0.5 * (sa + sb);
-                if honest {
-                    let (y, h) = self.integrate_from_family(fa, s, t)?;
+                if let (true, Some((y, h))) = (honest, landed) {
                     let q = self.scaled(t, &y);
                     let chord = (plane[i] - plane[j]).norm();
                     // (The landing, a distance, is cheaper to check first.)
                     if super::index::point_segment_distance(q, plane[i], plane[j]) <= chord
                         || self.family_conditioned(fa, *sa, *sb, plane[i], plane[j])
                     {
-                        return Ok(Point {
+                        return Point {
                             y,
                             q,
                             h: Some(h),
@@ -763,7 +822,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                             fam: Some((fa.clone(), s)),
                             far_at_skip,
                             guessed: false,
-                        });
+                        };
                     }
                     // Scattered: a piece of the family straddling the
                     // stable manifold of a saddle, stretched 10⁹ times
@@ -787,7 +846,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         // (A guess that lands near the band gets its honest place at the
         // next pass.)
         let guessed = fam.is_some();
-        Ok(Point {
+        Point {
             y,
             q: self.scaled(t, &y),
             h,
@@ -795,7 +854,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             fam,
             far_at_skip,
             guessed,
-        })
+        }
     }
 
     /// Whether the family's kept polyline is still a sound source for a
