@@ -69,21 +69,26 @@ fn main() {
         let mut one = sc.clone();
         one.ramp_rates_a_per_s.truncate(1);
         let mut ms = Vec::new();
+        // Wall time too: this kernel counts CPU time in 4 ms ticks.
+        let mut wall = Vec::new();
         let mut last = None;
         for _ in 0..repeats.max(1) {
-            let c0 = cpu_ms();
+            let (c0, w0) = (cpu_ms(), std::time::Instant::now());
             let t = TlroaTable::compute(&p, &one, &|_| {}).unwrap();
             ms.push(cpu_ms() - c0);
+            wall.push(w0.elapsed().as_secs_f64() * 1e3);
             last = Some(t);
         }
         ms.sort_by(f64::total_cmp);
+        wall.sort_by(f64::total_cmp);
         let t = last.unwrap();
         let e = &t.entries[0];
         let st = &e.tlroa.stats;
         let mut line = format!(
-            "{name}: {:.1} ms CPU (min {:.1}) {} pts (max {}, {} families, {} splits, {} thinned, {} coarsened), intervals {} (+{} redone), work {}, rhs {} ({} in family splits), settle {:.2}/{:.2}",
+            "{name}: {:.1} ms CPU (min {:.1}, wall min {:.2}) {} pts (max {}, {} families, {} splits, {} thinned, {} coarsened), intervals {} (+{} redone), work {}, rhs {} ({} in family splits), settle {:.2}/{:.2}",
             ms[ms.len() / 2],
             ms[0],
+            wall[0],
             e.tlroa.samples(),
             st.points_max,
             st.families,
@@ -101,11 +106,11 @@ fn main() {
         {
             // The index build alone: rebuilding from the stored boundary.
             let stored = e.tlroa.to_stored();
-            let c0 = cpu_ms();
+            let w0 = std::time::Instant::now();
             for _ in 0..5 {
                 std::hint::black_box(tlroa::tlroa::Tlroa::from_stored(stored.clone()).unwrap());
             }
-            line += &format!("; index {:.2} ms", (cpu_ms() - c0) / 5.0);
+            line += &format!("; index {:.2} ms", w0.elapsed().as_secs_f64() * 1e3 / 5.0);
         }
         if let Some(dir) = &dump {
             std::fs::create_dir_all(dir).unwrap();
@@ -139,12 +144,15 @@ fn main() {
         if windows {
             let table = TlroaTable::compute(&p, &sc, &|_| {}).unwrap();
             let n = 50;
-            let c0 = cpu_ms();
+            let w0 = std::time::Instant::now();
             for _ in 0..n {
                 let pred = FaultOnPrediction::from_pre_fault(&p, &sc, 1.0).unwrap();
                 std::hint::black_box(all_windows(&pred, &table));
             }
-            line += &format!("; windows {:.3} ms", (cpu_ms() - c0) / n as f64);
+            line += &format!(
+                "; windows {:.3} ms",
+                w0.elapsed().as_secs_f64() * 1e3 / n as f64
+            );
             if args.iter().any(|a| a == "--print") {
                 let pred = FaultOnPrediction::from_pre_fault(&p, &sc, 1.0).unwrap();
                 for w in all_windows(&pred, &table) {

@@ -279,7 +279,9 @@ pub mod cache {
     // mattered resumes from the front at the skip when that is cheaper.
     // 7: a family's scattered points put on the current curve instead.
     // 8: far points' tolerance grows 4× faster with their distance.
-    const ENGINE_VERSION: u32 = 8;
+    // 9: points advanced four abreast (`wide`'s `sin`, within an ulp or two
+    // of libm's: the same steps, states differing in the last bits).
+    const ENGINE_VERSION: u32 = 9;
 
     #[derive(serde::Serialize, serde::Deserialize)]
     struct Stored {
