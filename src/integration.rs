@@ -17,6 +17,8 @@ use nalgebra::SVector;
 
 /// Four f64 lanes: [`runs_at`] advances four solutions abreast.
 pub type Lanes = wide::f64x4;
+/// A planar state.
+pub type Planar = SVector<f64, 2>;
 
 /// Error control and limits of one integration.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -625,13 +627,13 @@ where
 pub fn integrate_many<F, G>(
     f: F,
     g: G,
-    jobs: &[(f64, SVector<f64, 2>, Option<f64>)],
+    jobs: &[(f64, Planar, Option<f64>)],
     t1: f64,
     breakpoints: &[f64],
     tol: &Tolerances,
-) -> Result<(Vec<(SVector<f64, 2>, f64)>, usize), IntegrationError>
+) -> Result<(Vec<(Planar, f64)>, usize), IntegrationError>
 where
-    F: Fn(f64, &SVector<f64, 2>) -> SVector<f64, 2>,
+    F: Fn(f64, &Planar) -> Planar,
     G: Fn(Lanes, [Lanes; 2]) -> [Lanes; 2],
 {
     let mut cur = jobs.to_vec();
