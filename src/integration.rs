@@ -14,6 +14,7 @@
 //! its continuous extension of order 4).
 
 use nalgebra::SVector;
+use wide::{CmpGe, CmpGt, CmpLe, CmpLt};
 
 /// Four f64 lanes: [`runs_at`] advances four solutions abreast.
 pub type Lanes = wide::f64x4;
@@ -450,11 +451,15 @@ impl<const N: usize> Run<N> {
         let seg = (stop.min(other), stop.max(other));
         let f = |s: f64, y: &SVector<f64, N>| f(inner(seg, s), y);
         let k1 = f(t, &x);
+        let span = (stop - t).abs();
+        // No longer than the segment, as `segment` (the step it hands on
+        // grows from there).
         let h = match h0 {
             Some(h) if h > 0.0 => h,
             _ => initial_step(&f, t, &x, &k1, dir, tol),
         }
-        .min(tol.h_max);
+        .min(tol.h_max)
+        .min(if span > 0.0 { span } else { f64::INFINITY });
         Run {
             t,
             x,
@@ -685,120 +690,176 @@ where
 }
 
 /// [`runs_at`] with an instant per run.
+///
+/// The lanes hold their runs' state in registers from step to step and
+/// take or reject attempts with vector arithmetic (the step-size control's
+/// `ln` and `exp` too); a run's state goes back into it, with the
+/// continuous extension of its last step, only when its lane is done with
+/// it. Per lane this is [`Run::at`]'s algorithm.
 fn runs_to<F>(
     f: F,
     runs: &mut [&mut Run<2>],
     t_outs: &[f64],
     tol: &Tolerances,
-) -> Result<(Vec<SVector<f64, 2>>, usize), IntegrationError>
+) -> Result<(Vec<Planar>, usize), IntegrationError>
 where
     F: Fn(Lanes, [Lanes; 2]) -> [Lanes; 2],
 {
     const W: usize = 4;
     let n = runs.len();
-    let mut out = vec![SVector::<f64, 2>::zeros(); n];
+    let mut out = vec![Planar::zeros(); n];
     let mut evaluations = 0usize;
-    /// A lane's run: its index, steps and whether its last attempt was
-    /// rejected (both per call, as in [`Run::at`]).
-    #[derive(Clone, Copy)]
-    struct Lane {
-        run: usize,
-        steps: usize,
-        reject_last: bool,
-    }
-    let mut lanes: [Option<Lane>; W] = [None; W];
+    // Lane registers; an idle lane keeps stale values (its results unused).
+    let mut busy: [Option<usize>; W] = [None; W];
+    let mut steps = [0usize; W];
+    let (mut t, mut h, mut ln_prev, mut rejected) = ([0.0; W], [0.0; W], [0.0; W], [0.0; W]);
+    let (mut x, mut k1) = ([[0.0; W]; 2], [[0.0; W]; 2]);
+    let (mut dir, mut stop, mut t_out) = ([1.0; W], [0.0; W], [0.0; W]);
+    // Stage times are kept in [a, b] (`inner`).
+    let (mut a, mut b) = ([0.0; W], [0.0; W]);
     let mut next = 0usize;
+    let s = Lanes::splat;
+    let lanes = |v: &[f64; W]| Lanes::new(*v);
     loop {
-        // Fill idle lanes with runs that still have to step.
-        for lane in lanes.iter_mut().filter(|l| l.is_none()) {
-            while next < n {
+        // Idle lanes take up runs that still have to step.
+        for l in 0..W {
+            while busy[l].is_none() && next < n {
                 let k = next;
                 next += 1;
-                if (t_outs[k] - runs[k].t) * runs[k].dir > 0.0 {
-                    *lane = Some(Lane {
-                        run: k,
-                        steps: 0,
-                        reject_last: false,
-                    });
-                    break;
+                let r = &runs[k];
+                if (t_outs[k] - r.t) * r.dir <= 0.0 {
+                    out[k] = r.read(t_outs[k])?;
+                    continue;
                 }
-                out[k] = runs[k].read(t_outs[k])?;
+                busy[l] = Some(k);
+                steps[l] = 0;
+                (t[l], h[l], ln_prev[l], rejected[l]) = (r.t, r.h, r.ln_err_prev, 0.0);
+                for i in 0..2 {
+                    (x[i][l], k1[i][l]) = (r.x[i], r.k1[i]);
+                }
+                (dir[l], stop[l], t_out[l]) = (r.dir, r.stop(), t_outs[k]);
+                let (lo, hi) = r.seg;
+                let eps = 1e-12 * lo.abs().max(hi.abs()).max(1.0);
+                (a[l], b[l]) = if lo + eps < hi - eps {
+                    (lo + eps, hi - eps)
+                } else {
+                    (0.5 * (lo + hi), 0.5 * (lo + hi))
+                };
             }
         }
-        let Some(first) = lanes.iter().flatten().next().map(|l| l.run) else {
+        let active = busy.iter().flatten().count();
+        if active == 0 {
             return Ok((out, evaluations));
-        };
-        // Gather: idle lanes repeat the first busy one (results unused).
-        let mut t = [0.0; W];
-        let mut hs = [0.0; W];
-        let mut t_new = [0.0; W];
-        let mut last = [false; W];
-        let mut x = [[0.0; W]; 2];
-        let mut k1 = [[0.0; W]; 2];
-        let mut seg = [(0.0, 0.0); W];
-        for (l, lane) in lanes.iter_mut().enumerate() {
-            let k = lane.as_ref().map_or(first, |l| l.run);
-            let r = &runs[k];
-            (hs[l], t_new[l], last[l]) = match lane {
-                Some(lane) => r.next_step(&mut lane.steps, tol)?,
-                None => r.next_step(&mut 0, tol)?,
-            };
-            t[l] = r.t;
-            seg[l] = r.seg;
-            for i in 0..2 {
-                x[i][l] = r.x[i];
-                k1[i][l] = r.k1[i];
-            }
         }
-        let busy = lanes.iter().flatten().count();
-        evaluations += 6 * busy;
-        let at = |c: f64| {
-            let mut s = [0.0; W];
-            for l in 0..W {
-                s[l] = inner(seg[l], t[l] + c * hs[l]);
-            }
-            Lanes::new(s)
-        };
-        let mut te = [0.0; W];
         for l in 0..W {
-            te[l] = inner(seg[l], t_new[l]);
+            if let Some(k) = busy[l] {
+                steps[l] += 1;
+                if steps[l] > tol.max_steps {
+                    return Err(IntegrationError::TooManySteps {
+                        t: runs[k].t,
+                        max_steps: tol.max_steps,
+                    });
+                }
+            }
         }
+        evaluations += 6 * active;
+        // The step: the controller's, cut to the stop (`Run::next_step`).
+        let (tv, dirv, stopv) = (lanes(&t), lanes(&dir), lanes(&stop));
+        let remaining = (stopv - tv).abs();
+        let hc = lanes(&h).min(s(tol.h_max));
+        let last = hc.cmp_ge(remaining * s(1.0 - 1e-12));
+        let hv = last.blend(remaining, hc);
+        let hs = hv * dirv;
+        let t_new = last.blend(stopv, tv + hs);
+        let (av, bv) = (lanes(&a), lanes(&b));
+        let at = |c: f64| (tv + hs * c).max(av).min(bv);
+        let xv = [lanes(&x[0]), lanes(&x[1])];
+        let k1v = [lanes(&k1[0]), lanes(&k1[1])];
         let st = attempt_lanes(
             &f,
-            [at(C2), at(C3), at(C4), at(C5), at(1.0), Lanes::new(te)],
-            [Lanes::new(x[0]), Lanes::new(x[1])],
-            [Lanes::new(k1[0]), Lanes::new(k1[1])],
-            Lanes::new(hs),
+            [
+                at(C2),
+                at(C3),
+                at(C4),
+                at(C5),
+                (tv + hs).max(av).min(bv),
+                t_new.max(av).min(bv),
+            ],
+            xv,
+            k1v,
+            hs,
             tol,
         );
-        // Scatter: each busy lane takes its attempt as `Run::at` would.
+        let err = st.err;
+        let finite = err.is_finite() & st.x_new[0].is_finite() & st.x_new[1].is_finite();
+        let ok = finite & err.cmp_le(s(1.0));
+        // Step-size control (`accepted_factor`, `rejected_factor`).
+        let ln_err = err.max(s(1e-10)).ln();
+        let fac = s(0.9) * (s(-0.17) * ln_err + s(0.04) * lanes(&ln_prev)).exp();
+        let rej = lanes(&rejected).cmp_gt(s(0.5));
+        let fac = fac.max(s(0.2)).min(rej.blend(s(1.0), s(10.0)));
+        let h_ok = (lanes(&h).max(hv) * fac).min(s(tol.h_max));
+        let h_bad = hv * (s(0.9) * (s(-0.2) * ln_err).exp()).max(s(0.2)).min(s(1.0));
+        let h_new = ok.blend(h_ok, finite.blend(h_bad, hv * s(0.1)));
+        let t_next = ok.blend(t_new, tv);
+        // Underflow (and, where not finite, a step already tiny).
+        let floor = s(1e-14) * t_next.abs().max(s(1.0));
+        let under = h_new.cmp_lt(floor).move_mask();
+        let (okm, finm, lastm) = (ok.move_mask(), finite.move_mask(), last.move_mask());
         let arr = |v: &[Lanes; 2]| [v[0].to_array(), v[1].to_array()];
-        let (x_new, k7, k3, k4, k5, k6) = (
-            arr(&st.x_new),
-            arr(&st.k7),
-            arr(&st.k3),
-            arr(&st.k4),
-            arr(&st.k5),
-            arr(&st.k6),
+        let (x_new, k7) = (arr(&st.x_new), arr(&st.k7));
+        let (h_new, t_next, t_new, hs) = (
+            h_new.to_array(),
+            t_next.to_array(),
+            t_new.to_array(),
+            hs.to_array(),
         );
-        let err = st.err.to_array();
-        let v = |a: &[[f64; W]; 2], l: usize| SVector::<f64, 2>::new(a[0][l], a[1][l]);
-        for (l, slot) in lanes.iter_mut().enumerate() {
-            let Some(lane) = slot else { continue };
-            let r = &mut *runs[lane.run];
-            let one = Attempt {
-                x_new: v(&x_new, l),
-                k7: v(&k7, l),
-                err: err[l],
-                k3: v(&k3, l),
-                k4: v(&k4, l),
-                k5: v(&k5, l),
-                k6: v(&k6, l),
-            };
-            let accepted = r.take(one, hs[l], t_new[l], &mut lane.reject_last, tol)?;
-            if (accepted && last[l]) || (t_outs[lane.run] - r.t) * r.dir <= 0.0 {
-                out[lane.run] = r.read(t_outs[lane.run])?;
-                *slot = None;
+        let ln_next = ln_err.max(s(LN_1E_4)).to_array();
+        for l in 0..W {
+            let Some(k) = busy[l] else { continue };
+            let bit = 1 << l;
+            if under & bit != 0 {
+                return Err(if finm & bit == 0 {
+                    IntegrationError::NotFinite { t: t[l] }
+                } else {
+                    IntegrationError::StepUnderflow { t: t_next[l] }
+                });
+            }
+            h[l] = h_new[l];
+            if okm & bit == 0 {
+                rejected[l] = 1.0;
+                continue;
+            }
+            // Accepted.
+            let (t0, x0, k10) = (
+                t[l],
+                Planar::new(x[0][l], x[1][l]),
+                Planar::new(k1[0][l], k1[1][l]),
+            );
+            t[l] = t_new[l];
+            ln_prev[l] = ln_next[l];
+            rejected[l] = 0.0;
+            for i in 0..2 {
+                (x[i][l], k1[i][l]) = (x_new[i][l], k7[i][l]);
+            }
+            if lastm & bit != 0 || (t_out[l] - t[l]) * dir[l] <= 0.0 {
+                // Done with this run: its state back, with the last step's
+                // continuous extension.
+                let v = |a: &[Lanes; 2]| Planar::new(a[0].to_array()[l], a[1].to_array()[l]);
+                let one = Attempt {
+                    x_new: v(&st.x_new),
+                    k7: v(&st.k7),
+                    err: 0.0,
+                    k3: v(&st.k3),
+                    k4: v(&st.k4),
+                    k5: v(&st.k5),
+                    k6: v(&st.k6),
+                };
+                let r = &mut *runs[k];
+                r.last = Some(one.dense(t0, t[l], &x0, &k10, hs[l]));
+                (r.t, r.x, r.k1, r.h, r.ln_err_prev) = (t[l], one.x_new, one.k7, h[l], ln_prev[l]);
+                out[k] = r.read(t_out[l])?;
+                busy[l] = None;
             }
         }
     }
@@ -990,6 +1051,62 @@ impl<const N: usize> Trajectory<N> {
 mod tests {
     use super::*;
     use nalgebra::Vector2;
+
+    /// A damped pendulum whose input ramps until t = 0.3 (a kink there, as
+    /// at the end of the post-fault ramp), and the same four abreast.
+    fn pendulum(t: f64, x: &Planar) -> Planar {
+        let u = if t < 0.3 { 0.5 * t } else { 0.15 };
+        Planar::new(x[1], -x[0].sin() - 0.4 * x[1] + u)
+    }
+    fn pendulum_lanes(t: Lanes, x: [Lanes; 2]) -> [Lanes; 2] {
+        let (t, a, b) = (t.to_array(), x[0].to_array(), x[1].to_array());
+        let mut o = [[0.0; 4]; 2];
+        for l in 0..4 {
+            let d = pendulum(t[l], &Planar::new(a[l], b[l]));
+            (o[0][l], o[1][l]) = (d[0], d[1]);
+        }
+        [Lanes::new(o[0]), Lanes::new(o[1])]
+    }
+
+    #[test]
+    fn four_abreast_is_one_at_a_time() {
+        let tol = Tolerances {
+            rtol: 1e-6,
+            atol: 1e-9,
+            ..Tolerances::default()
+        };
+        let close = |a: &Planar, b: &Planar| (a - b).norm() <= 1e-10 * (1.0 + b.norm());
+        // Seven solutions (not a multiple of four), backwards across the kink.
+        let jobs: Vec<(f64, Planar, Option<f64>)> = (0..7)
+            .map(|k| {
+                let k = k as f64;
+                (1.0 - 0.05 * k, Planar::new(0.3 * k, 1.0 - 0.2 * k), None)
+            })
+            .collect();
+        let (many, evaluations) =
+            integrate_many(pendulum, pendulum_lanes, &jobs, 0.0, &[0.3], &tol).unwrap();
+        assert!(evaluations > 0);
+        for (&(t0, x0, h0), (x, h)) in jobs.iter().zip(&many) {
+            let (one, h1) = integrate_resuming(pendulum, t0, x0, 0.0, &[0.3], &tol, h0).unwrap();
+            assert!(close(x, &one), "from t = {t0}: {x} against {one}");
+            // (The step control's `ln` and `exp` are `wide`'s there.)
+            assert!((h - h1).abs() <= 1e-6 * h1, "last step {h} against {h1}");
+        }
+        // Runs read between their steps, interval by interval, to the kink.
+        let mut four: Vec<Run<2>> = jobs
+            .iter()
+            .map(|&(t0, x0, _)| Run::start(pendulum, t0, x0, 0.3, t0, None, &tol))
+            .collect();
+        let mut one = four.clone();
+        for t_out in [0.68, 0.62, 0.61, 0.45, 0.3] {
+            let mut refs: Vec<&mut Run<2>> = four.iter_mut().collect();
+            let (xs, _) = runs_at(pendulum_lanes, &mut refs, t_out, &tol).unwrap();
+            for (r, x) in one.iter_mut().zip(&xs) {
+                let y = r.at(pendulum, t_out, &tol).unwrap();
+                assert!(close(x, &y), "at {t_out}: {x} against {y}");
+            }
+        }
+    }
 
     #[test]
     fn harmonic_oscillator_forward_and_back() {
