@@ -281,7 +281,8 @@ pub mod cache {
     // 8: far points' tolerance grows 4× faster with their distance.
     // 9: points advanced four abreast (`wide`'s `sin`, within an ulp or two
     // of libm's: the same steps, states differing in the last bits).
-    const ENGINE_VERSION: u32 = 9;
+    // 10: the lanes' step control in vector arithmetic (`wide`'s ln, exp).
+    const ENGINE_VERSION: u32 = 10;
 
     #[derive(serde::Serialize, serde::Deserialize)]
     struct Stored {
