@@ -23,8 +23,11 @@ use crate::Error;
 
 /// Rings of cells searched exactly around a query.
 pub const EXACT_RINGS: usize = 2;
-/// Cells in the grid: about one per segment, within these bounds.
-const MIN_CELLS: f64 = 4096.0;
+/// Cells in the grid: about one per segment, within these bounds. (4096
+/// at the low end made the grid's distance transform 1.2 of the 8.1 ms of
+/// a `paper-eq19` TLRoA; with 2048 the monitor's medians and the windows
+/// stayed as they were, within the benches' noise.)
+const MIN_CELLS: f64 = 2048.0;
 const MAX_CELLS: f64 = 65536.0;
 
 /// What a query found.
