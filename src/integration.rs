@@ -21,6 +21,18 @@ pub type Lanes = wide::f64x4;
 /// A planar state.
 pub type Planar = SVector<f64, 2>;
 
+/// A planar field `f` at four (t, x), lane by lane: the four-abreast form
+/// of a field that has no vectorised one.
+pub fn lane_by_lane(f: impl Fn(f64, &Planar) -> Planar, t: Lanes, x: [Lanes; 2]) -> [Lanes; 2] {
+    let (t, a, b) = (t.to_array(), x[0].to_array(), x[1].to_array());
+    let mut o = [[0.0; 4]; 2];
+    for l in 0..4 {
+        let d = f(t[l], &Planar::new(a[l], b[l]));
+        (o[0][l], o[1][l]) = (d[0], d[1]);
+    }
+    [Lanes::new(o[0]), Lanes::new(o[1])]
+}
+
 /// Error control and limits of one integration.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Tolerances {
@@ -600,10 +612,11 @@ impl<const N: usize> Run<N> {
 /// Advance planar runs to `t_out` four abreast; returns their states there
 /// and the vector-field evaluations made for them.
 ///
-/// Each lane steps its own run with its own step size, by the arithmetic of
-/// [`Run::at`] (the same operations in the same order, so the same steps
-/// and states up to the field's own rounding), and takes up the next run
-/// once its run has passed `t_out`. `f` evaluates the field at four
+/// Each lane steps its own run with its own step size, by the algorithm of
+/// [`Run::at`] (the same stages in the same order; the step control's `ln`
+/// and `exp` are `wide`'s, so steps and states agree with `Run::at`'s to
+/// rounding, 10⁻¹⁰ in the test), and takes up the next run once its run has
+/// passed `t_out`. `f` evaluates the field at four
 /// (t, x) at once: a vectorised field (`sin` of four angles) made front
 /// tracking about twice as fast as one solution at a time.
 pub fn runs_at<F>(
@@ -843,8 +856,8 @@ where
                 // continuous extension.
                 let v = |a: &[Lanes; 2]| Planar::new(a[0].to_array()[l], a[1].to_array()[l]);
                 let one = Attempt {
-                    x_new: v(&st.x_new),
-                    k7: v(&st.k7),
+                    x_new: Planar::new(x_new[0][l], x_new[1][l]),
+                    k7: Planar::new(k7[0][l], k7[1][l]),
                     err: 0.0,
                     k3: v(&st.k3),
                     k4: v(&st.k4),
@@ -1055,13 +1068,7 @@ mod tests {
         Planar::new(x[1], -x[0].sin() - 0.4 * x[1] + u)
     }
     fn pendulum_lanes(t: Lanes, x: [Lanes; 2]) -> [Lanes; 2] {
-        let (t, a, b) = (t.to_array(), x[0].to_array(), x[1].to_array());
-        let mut o = [[0.0; 4]; 2];
-        for l in 0..4 {
-            let d = pendulum(t[l], &Planar::new(a[l], b[l]));
-            (o[0][l], o[1][l]) = (d[0], d[1]);
-        }
-        [Lanes::new(o[0]), Lanes::new(o[1])]
+        lane_by_lane(pendulum, t, x)
     }
 
     #[test]

@@ -19,7 +19,7 @@ pub use params::{
 pub use pll::{Inputs, PllModel, PostFault};
 pub use vanderpol::ReversedVanDerPol;
 
-use crate::integration::Lanes;
+use crate::integration::{lane_by_lane, Lanes};
 
 /// A point of a planar system.
 pub type Vec2 = nalgebra::Vector2<f64>;
@@ -41,13 +41,7 @@ pub trait PlanarSystem: Sync {
     /// `derivative` lane by lane; a model whose field has a vectorised form
     /// gives it (the PLL: the `sin` of four angles at once).
     fn derivative_lanes(&self, t: Lanes, x: [Lanes; 2]) -> [Lanes; 2] {
-        let (t, a, b) = (t.to_array(), x[0].to_array(), x[1].to_array());
-        let mut o = [[0.0; 4]; 2];
-        for l in 0..4 {
-            let d = self.derivative(t[l], &Vec2::new(a[l], b[l]));
-            (o[0][l], o[1][l]) = (d[0], d[1]);
-        }
-        [Lanes::new(o[0]), Lanes::new(o[1])]
+        lane_by_lane(|t, x| self.derivative(t, x), t, x)
     }
 
     /// Instants (s, ascending) where the inputs have a kink or a step.

@@ -630,13 +630,14 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         Ok(out)
     }
 
-    /// The family and parameter a new point between `i` and `i + 1` would
-    /// be taken from: both in the same family, at distinct parameters.
-    fn family_split_of(pts: &[Point], i: usize) -> Option<(Rc<Family>, f64)> {
+    /// The family a new point between `i` and `i + 1` would be taken from,
+    /// and the two ends' parameters in it: both in the same family, at
+    /// distinct parameters (the new point's is their midpoint).
+    fn family_split_of(pts: &[Point], i: usize) -> Option<(&Rc<Family>, f64, f64)> {
         let j = (i + 1) % pts.len();
         match (&pts[i].fam, &pts[j].fam) {
             (Some((fa, sa)), Some((fb, sb))) if Rc::ptr_eq(fa, fb) && (sb - sa).abs() > 1e-9 => {
-                Some((fa.clone(), 0.5 * (sa + sb)))
+                Some((fa, *sa, *sb))
             }
             _ => None,
         }
@@ -720,7 +721,10 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             let from: Vec<(usize, (Rc<Family>, f64))> = wanted
                 .iter()
                 .filter(|(_, honest)| *honest)
-                .filter_map(|&(i, _)| Self::family_split_of(pts, i).map(|fs| (i, fs)))
+                .filter_map(|&(i, _)| {
+                    Self::family_split_of(pts, i)
+                        .map(|(f, sa, sb)| (i, (f.clone(), 0.5 * (sa + sb))))
+                })
                 .collect();
             let fams: Vec<(Rc<Family>, f64)> = from.iter().map(|(_, fs)| fs.clone()).collect();
             let mut integrated = from
@@ -804,36 +808,34 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         let j = (i + 1) % n;
         let far_at_skip = pts[i].far_at_skip.min(pts[j].far_at_skip);
         let mut fam = None;
-        if let (Some((fa, sa)), Some((fb, sb))) = (&pts[i].fam, &pts[j].fam) {
-            if Rc::ptr_eq(fa, fb) && (sb - sa).abs() > 1e-9 {
-                let s = 0.5 * (sa + sb);
-                if let (true, Some((y, h))) = (honest, landed) {
-                    let q = self.scaled(t, &y);
-                    let chord = (plane[i] - plane[j]).norm();
-                    // (The landing, a distance, is cheaper to check first.)
-                    if super::index::point_segment_distance(q, plane[i], plane[j]) <= chord
-                        || self.family_conditioned(fa, *sa, *sb, plane[i], plane[j])
-                    {
-                        return Point {
-                            y,
-                            q,
-                            h: Some(h),
-                            run: None,
-                            fam: Some((fa.clone(), s)),
-                            far_at_skip,
-                            guessed: false,
-                        };
-                    }
-                    // Scattered: a piece of the family straddling the
-                    // stable manifold of a saddle, stretched 10⁹ times
-                    // since it was kept, put its points anywhere along
-                    // the front, and the halvings never resolved (seed 7
-                    // draw 2 of the space: 200,000 points in one
-                    // interval). The current curve is the better source.
-                    self.stats.family_scattered += 1;
-                } else {
-                    fam = Some((fa.clone(), s));
+        if let Some((fa, sa, sb)) = Self::family_split_of(pts, i) {
+            let s = 0.5 * (sa + sb);
+            if let (true, Some((y, h))) = (honest, landed) {
+                let q = self.scaled(t, &y);
+                let chord = (plane[i] - plane[j]).norm();
+                // (The landing, a distance, is cheaper to check first.)
+                if super::index::point_segment_distance(q, plane[i], plane[j]) <= chord
+                    || self.family_conditioned(fa, sa, sb, plane[i], plane[j])
+                {
+                    return Point {
+                        y,
+                        q,
+                        h: Some(h),
+                        run: None,
+                        fam: Some((fa.clone(), s)),
+                        far_at_skip,
+                        guessed: false,
+                    };
                 }
+                // Scattered: a piece of the family straddling the
+                // stable manifold of a saddle, stretched 10⁹ times
+                // since it was kept, put its points anywhere along
+                // the front, and the halvings never resolved (seed 7
+                // draw 2 of the space: 200,000 points in one
+                // interval). The current curve is the better source.
+                self.stats.family_scattered += 1;
+            } else {
+                fam = Some((fa.clone(), s));
             }
         }
         let k = |d: isize| (i as isize + d).rem_euclid(n as isize) as usize;
