@@ -2,8 +2,10 @@
 //! (`tlroa::model::space`) and the presets: time, points, refusals, and
 //! optionally brute-force agreement. Release build recommended:
 //!
-//!     cargo run --release --no-default-features --example survey -- 20 [seed] [--validate] [--no-presets] [--limiter]
+//!     cargo run --release --no-default-features --example survey -- 20 [seed] [--validate] [--boundary [--probe-offset-tols=K]] [--no-presets] [--limiter]
 //!
+//! `--boundary`: probes one tolerance (K) to either side of 400 in-band
+//! boundary segments per ramp rate, simulated (`validate::validate_boundary`).
 //! `--limiter`: each draw with a PLL frequency limit at 60 % of its
 //! fault-on peak (`model::space::sweep_limit_hz`, as `tests/engine_limiter.rs`),
 //! and only the draws that such a limit engages (≥ 1.2 Hz).
@@ -25,6 +27,13 @@ fn main() {
     let only: Option<usize> = args
         .iter()
         .find_map(|a| a.strip_prefix("--only=").and_then(|v| v.parse().ok()));
+    let offset_tols: f64 = args
+        .iter()
+        .find_map(|a| {
+            a.strip_prefix("--probe-offset-tols=")
+                .and_then(|v| v.parse().ok())
+        })
+        .unwrap_or(1.0);
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let mut sets: Vec<(String, Settings)> = Vec::new();
     if !flag("--no-presets") {
@@ -49,6 +58,7 @@ fn main() {
         sets.push((format!("random-{k}"), s));
     }
     let (mut ok, mut refused, mut failed, mut disagree) = (0, 0, 0, 0);
+    let mut boundary_bad = 0;
     for (name, s) in &sets {
         let started = std::time::Instant::now();
         let r = TlroaTable::compute(&s.system(), &s.scenario(), &|_| {});
@@ -174,9 +184,33 @@ fn main() {
                         Err(e) => line += &format!(" | validate error {e}"),
                     }
                 }
+                if flag("--boundary") {
+                    for e in &t.entries {
+                        match tlroa::validate::validate_boundary(&t, e, 400, offset_tols) {
+                            Ok(b) => {
+                                line += &format!(
+                                    " | boundary {:.1} kA/s: {} probes ({} skipped), {} false stable, {} false unstable",
+                                    e.ramp_a_per_s / 1e3,
+                                    b.probes,
+                                    b.skipped,
+                                    b.false_stable,
+                                    b.false_unstable
+                                );
+                                if b.false_stable + b.false_unstable > 0 {
+                                    boundary_bad += 1;
+                                    line += &format!(" {:?}\n    {}", b.examples, as_flags(s));
+                                }
+                            }
+                            Err(err) => line += &format!(" | boundary error {err}"),
+                        }
+                    }
+                }
                 println!("{line}");
             }
         }
+    }
+    if flag("--boundary") {
+        println!("{boundary_bad} ramp rates with boundary probes that disagree with brute force");
     }
     println!("{ok} computed, {refused} refused (no TLRoA exists), {failed} failed, {disagree} disagree with brute force");
 }

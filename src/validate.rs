@@ -166,6 +166,100 @@ pub fn validate(
         .collect()
 }
 
+/// The TLRoA's boundary against brute force across the whole covered band,
+/// not only where one fault trajectory crosses it: see [`validate_boundary`].
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct BoundaryValidation {
+    pub ramp_a_per_s: f64,
+    /// How far off the boundary the probes sit, in tolerances (scaled metric).
+    pub offset_tols: f64,
+    /// Probes simulated.
+    pub probes: usize,
+    /// Probes left out: another branch of the boundary within half the
+    /// offset (a thin tongue or sliver: the sign there says nothing about
+    /// this segment), or outside the covered band.
+    pub skipped: usize,
+    /// Probes the TLRoA calls stable that brute force finds unstable.
+    pub false_stable: usize,
+    /// Probes the TLRoA calls unstable that brute force finds stable.
+    pub false_unstable: usize,
+    /// The first few disagreeing probes: plane point (δ [rad], ω [rad/s])
+    /// and the TLRoA's signed distance there (scaled).
+    pub examples: Vec<([f64; 2], f64)>,
+}
+
+/// Probe the boundary of `entry`'s TLRoA: at the midpoints of up to
+/// `segments` of its in-band segments (evenly spread), a point
+/// `offset_tols` tolerances to either side, normal to the segment in the
+/// scaled metric, is simulated forward (the TLRoA's own criterion, as
+/// [`time_limited_stable`]) and compared with what the TLRoA says there.
+/// With the boundary within a small fraction of its tolerance of the true
+/// one, a probe one tolerance off is on the side the TLRoA says: each
+/// disagreement is a piece of boundary that is not where the region's edge
+/// is (a spurious branch, a missed one, or an error beyond the bound).
+pub fn validate_boundary(
+    table: &TlroaTable,
+    entry: &RampEntry,
+    segments: usize,
+    offset_tols: f64,
+) -> Result<BoundaryValidation, Error> {
+    let tl = &entry.tlroa;
+    let v = tl.vertices();
+    let n = v.len();
+    let m = tl.metric;
+    let r = offset_tols * tl.boundary_tol;
+    let stride = n.div_ceil(segments.max(1)).max(1);
+    let mut probes = Vec::new();
+    let mut skipped = 0;
+    for i in (0..n).step_by(stride) {
+        let (a, b) = (m.scale(&v[i]), m.scale(&v[(i + 1) % n]));
+        let d = b - a;
+        if d.norm() == 0.0 {
+            continue;
+        }
+        let normal = Vec2::new(-d[1], d[0]) / d.norm();
+        let mid = 0.5 * (a + b);
+        for side in [-1.0, 1.0] {
+            let q = mid + normal * (side * r);
+            let p = Vec2::new(q[0], q[1] * m.x2_scale);
+            let sd = tl.signed_distance(&p);
+            if !tl.covers(&p) || sd.abs() < 0.5 * r {
+                skipped += 1;
+            } else {
+                probes.push((p, sd));
+            }
+        }
+    }
+    let brute: Vec<bool> = probes
+        .par_iter()
+        .map(|(p, _)| time_limited_stable(table, entry, &entry.system.from_plane(0.0, p)))
+        .collect::<Result<_, Error>>()?;
+    let (mut false_stable, mut false_unstable) = (0, 0);
+    let mut examples = Vec::new();
+    for ((p, sd), stable) in probes.iter().zip(&brute) {
+        let claimed = *sd > 0.0;
+        if claimed != *stable {
+            if claimed {
+                false_stable += 1;
+            } else {
+                false_unstable += 1;
+            }
+            if examples.len() < 8 {
+                examples.push(([p[0], p[1]], *sd));
+            }
+        }
+    }
+    Ok(BoundaryValidation {
+        ramp_a_per_s: entry.ramp_a_per_s,
+        offset_tols,
+        probes: probes.len(),
+        skipped,
+        false_stable,
+        false_unstable,
+        examples,
+    })
+}
+
 /// `start + k·step` for every k that stays within the horizon (to one part
 /// in 10⁹ of a step), the last point exactly `horizon` when it is one:
 /// a grid whose last point overshoots the horizon by rounding compares a

@@ -3,7 +3,7 @@
 use tlroa::assessment::{all_windows, FaultOnPrediction};
 use tlroa::model::Settings;
 use tlroa::table::TlroaTable;
-use tlroa::validate::validate;
+use tlroa::validate::{validate, validate_boundary};
 
 fn table(preset: &str) -> (TlroaTable, FaultOnPrediction) {
     table_of(&Settings::preset(preset).unwrap()).unwrap()
@@ -47,6 +47,33 @@ fn agrees_with_brute_force(preset: &str) {
             r.ramp_a_per_s
         );
     }
+}
+
+/// The boundary itself, not only where the fault trajectory crosses it: a
+/// point one tolerance to either side of the midpoints of 400 in-band
+/// segments per ramp rate is on the side the TLRoA says (brute force).
+fn boundary_separates_settling_from_not(preset: &str) {
+    let (t, _) = table(preset);
+    for e in &t.entries {
+        let b = validate_boundary(&t, e, 400, 1.0).unwrap();
+        eprintln!("{preset}: {b:?}");
+        assert!(b.probes >= 400, "{preset}: {b:?}");
+        assert_eq!(
+            (b.false_stable, b.false_unstable),
+            (0, 0),
+            "{preset}: {b:?}"
+        );
+    }
+}
+
+#[test]
+fn paper_eq19_boundary_separates_settling_from_not() {
+    boundary_separates_settling_from_not("paper-eq19");
+}
+
+#[test]
+fn paper_table1_boundary_separates_settling_from_not() {
+    boundary_separates_settling_from_not("paper-table1");
 }
 
 #[test]

@@ -9,7 +9,7 @@ use std::io::Write;
 use tlroa::assessment::{all_windows, FaultOnPrediction};
 use tlroa::model::Settings;
 use tlroa::table::TlroaTable;
-use tlroa::validate::validate;
+use tlroa::validate::{validate, validate_boundary};
 
 #[derive(Debug, Args)]
 pub struct EngineArgs {
@@ -30,6 +30,13 @@ pub struct ValidateArgs {
     /// Disagreements this close to a TLRoA edge are not counted as errors [s].
     #[arg(long = "edge-margin-s", default_value_t = 0.5e-3)]
     pub edge_margin_s: f64,
+    /// Boundary probes: this many in-band boundary segments per ramp rate
+    /// get a point simulated to either side of their midpoint (0: none).
+    #[arg(long = "boundary-probes", default_value_t = 200)]
+    pub boundary_probes: usize,
+    /// How far off the boundary the probes sit, in boundary tolerances.
+    #[arg(long = "probe-offset-tols", default_value_t = 1.0)]
+    pub probe_offset_tols: f64,
 }
 
 /// Compute the table with a progress bar (one tick per ramp rate).
@@ -195,16 +202,36 @@ pub fn validate_cmd(args: &ValidateArgs) -> Result<()> {
         bar.inc(1)
     })?;
     bar.finish_and_clear();
+    let boundary = if args.boundary_probes > 0 {
+        let bar = progress::bar(table.entries.len() as u64, "boundary probes per ramp rate");
+        let b = table
+            .entries
+            .iter()
+            .map(|e| {
+                let r = validate_boundary(&table, e, args.boundary_probes, args.probe_offset_tols);
+                bar.inc(1);
+                r
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        bar.finish_and_clear();
+        b
+    } else {
+        Vec::new()
+    };
+    // A probe called stable that does not settle is a wrong answer; one
+    // called unstable that settles is a piece of the region the TLRoA
+    // missed (conservative): reported, not failed.
     let ok = report.iter().all(|r| {
         r.disagreements_away_from_edges == 0
             && r.eventual_violations == 0
             && r.window_midpoints_unstable == 0
-    });
+    }) && boundary.iter().all(|b| b.false_stable == 0);
     if args.common.json {
         let mut doc = header(&settings, &table);
         doc["grid_step_s"] = json!(args.grid_step_s);
         doc["edge_margin_s"] = json!(args.edge_margin_s);
         doc["agree"] = json!(ok);
+        doc["boundary_probes"] = json!(boundary);
         doc["ramp_rates"] = report
             .iter()
             .map(|r| {
@@ -251,6 +278,25 @@ pub fn validate_cmd(args: &ValidateArgs) -> Result<()> {
                 "  {} disagreements, {} of them farther than {} s from an edge; {} TLRoA-stable points not eventually stable",
                 r.disagreements, r.disagreements_away_from_edges, args.edge_margin_s, r.eventual_violations
             )?;
+        }
+        for b in &boundary {
+            writeln!(
+                out,
+                "ramp {:.1} kA/s, boundary probes {} tolerance(s) off: {} simulated ({} next to another branch or outside the band, left out), {} called stable that do not settle, {} called unstable that settle",
+                b.ramp_a_per_s / 1e3,
+                b.offset_tols,
+                b.probes,
+                b.skipped,
+                b.false_stable,
+                b.false_unstable
+            )?;
+            for (p, d) in &b.examples {
+                writeln!(
+                    out,
+                    "  at δ {:.4} rad, ω {:.3} rad/s (signed distance {:.4})",
+                    p[0], p[1], d
+                )?;
+            }
         }
         writeln!(
             out,

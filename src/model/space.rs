@@ -65,5 +65,8 @@ pub fn as_flags(s: &Settings) -> String {
     format!(
         "--preset paper-table1 --scr {:.4} --x-over-r {:.3} --kp {:.6} --ki {:.5} --pre-id-pu {:.4} --post-id-pu {:.4} --fault-vg-pu {:.4} --fault-id-pu {:.4} --fault-iq-pu {:.4} --settle-s {:.4} {}",
         s.scr, s.x_over_r, s.kp, s.ki, s.pre_id_pu, s.post_id_pu, s.fault_vg_pu, s.fault_id_pu, s.fault_iq_pu, s.settle_s, ramps.join(" ")
-    )
+    ) + &s
+        .pll_freq_limit_hz
+        .map(|hz| format!(" --pll-freq-limit-hz {hz}"))
+        .unwrap_or_default()
 }
