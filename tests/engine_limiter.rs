@@ -9,7 +9,7 @@ use tlroa::assessment::{all_windows, FaultOnPrediction};
 use tlroa::model::space::{as_flags, random_settings, sweep_limit_hz};
 use tlroa::model::Settings;
 use tlroa::table::{cache, TlroaTable};
-use tlroa::validate::validate;
+use tlroa::validate::{validate, validate_boundary};
 
 /// How long [s] and how hard (max |ω_u| / ω_max) the fault-on trajectory of
 /// `s` presses on the limiter within the horizon (1 ms grid).
@@ -65,6 +65,28 @@ fn limited(preset: &str, hz: f64) -> Settings {
     Settings {
         pll_freq_limit_hz: Some(hz),
         ..Settings::preset(preset).unwrap()
+    }
+}
+
+/// With the 3 Hz limiter the presets' boundaries are where brute force
+/// has the edge: a point one tolerance to either side of 400 in-band
+/// segments per ramp rate is on the side the TLRoA says. (Not so on every
+/// limited converter: README, "The boundary itself against brute force".)
+#[test]
+fn presets_with_a_3_hz_limiter_have_their_boundary_where_brute_force_has_the_edge() {
+    for preset in ["paper-eq19", "paper-table1"] {
+        let s = limited(preset, 3.0);
+        let t = TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}).unwrap();
+        for e in &t.entries {
+            let b = validate_boundary(&t, e, 400, 1.0).unwrap();
+            eprintln!("{preset} 3 Hz: {b:?}");
+            assert!(b.probes >= 400, "{preset}: {b:?}");
+            assert_eq!(
+                (b.false_stable, b.false_unstable),
+                (0, 0),
+                "{preset}: {b:?}"
+            );
+        }
     }
 }
 
