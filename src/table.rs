@@ -11,6 +11,7 @@ use crate::lyapunov::{auto_level, AutoLevel, QuadraticLyapunov};
 use crate::model::pll::PostFault;
 use crate::model::{Level, Mat2, Scenario, SystemParams};
 use crate::tlroa::{Tlroa, TlroaOptions};
+use crate::validate::validate_boundary;
 use crate::Error;
 use rayon::prelude::*;
 
@@ -51,6 +52,12 @@ pub struct TlroaTable {
     /// The ramp rates whose TLRoA could not be computed (not known).
     pub failed: Vec<FailedRamp>,
 }
+
+/// Boundary segments probed per ramp rate of a limited PLL
+/// ([`TlroaTable::probe_limited`]): 400 finds the 5 wrong probes of the one
+/// limited converter of the space known to need it (seed 92026 draw 5 of
+/// `model::space`, 43.6 kA/s); ~0.3 s per ramp rate.
+pub const LIMITED_PROBE_SEGMENTS: usize = 400;
 
 impl TlroaTable {
     /// Compute every ramp rate's TLRoA; `on_done` is called (from any thread)
@@ -123,14 +130,63 @@ impl TlroaTable {
                 }
             }
         }
-        match first_error {
-            Some(e) if entries.is_empty() => Err(e),
-            _ => Ok(TlroaTable {
-                entries,
-                failed,
-                ..shell
-            }),
+        let mut table = TlroaTable {
+            entries,
+            failed,
+            ..shell
+        };
+        let probe_error = table.probe_limited();
+        // (The probes' rejection first: it emptied the table.)
+        match probe_error.or(first_error) {
+            Some(e) if table.entries.is_empty() => Err(e),
+            _ => Ok(table),
         }
+    }
+
+    /// With a PLL frequency limiter the backward problem can be ill
+    /// conditioned (in saturation ξ leaves the limit backwards at
+    /// e^{(k_i/k_p)t}, and the normal errors of the front with it), so each
+    /// limited TLRoA is checked against brute force before it is served:
+    /// boundary probes ([`validate_boundary`], [`LIMITED_PROBE_SEGMENTS`]
+    /// segments, one tolerance off). A ramp rate with a probe called stable
+    /// that does not settle becomes not known. Returns the first such
+    /// rejection as an error (the table's, should no ramp rate be left).
+    fn probe_limited(&mut self) -> Option<Error> {
+        if self
+            .entries
+            .first()
+            .is_none_or(|e| e.system.model.omega_limit_rad_s.is_none())
+        {
+            return None;
+        }
+        let checks = self
+            .entries
+            .par_iter()
+            .map(|e| validate_boundary(self, e, LIMITED_PROBE_SEGMENTS, 1.0))
+            .collect::<Vec<_>>();
+        let mut first = None;
+        let entries = std::mem::take(&mut self.entries);
+        for (e, check) in entries.into_iter().zip(checks) {
+            let reason = match check {
+                Ok(b) if b.false_stable == 0 => {
+                    self.entries.push(e);
+                    continue;
+                }
+                Err(err) => format!("TLRoA not checked against brute force: {err}"),
+                Ok(b) => format!(
+                "TLRoA not trusted: {} states one boundary tolerance inside it do not settle by brute force ({} probed to either side; a PLL frequency limiter makes the backward problem ill-conditioned here)",
+                b.false_stable, b.probes
+            ),
+            };
+            let reason = one_line(&reason);
+            first.get_or_insert_with(|| Error::Boundary(reason.clone()));
+            self.failed.push(FailedRamp {
+                ramp_a_per_s: e.ramp_a_per_s,
+                system: e.system,
+                reason,
+            });
+        }
+        first
     }
 
     /// Every ramp rate of the scenario, in its order: the TLRoA, or why not.
@@ -282,7 +338,9 @@ pub mod cache {
     // 9: points advanced four abreast (`wide`'s `sin`, within an ulp or two
     // of libm's: the same steps, states differing in the last bits).
     // 10: the lanes' step control in vector arithmetic (`wide`'s ln, exp).
-    const ENGINE_VERSION: u32 = 10;
+    // 11: a limited PLL's TLRoA is served only if its boundary probes agree
+    // with brute force (`TlroaTable::probe_limited`).
+    const ENGINE_VERSION: u32 = 11;
 
     #[derive(serde::Serialize, serde::Deserialize)]
     struct Stored {

@@ -150,6 +150,7 @@ fn converters_of_the_space_with_an_engaged_limiter_agree_with_brute_force() {
     let mut rng = rand::rngs::StdRng::seed_from_u64(SEED);
     let mut checked = 0;
     let mut over_cap = Vec::new();
+    let mut untrusted = Vec::new();
     for k in 0..80 {
         if checked == WANTED {
             break;
@@ -173,6 +174,17 @@ fn converters_of_the_space_with_an_engaged_limiter_agree_with_brute_force() {
             Ok(t) => t,
             Err(e @ (tlroa::Error::NotHurwitz(_) | tlroa::Error::NoEquilibrium(_))) => {
                 eprintln!("set {k}: refused: {e}");
+                continue;
+            }
+            // Set 5 (1.24 Hz, k_i/k_p 44 /s): its limited TLRoA is not
+            // served, its boundary probes call states stable that do not
+            // settle (`TlroaTable::probe_limited`); loud, not known. Any
+            // other set so rejected is this test's failure.
+            Err(tlroa::Error::Boundary(why)) if why.contains("not trusted") => {
+                eprintln!("set {k}: {why}\n  tlroa windows {flags} --pll-freq-limit-hz {hz}");
+                if k != 5 {
+                    untrusted.push(k);
+                }
                 continue;
             }
             // Known gap: a limited TLRoA can exceed the work cap where the
@@ -217,6 +229,29 @@ fn converters_of_the_space_with_an_engaged_limiter_agree_with_brute_force() {
     }
     assert_eq!(checked, WANTED, "sets of the space with windows checked");
     assert!(over_cap.is_empty(), "sets {over_cap:?} over the caps");
+    assert!(untrusted.is_empty(), "sets {untrusted:?} not trusted");
+}
+
+/// Set 5 of the sweep above (1.24 Hz, k_i/k_p = 44 /s): the limited TLRoA
+/// of its 43.6 kA/s ramp rate puts states inside it that brute force finds
+/// do not settle (its boundary probes); it is refused in one line, so the
+/// monitor reports that ramp rate not known instead of a wrong "stable".
+#[test]
+fn a_limited_tlroa_that_brute_force_contradicts_is_not_served() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(9_2026);
+    let mut s = random_settings(&mut rng);
+    for _ in 0..5 {
+        s = random_settings(&mut rng);
+    }
+    let pred = FaultOnPrediction::from_pre_fault(&s.system(), &s.scenario(), s.horizon_s).unwrap();
+    s.pll_freq_limit_hz = Some(sweep_limit_hz(pred.peak_omega_rad_s()).unwrap());
+    s.ramp_ka_per_s.truncate(1);
+    match TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}) {
+        Err(tlroa::Error::Boundary(why)) => {
+            assert!(why.contains("not trusted") && !why.contains('\n'), "{why}")
+        }
+        other => panic!("{}: {:?}", as_flags(&s), other.map(|t| t.entries.len())),
+    }
 }
 
 /// Without a limit nothing changes: the settings hash (the table cache's
