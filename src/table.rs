@@ -152,13 +152,8 @@ impl TlroaTable {
     /// that does not settle becomes not known. Returns the first such
     /// rejection as an error (the table's, should no ramp rate be left).
     fn probe_limited(&mut self) -> Option<Error> {
-        if self
-            .entries
-            .first()
-            .is_none_or(|e| e.system.model.omega_limit_rad_s.is_none())
-        {
-            return None;
-        }
+        // (Only a limited PLL is probed.)
+        self.params.pll.freq_limit_rad_s?;
         let checks = self
             .entries
             .par_iter()

@@ -3,7 +3,10 @@
 use tlroa::assessment::{all_windows, FaultOnPrediction};
 use tlroa::model::Settings;
 use tlroa::table::TlroaTable;
-use tlroa::validate::{validate, validate_boundary};
+use tlroa::validate::validate;
+
+#[path = "common/boundary.rs"]
+mod boundary;
 
 fn table(preset: &str) -> (TlroaTable, FaultOnPrediction) {
     table_of(&Settings::preset(preset).unwrap()).unwrap()
@@ -54,16 +57,7 @@ fn agrees_with_brute_force(preset: &str) {
 /// segments per ramp rate is on the side the TLRoA says (brute force).
 fn boundary_separates_settling_from_not(preset: &str) {
     let (t, _) = table(preset);
-    for e in &t.entries {
-        let b = validate_boundary(&t, e, 400, 1.0).unwrap();
-        eprintln!("{preset}: {b:?}");
-        assert!(b.probes >= 400, "{preset}: {b:?}");
-        assert_eq!(
-            (b.false_stable, b.false_unstable),
-            (0, 0),
-            "{preset}: {b:?}"
-        );
-    }
+    boundary::boundary_agrees(preset, &t, 400, 400, "");
 }
 
 #[test]

@@ -9,7 +9,10 @@ use tlroa::assessment::{all_windows, FaultOnPrediction};
 use tlroa::model::space::{as_flags, random_settings, sweep_limit_hz};
 use tlroa::model::Settings;
 use tlroa::table::{cache, TlroaTable};
-use tlroa::validate::{validate, validate_boundary};
+use tlroa::validate::validate;
+
+#[path = "common/boundary.rs"]
+mod boundary;
 
 /// How long [s] and how hard (max |ω_u| / ω_max) the fault-on trajectory of
 /// `s` presses on the limiter within the horizon (1 ms grid).
@@ -77,16 +80,7 @@ fn presets_with_a_3_hz_limiter_have_their_boundary_where_brute_force_has_the_edg
     for preset in ["paper-eq19", "paper-table1"] {
         let s = limited(preset, 3.0);
         let t = TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}).unwrap();
-        for e in &t.entries {
-            let b = validate_boundary(&t, e, 400, 1.0).unwrap();
-            eprintln!("{preset} 3 Hz: {b:?}");
-            assert!(b.probes >= 400, "{preset}: {b:?}");
-            assert_eq!(
-                (b.false_stable, b.false_unstable),
-                (0, 0),
-                "{preset}: {b:?}"
-            );
-        }
+        boundary::boundary_agrees(&format!("{preset} 3 Hz"), &t, 400, 400, "");
     }
 }
 

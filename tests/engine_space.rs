@@ -13,7 +13,10 @@ use rand::SeedableRng;
 use tlroa::assessment::FaultOnPrediction;
 use tlroa::model::space::{as_flags, random_settings};
 use tlroa::table::TlroaTable;
-use tlroa::validate::{validate, validate_boundary};
+use tlroa::validate::validate;
+
+#[path = "common/boundary.rs"]
+mod boundary;
 
 /// The test's own seed: the same 20 converters on every run.
 const SEED: u64 = 20261215;
@@ -92,14 +95,5 @@ fn agrees_with_brute_force(name: &str, table: &TlroaTable, horizon_s: f64, flags
     }
     // And the boundary across the band: probes one tolerance to either side
     // of 200 in-band segments per ramp rate are where the TLRoA says.
-    for e in &table.entries {
-        let b = validate_boundary(table, e, 200, 1.0).unwrap();
-        eprintln!("{name} {:.1} kA/s boundary: {b:?}", e.ramp_a_per_s / 1e3);
-        assert_eq!(
-            (b.false_stable, b.false_unstable),
-            (0, 0),
-            "{name}, {} A/s: the boundary is not where brute force puts the edge: {b:?}\n  tlroa validate {flags}",
-            e.ramp_a_per_s
-        );
-    }
+    boundary::boundary_agrees(name, table, 200, 0, &format!("\n  tlroa validate {flags}"));
 }
