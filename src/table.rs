@@ -56,7 +56,8 @@ pub struct TlroaTable {
 /// Boundary segments probed per ramp rate of a limited PLL
 /// ([`TlroaTable::probe_limited`]): 400 finds the 5 wrong probes of the one
 /// limited converter of the space known to need it (seed 92026 draw 5 of
-/// `model::space`, 43.6 kA/s); ~0.3 s per ramp rate.
+/// `model::space`, 43.6 kA/s); 0.22–0.29 s of CPU per ramp rate on the 3 Hz
+/// presets (release, measured through `tlroa validate`).
 pub const LIMITED_PROBE_SEGMENTS: usize = 400;
 
 impl TlroaTable {
