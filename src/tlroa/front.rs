@@ -136,6 +136,21 @@ struct Point {
     guessed: bool,
 }
 
+impl Point {
+    /// A slot about to be overwritten (in-place insertion).
+    fn placeholder() -> Point {
+        Point {
+            y: Vec2::zeros(),
+            q: Vec2::zeros(),
+            h: None,
+            run: None,
+            fam: None,
+            far_at_skip: 0.0,
+            guessed: false,
+        }
+    }
+}
+
 /// The front at a settling-phase skip and its families' times then, to
 /// resume from should the skip matter.
 struct AtSkip {
@@ -332,6 +347,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         // than what was traced before it (cheaper than a trace from the
         // start with a wider margin).
         let mut at_skip: Option<AtSkip> = None;
+        let mut spare: Vec<Point> = Vec::new();
         loop {
             while t > 0.0 {
                 let mut t_b = (t - dt).max(0.0);
@@ -344,12 +360,17 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                 {
                     t_b = b;
                 }
-                let mut moved = pts.clone();
+                // (Into a kept buffer: a fresh one each interval cost its
+                // page faults.)
+                spare.clear();
+                spare.extend(pts.iter().cloned());
+                let mut moved = std::mem::take(&mut spare);
                 self.advance_points(&mut moved, t, t_b)?;
                 self.stats.work += moved.len();
                 // The longest resolved segment, in tolerances, after the interval.
                 let stretch = self.worst_resolved(&pts, &moved);
                 if stretch > REDO_STRETCH && t - t_b > MIN_INTERVAL_S {
+                    spare = moved;
                     self.stats.redone += 1;
                     dt = (t - t_b) * (0.9 * REDO_STRETCH.ln() / stretch.ln()).clamp(0.1, 0.5);
                     continue;
@@ -365,7 +386,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                 }
                 .clamp(MIN_INTERVAL_S, MAX_INTERVAL_S);
                 t = t_b;
-                pts = moved;
+                spare = std::mem::replace(&mut pts, moved);
                 self.refine(&mut pts, t, t == 0.0)?;
                 self.make_families(&mut pts, t);
                 self.thin(&mut pts);
@@ -571,11 +592,16 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
     fn needs_honest(&self, excess: &[f64]) -> Vec<bool> {
         let n = excess.len();
         let mut need = vec![false; n];
-        for i in 0..n {
-            if excess[i] <= self.band.compare {
-                for d in 0..=2 * ACCURATE_REACH {
-                    need[(i + n + d - ACCURATE_REACH) % n] = true;
+        // (Indices wrapped by a compare, not `%`: the division was 5–8 % of
+        // a trace.)
+        for i in (0..n).filter(|&i| excess[i] <= self.band.compare) {
+            let mut k = (i + n - ACCURATE_REACH % n) % n;
+            for _ in 0..(2 * ACCURATE_REACH + 1).min(n) {
+                if k >= n {
+                    k -= n;
                 }
+                need[k] = true;
+                k += 1;
             }
         }
         need
@@ -646,12 +672,16 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
     /// Guessed points that now need an honest place get it from their
     /// family's kept polyline.
     /// Returns the indices of the points that moved.
-    fn settle_guessed(&mut self, pts: &mut [Point], t: f64) -> Result<Vec<usize>, Error> {
+    /// (`need`: [`Self::needs_honest`] of the points as they are.)
+    fn settle_guessed(
+        &mut self,
+        pts: &mut [Point],
+        need: &[bool],
+        t: f64,
+    ) -> Result<Vec<usize>, Error> {
         if !pts.iter().any(|p| p.guessed) {
             return Ok(Vec::new());
         }
-        let excess: Vec<f64> = pts.iter().map(|p| self.band.excess(&p.q)).collect();
-        let need = self.needs_honest(&excess);
         let moved: Vec<usize> = (0..pts.len())
             .filter(|&k| pts[k].guessed && need[k])
             .collect();
@@ -686,15 +716,20 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             // Guesses now near the band (or next to it) first get their
             // honest place.
             let n = pts.len();
-            for k in self.settle_guessed(pts, t)? {
+            let mut excess: Vec<f64> = pts.iter().map(|p| self.band.excess(&p.q)).collect();
+            let mut need = self.needs_honest(&excess);
+            let settled = self.settle_guessed(pts, &need, t)?;
+            for &k in &settled {
                 // The segments whose four points hold k.
                 for d in [n - 2, n - 1, 0, 1] {
                     look[(k + d) % n] = true;
                 }
+                excess[k] = self.band.excess(&pts[k].q);
+            }
+            if !settled.is_empty() {
+                need = self.needs_honest(&excess);
             }
             let plane: Vec<Vec2> = pts.iter().map(|p| p.q).collect();
-            let excess: Vec<f64> = plane.iter().map(|p| self.band.excess(p)).collect();
-            let need = self.needs_honest(&excess);
             let mut wanted: Vec<(usize, bool)> = Vec::new();
             for i in (0..n).filter(|&i| look[i]) {
                 let j = (i + 1) % n;
@@ -742,26 +777,30 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             }
             let inserted = splits.len();
             let m = n + inserted;
-            let mut out: Vec<Point> = Vec::with_capacity(m);
             let mut next_look = vec![false; m];
-            // Where each old point lands, and each new one.
-            let mut new_at: Vec<usize> = Vec::with_capacity(inserted);
-            let mut splits = splits.into_iter().peekable();
-            for (i, p) in std::mem::take(pts).into_iter().enumerate() {
-                out.push(p);
-                if splits.peek().is_some_and(|(k, _)| *k == i) {
-                    let (_, q) = splits.next().expect("peeked");
-                    new_at.push(out.len());
-                    out.push(q);
+            // The new points go in place, from the back: the points before
+            // the first split do not move. (A new vector each pass was a
+            // third of a trace on some sets: its copy and the page faults
+            // of its fresh memory.)
+            let first = splits[0].0;
+            pts.resize_with(m, Point::placeholder);
+            let mut dst = m;
+            let mut splits = splits.into_iter().rev().peekable();
+            for i in (first..n).rev() {
+                if let Some((_, q)) = splits.next_if(|(k, _)| *k == i) {
+                    dst -= 1;
+                    pts[dst] = q;
+                    // Segments (i−1, i), (i, c), (c, j), (j, j+1) changed.
+                    for d in [m - 2, m - 1, 0, 1] {
+                        next_look[(dst + d) % m] = true;
+                    }
+                }
+                dst -= 1;
+                if dst != i {
+                    pts.swap(dst, i);
                 }
             }
-            for &c in &new_at {
-                // Segments (i−1, i), (i, c), (c, j), (j, j+1) changed.
-                for d in [m - 2, m - 1, 0, 1] {
-                    next_look[(c + d) % m] = true;
-                }
-            }
-            *pts = out;
+            debug_assert_eq!(dst, first);
             look = next_look;
             self.stats.points_created += inserted;
             self.check_caps(pts.len(), t)?;
