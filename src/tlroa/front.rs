@@ -124,8 +124,10 @@ struct Point {
     q: Vec2,
     h: Option<f64>,
     /// The integrator's own run ahead of `y` (its steps do not end at the
-    /// intervals' ends); `None` when `y` was just placed.
-    run: Option<Run<2>>,
+    /// intervals' ends); `None` when `y` was just placed. (Boxed: the
+    /// points are moved about on every insertion, and the run is two
+    /// thirds of a point.)
+    run: Option<Box<Run<2>>>,
     fam: Option<(Rc<Family>, f64)>,
     /// How far beyond the compared region it was when the settling phase
     /// was skipped (0: inside it, or no skip).
@@ -304,14 +306,18 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         let tol = &self.opts.integration;
         for p in pts.iter_mut() {
             if !p.run.as_ref().is_some_and(|r| r.stop() == lo) {
-                p.run = Some(Run::start(f, t, p.y, lo, hi, p.h, tol));
+                let run = Run::start(f, t, p.y, lo, hi, p.h, tol);
+                match &mut p.run {
+                    Some(b) => **b = run,
+                    None => p.run = Some(Box::new(run)),
+                }
             }
         }
         let (e0, e1) = (Lanes::splat(self.x_eq[0]), Lanes::splat(self.x_eq[1]));
         let g = |t: Lanes, y: [Lanes; 2]| self.sys.derivative_lanes(t, [y[0] + e0, y[1] + e1]);
         let mut runs: Vec<&mut Run<2>> = pts
             .iter_mut()
-            .map(|p| p.run.as_mut().expect("started above"))
+            .map(|p| &mut **p.run.as_mut().expect("started above"))
             .collect();
         let (ys, evaluations) = runs_at(g, &mut runs, t_b, tol)?;
         self.rhs.set(self.rhs.get() + evaluations);
@@ -347,7 +353,8 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         // than what was traced before it (cheaper than a trace from the
         // start with a wider margin).
         let mut at_skip: Option<AtSkip> = None;
-        let mut spare: Vec<Point> = Vec::new();
+        let mut before: Vec<(Vec2, Vec2, Option<f64>)> = Vec::new();
+        let mut runs_before: Vec<Option<Run<2>>> = Vec::new();
         loop {
             while t > 0.0 {
                 let mut t_b = (t - dt).max(0.0);
@@ -360,17 +367,25 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                 {
                     t_b = b;
                 }
-                // (Into a kept buffer: a fresh one each interval cost its
-                // page faults.)
-                spare.clear();
-                spare.extend(pts.iter().cloned());
-                let mut moved = std::mem::take(&mut spare);
-                self.advance_points(&mut moved, t, t_b)?;
-                self.stats.work += moved.len();
+                // Where the points and their runs were, to redo the
+                // interval from. (A copy of the whole front each interval,
+                // families' handles and all, was 5–15 % of a trace.)
+                before.clear();
+                before.extend(pts.iter().map(|p| (p.y, p.q, p.h)));
+                runs_before.clear();
+                runs_before.extend(pts.iter().map(|p| p.run.as_deref().copied()));
+                self.advance_points(&mut pts, t, t_b)?;
+                self.stats.work += pts.len();
                 // The longest resolved segment, in tolerances, after the interval.
-                let stretch = self.worst_resolved(&pts, &moved);
+                let stretch = self.worst_resolved(&before, &pts);
                 if stretch > REDO_STRETCH && t - t_b > MIN_INTERVAL_S {
-                    spare = moved;
+                    for ((p, &(y, q, h)), run) in pts.iter_mut().zip(&before).zip(&runs_before) {
+                        (p.y, p.q, p.h) = (y, q, h);
+                        match (&mut p.run, run) {
+                            (Some(b), Some(r)) => **b = *r,
+                            (slot, r) => *slot = r.map(Box::new),
+                        }
+                    }
                     self.stats.redone += 1;
                     dt = (t - t_b) * (0.9 * REDO_STRETCH.ln() / stretch.ln()).clamp(0.1, 0.5);
                     continue;
@@ -386,7 +401,6 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                 }
                 .clamp(MIN_INTERVAL_S, MAX_INTERVAL_S);
                 t = t_b;
-                spare = std::mem::replace(&mut pts, moved);
                 self.refine(&mut pts, t, t == 0.0)?;
                 self.make_families(&mut pts, t);
                 self.thin(&mut pts);
@@ -566,10 +580,11 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
     /// units of its tolerance.
     /// (A sparse segment, longer than the tolerance before the interval,
     /// counts in units of its length then: its stretch.)
-    fn worst_resolved(&self, before: &[Point], pts: &[Point]) -> f64 {
+    /// (`before`: each point's place, scaled place and step before it.)
+    fn worst_resolved(&self, before: &[(Vec2, Vec2, Option<f64>)], pts: &[Point]) -> f64 {
         let n = pts.len();
         let plane: Vec<Vec2> = pts.iter().map(|p| p.q).collect();
-        let was: Vec<Vec2> = before.iter().map(|p| p.q).collect();
+        let was: Vec<Vec2> = before.iter().map(|b| b.1).collect();
         let mut worst = 0.0f64;
         for i in 0..n {
             let j = (i + 1) % n;
