@@ -5,7 +5,7 @@
 //!     cargo run --release --no-default-features --example survey -- 20 [seed] [--validate] [--boundary [--probe-offset-tols=K]] [--no-presets] [--limiter]
 //!
 //! `--boundary`: probes one tolerance (K) to either side of 400 in-band
-//! boundary segments per ramp rate, simulated (`validate::validate_boundary`).
+//! boundary segments per ramp rate (`--probe-segments=N`), simulated (`validate::validate_boundary`).
 //! `--limiter`: each draw with a PLL frequency limit at 60 % of its
 //! fault-on peak (`model::space::sweep_limit_hz`, as `tests/engine_limiter.rs`),
 //! and only the draws that such a limit engages (≥ 1.2 Hz).
@@ -34,6 +34,13 @@ fn main() {
                 .and_then(|v| v.parse().ok())
         })
         .unwrap_or(1.0);
+    let probe_segments: usize = args
+        .iter()
+        .find_map(|a| {
+            a.strip_prefix("--probe-segments=")
+                .and_then(|v| v.parse().ok())
+        })
+        .unwrap_or(400);
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let mut sets: Vec<(String, Settings)> = Vec::new();
     if !flag("--no-presets") {
@@ -186,7 +193,8 @@ fn main() {
                 }
                 if flag("--boundary") {
                     for e in &t.entries {
-                        match tlroa::validate::validate_boundary(&t, e, 400, offset_tols) {
+                        match tlroa::validate::validate_boundary(&t, e, probe_segments, offset_tols)
+                        {
                             Ok(b) => {
                                 line += &format!(
                                     " | boundary {:.1} kA/s: {} probes ({} skipped), {} false stable, {} false unstable",
