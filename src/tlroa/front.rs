@@ -368,8 +368,10 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                     t_b = b;
                 }
                 // Where the points and their runs were, to redo the
-                // interval from. (A copy of the whole front each interval,
-                // families' handles and all, was 5–15 % of a trace.)
+                // interval from. (A clone of the whole front each interval
+                // and a new vector per insertion pass were together ~20 %
+                // of a `paper-table1` trace: copies and the page faults of
+                // fresh memory.)
                 before.clear();
                 before.extend(pts.iter().map(|p| (p.y, p.q, p.h)));
                 runs_before.clear();
@@ -794,9 +796,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             let m = n + inserted;
             let mut next_look = vec![false; m];
             // The new points go in place, from the back: the points before
-            // the first split do not move. (A new vector each pass was a
-            // third of a trace on some sets: its copy and the page faults
-            // of its fresh memory.)
+            // the first split do not move, and no fresh memory is touched.
             let first = splits[0].0;
             pts.resize_with(m, Point::placeholder);
             let mut dst = m;
