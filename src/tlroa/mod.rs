@@ -133,11 +133,12 @@ pub struct TlroaOptions {
     /// Hard cap on boundary points held at once; exceeding it is an error.
     pub max_samples: usize,
     /// Hard cap on point-intervals integrated; exceeding it is an error.
-    /// 2·10⁷ is 15–25 s of one core here (how long a TLRoA that cannot be
-    /// had takes to fail): seed 7's draw 7 needs 1.47·10⁷ (16 s), the
-    /// 7.9 Hz and 2.9 Hz limited draws 38 and 52 of seed 92026 1.37·10⁷
-    /// and 1.06·10⁷ (2.5 s and 1.8 s); seed 7's draw 10 is not resolved
-    /// within 4·10⁷ (55 s), 92026's draw 71 not within 2·10⁷.
+    /// 4·10⁶ is 3–5 s of one core here: draw 2 of the space's seed 92026
+    /// needs 3.7·10⁶ (4.9 s; brute force agrees); seed 7's draw 7 needs
+    /// 1.7·10⁷ (19 s); its draw 10 is not resolved within 5·10⁷. (2·10⁷
+    /// served draw 7, whose boundary where its front never stills, at the
+    /// band's top edge, is 0.7 tolerances off, stable slivers included:
+    /// not raised until that is traced right.)
     pub max_work: usize,
     /// Integrator settings of each backward trajectory.
     pub integration: Tolerances,
@@ -153,7 +154,7 @@ impl TlroaOptions {
             band_x2: None,
             initial_samples: 64,
             max_samples: 200_000,
-            max_work: 20_000_000,
+            max_work: 4_000_000,
             // rtol 1e-5 puts the points within ~1e-3 (metric units) of a
             // rtol 1e-12 reference on paper-eq19: the post-clearing point
             // moves that far in about 0.1 ms, well inside the 0.5 ms that
@@ -531,8 +532,7 @@ mod tests {
         let mut opts = TlroaOptions::new(0.5, 40.0, 0.01, 1.0);
         opts.integration.rtol = 1e-10;
         opts.integration.atol = 1e-12;
-        // 40 s around a slowly attracting cycle: more work than the default
-        // cap was before it was raised to this.
+        // 40 s around a slowly attracting cycle: more work than the default cap.
         opts.max_work = 20_000_000;
         let r = Tlroa::compute(&sys, &v, &opts).unwrap();
         let max_x1 = r.vertices().iter().map(|p| p[0].abs()).fold(0.0, f64::max);
