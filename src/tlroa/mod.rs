@@ -114,6 +114,10 @@ pub struct StoredTlroa {
     pub stats: TraceStats,
 }
 
+/// The integration tolerance of the second try of a TLRoA that the first
+/// could not trace within the caps ([`Tlroa::compute`]).
+pub const RETRY_RTOL: f64 = 1e-7;
+
 /// How a TLRoA is computed.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TlroaOptions {
@@ -138,7 +142,9 @@ pub struct TlroaOptions {
     /// 1.7·10⁷ (19 s); its draw 10 is not resolved within 5·10⁷. (2·10⁷
     /// served draw 7, whose boundary where its front never stills, at the
     /// band's top edge, is 0.7 tolerances off, stable slivers included:
-    /// not raised until that is traced right.)
+    /// not raised until that is traced right. A trace over the caps is
+    /// tried once more at [`RETRY_RTOL`]: draw 7's first ramp rate then
+    /// needs 1.9·10⁶ and brute force agrees.)
     pub max_work: usize,
     /// Integrator settings of each backward trajectory.
     pub integration: Tolerances,
@@ -212,7 +218,26 @@ impl Tlroa {
             .map(|k| lyap.level_point(opts.level, std::f64::consts::TAU * k as f64 / 8.0))
             .collect();
         let ccw = signed_area(&ellipse) > 0.0;
-        let (boundary, stats) = front::trace(sys, lyap, opts, t_end)?;
+        let (boundary, stats) = match front::trace(sys, lyap, opts, t_end) {
+            // Over a cap, or a segment unresolved: traced long, the points'
+            // integration error amplified into windings that are not there
+            // can be what it ran into (seed 7 draw 7 of the space: 14.7 M
+            // point-intervals at rtol 10⁻⁵ and a boundary 0.7 ε off at the
+            // band's edge; 1.9 M at 10⁻⁷ and brute force agrees). Once more,
+            // integrated 100× tighter, within the same caps.
+            Err(Error::Boundary(why)) if opts.integration.rtol > RETRY_RTOL => {
+                let mut tight = *opts;
+                tight.integration.rtol = RETRY_RTOL;
+                front::trace(sys, lyap, &tight, t_end).map_err(|e| match e {
+                    Error::Boundary(again) => Error::Boundary(format!(
+                        "{again} (integrated at rtol {RETRY_RTOL:e}, after at rtol {:e}: {why})",
+                        opts.integration.rtol
+                    )),
+                    e => e,
+                })?
+            }
+            r => r?,
+        };
         let band = opts.band_x2.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
         let mut tl = Self::from_boundary(boundary, ccw, t_end, opts, sys.period(), band, stats)?;
         tl.compute_ms = started.elapsed().as_secs_f64() * 1e3;
