@@ -6,8 +6,9 @@
 //! rotating periodic orbit that dips into the band (a new winding every
 //! ~70 ms of backward time, each a few 10⁻⁴ from the last); it exceeded the
 //! work cap until the convergence test compared fronts folded onto one
-//! period of δ. No set may exceed the caps now. Draw 2 of seed 7 has its
-//! own test below (a family stretched past its precision).
+//! period of δ. No set may exceed the caps now. Draws 2 and 7 of seed 7
+//! have their own tests below (a family stretched past its precision; a
+//! trace over the caps retried with tighter integration).
 
 use rand::SeedableRng;
 use tlroa::assessment::FaultOnPrediction;
@@ -71,6 +72,37 @@ fn a_family_stretched_past_its_precision_does_not_scatter_the_front() {
     let table = TlroaTable::compute(&s.system(), &s.scenario(), &|_| {})
         .unwrap_or_else(|e| panic!("{e}\n  tlroa windows {flags}"));
     agrees_with_brute_force("seed 7 draw 2", &table, s.horizon_s, &flags);
+}
+
+/// Draw 7 of seed 7 (SCR 1.15, X/R 22, ω_n ≈ 10 rad/s, settle 4.6 s): at
+/// rtol 10⁻⁵ its backward front never stills and runs over the work cap
+/// (raised to 20 M, it got there and was 0.7 ε off at the band's edge: its
+/// own integration error, amplified). Traced once more at
+/// `tlroa::tlroa::RETRY_RTOL` its 24.6 kA/s front stills after 1.9 s of
+/// settling and brute force agrees; 35.2 kA/s stays over the caps: not
+/// known, with both tries in its reason.
+#[test]
+fn a_trace_over_the_caps_is_retried_with_tighter_integration() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+    let s = (0..=7).map(|_| random_settings(&mut rng)).last().unwrap();
+    let flags = as_flags(&s);
+    eprintln!("tlroa windows {flags}");
+    let table = TlroaTable::compute(&s.system(), &s.scenario(), &|_| {})
+        .unwrap_or_else(|e| panic!("{e}\n  tlroa windows {flags}"));
+    assert_eq!(table.entries.len(), 1, "{:?}", table.failed);
+    let e = &table.entries[0];
+    assert!(
+        e.tlroa.stats.settle_integrated_s < 0.5 * s.settle_s,
+        "the tighter trace stills: {:?}",
+        e.tlroa.stats
+    );
+    let f = &table.failed[0];
+    assert!(
+        f.reason.contains("rtol 1e-7") && !f.reason.contains('\n'),
+        "{}",
+        f.reason
+    );
+    agrees_with_brute_force("seed 7 draw 7", &table, s.horizon_s, &flags);
 }
 
 /// Brute force on a 2 ms grid agrees with `table`'s windows away from edges
