@@ -17,6 +17,12 @@ use tlroa::model::Settings;
 use tlroa::table::TlroaTable;
 use tlroa::validate::validate;
 
+/// The value of a `--name=value` argument, if given and well formed.
+fn value<T: std::str::FromStr>(args: &[String], name: &str) -> Option<T> {
+    args.iter()
+        .find_map(|a| a.strip_prefix(name).and_then(|v| v.parse().ok()))
+}
+
 fn main() {
     env_logger::init();
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -24,23 +30,9 @@ fn main() {
     let nums: Vec<u64> = args.iter().filter_map(|a| a.parse().ok()).collect();
     let n = nums.first().copied().unwrap_or(20) as usize;
     let seed = nums.get(1).copied().unwrap_or(20261215);
-    let only: Option<usize> = args
-        .iter()
-        .find_map(|a| a.strip_prefix("--only=").and_then(|v| v.parse().ok()));
-    let offset_tols: f64 = args
-        .iter()
-        .find_map(|a| {
-            a.strip_prefix("--probe-offset-tols=")
-                .and_then(|v| v.parse().ok())
-        })
-        .unwrap_or(1.0);
-    let probe_segments: usize = args
-        .iter()
-        .find_map(|a| {
-            a.strip_prefix("--probe-segments=")
-                .and_then(|v| v.parse().ok())
-        })
-        .unwrap_or(400);
+    let only: Option<usize> = value(&args, "--only=");
+    let offset_tols: f64 = value(&args, "--probe-offset-tols=").unwrap_or(1.0);
+    let probe_segments: usize = value(&args, "--probe-segments=").unwrap_or(400);
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let mut sets: Vec<(String, Settings)> = Vec::new();
     if !flag("--no-presets") {

@@ -65,12 +65,7 @@ fn random_converters_get_tlroas_that_agree_with_brute_force() {
 /// in one interval. Now computed, and brute force agrees.
 #[test]
 fn a_family_stretched_past_its_precision_does_not_scatter_the_front() {
-    let mut rng = rand::rngs::StdRng::seed_from_u64(7);
-    let s = (0..=2).map(|_| random_settings(&mut rng)).last().unwrap();
-    let flags = as_flags(&s);
-    eprintln!("tlroa windows {flags}");
-    let table = TlroaTable::compute(&s.system(), &s.scenario(), &|_| {})
-        .unwrap_or_else(|e| panic!("{e}\n  tlroa windows {flags}"));
+    let (s, flags, table) = seed_7_draw(2);
     agrees_with_brute_force("seed 7 draw 2", &table, s.horizon_s, &flags);
 }
 
@@ -83,12 +78,7 @@ fn a_family_stretched_past_its_precision_does_not_scatter_the_front() {
 /// known, with both tries in its reason.
 #[test]
 fn a_trace_over_the_caps_is_retried_with_tighter_integration() {
-    let mut rng = rand::rngs::StdRng::seed_from_u64(7);
-    let s = (0..=7).map(|_| random_settings(&mut rng)).last().unwrap();
-    let flags = as_flags(&s);
-    eprintln!("tlroa windows {flags}");
-    let table = TlroaTable::compute(&s.system(), &s.scenario(), &|_| {})
-        .unwrap_or_else(|e| panic!("{e}\n  tlroa windows {flags}"));
+    let (s, flags, table) = seed_7_draw(7);
     assert_eq!(table.entries.len(), 1, "{:?}", table.failed);
     let e = &table.entries[0];
     assert!(
@@ -103,6 +93,17 @@ fn a_trace_over_the_caps_is_retried_with_tighter_integration() {
         f.reason
     );
     agrees_with_brute_force("seed 7 draw 7", &table, s.horizon_s, &flags);
+}
+
+/// Draw `k` of seed 7, its flags (printed, to rerun it) and its table.
+fn seed_7_draw(k: usize) -> (tlroa::model::Settings, String, TlroaTable) {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+    let s = (0..=k).map(|_| random_settings(&mut rng)).last().unwrap();
+    let flags = as_flags(&s);
+    eprintln!("tlroa windows {flags}");
+    let table = TlroaTable::compute(&s.system(), &s.scenario(), &|_| {})
+        .unwrap_or_else(|e| panic!("{e}\n  tlroa windows {flags}"));
+    (s, flags, table)
 }
 
 /// Brute force on a 2 ms grid agrees with `table`'s windows away from edges

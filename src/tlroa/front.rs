@@ -116,7 +116,8 @@ struct Family {
 /// One point of the front: state deviation from the final equilibrium,
 /// the integrator's last step, its family and place in it, and whether it
 /// was far when the settling phase was skipped.
-#[derive(Debug, Clone)]
+/// (`Default`: a slot about to be overwritten, in-place insertion.)
+#[derive(Debug, Clone, Default)]
 struct Point {
     y: Vec2,
     /// `y` in scaled plane coordinates at the current time (kept with `y`:
@@ -136,21 +137,6 @@ struct Point {
     /// integrated from the family's kept polyline: recomputed from there
     /// (at its parameter) before it is used near the band.
     guessed: bool,
-}
-
-impl Point {
-    /// A slot about to be overwritten (in-place insertion).
-    fn placeholder() -> Point {
-        Point {
-            y: Vec2::zeros(),
-            q: Vec2::zeros(),
-            h: None,
-            run: None,
-            fam: None,
-            far_at_skip: 0.0,
-            guessed: false,
-        }
-    }
 }
 
 /// The front at a settling-phase skip and its families' times then, to
@@ -798,7 +784,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             // The new points go in place, from the back: the points before
             // the first split do not move, and no fresh memory is touched.
             let first = splits[0].0;
-            pts.resize_with(m, Point::placeholder);
+            pts.resize_with(m, Point::default);
             let mut dst = m;
             let mut splits = splits.into_iter().rev().peekable();
             for i in (first..n).rev() {

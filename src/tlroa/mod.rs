@@ -139,7 +139,8 @@ pub struct TlroaOptions {
     /// Hard cap on point-intervals integrated; exceeding it is an error.
     /// 4·10⁶ is 3–5 s of one core here: draw 2 of the space's seed 92026
     /// needs 3.7·10⁶ (4.9 s; brute force agrees); seed 7's draw 7 needs
-    /// 1.7·10⁷ (19 s); its draw 10 is not resolved within 5·10⁷. (2·10⁷
+    /// 1.47·10⁷ per ramp rate at rtol 10⁻⁵ (12–16 s for both); its draw 10
+    /// is not resolved within 4·10⁷. (2·10⁷
     /// served draw 7, whose boundary where its front never stills, at the
     /// band's top edge, is 0.7 tolerances off, stable slivers included:
     /// not raised until that is traced right. A trace over the caps is
