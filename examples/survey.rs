@@ -85,7 +85,7 @@ fn main() {
                     .map(|e| {
                         let st = &e.tlroa.stats;
                         format!(
-                            "{:.1} kA/s {:.0} ms {} pts (max {}, {} fam, {} splits, {} coarsened, settle {:.2}/{:.2} s, retries {}, idx {}, work {}, rhs {})",
+                            "{:.1} kA/s {:.0} ms {} pts (max {}, {} fam, {} splits, {} coarsened, settle {:.2}/{:.2} s, retries {}, retried {}, idx {}, work {}, rhs {})",
                             e.ramp_a_per_s / 1e3,
                             e.tlroa.compute_ms,
                             e.tlroa.samples(),
@@ -96,6 +96,7 @@ fn main() {
                             st.settle_integrated_s,
                             s.settle_s,
                             st.convergence_retries,
+                            st.retried,
                             e.tlroa.indexed_segments(),
                             st.work,
                             st.rhs_evaluations,

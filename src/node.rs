@@ -532,11 +532,10 @@ impl Worker {
                 }
             }
             let result = TlroaTable::compute(&settings.system(), &settings.scenario(), &|_| {});
+            // (A failed ramp rate too: its failure is as repeatable.)
             if let (Ok(table), Some(dir)) = (&result, &cache_dir) {
-                if table.is_complete() {
-                    if let Err(e) = cache::store(dir, &settings, table) {
-                        log::warn!("could not cache the table: {e}");
-                    }
+                if let Err(e) = cache::store(dir, &settings, table) {
+                    log::warn!("could not cache the table: {e}");
                 }
             }
             done(false, result);

@@ -51,6 +51,9 @@ pub struct TlroaTable {
     pub entries: Vec<RampEntry>,
     /// The ramp rates whose TLRoA could not be computed (not known).
     pub failed: Vec<FailedRamp>,
+    /// Computed with engine options other than the defaults
+    /// ([`TlroaTable::compute_with`]): not what the cache's key stands for.
+    tuned: bool,
 }
 
 /// Boundary segments probed per ramp rate of a limited PLL
@@ -95,6 +98,7 @@ impl TlroaTable {
         opts.band_x2 = systems
             .first()
             .and_then(|post| crate::assessment::clearing_band(params, scenario, post).ok());
+        let defaults = opts;
         tune(&mut opts);
         let lyapunov = shell.lyapunov;
         // Boxed: a failure is rare and large beside an entry.
@@ -134,6 +138,7 @@ impl TlroaTable {
         let mut table = TlroaTable {
             entries,
             failed,
+            tuned: opts != defaults,
             ..shell
         };
         let probe_error = table.probe_limited();
@@ -237,6 +242,7 @@ impl TlroaTable {
                 auto_level: auto,
                 entries: Vec::new(),
                 failed: Vec::new(),
+                tuned: false,
             },
             systems,
         ))
@@ -342,6 +348,11 @@ pub mod cache {
     struct Stored {
         key: String,
         entries: Vec<(f64, StoredTlroa)>,
+        /// Ramp rates [A/s] whose TLRoA failed, and why: a failure is as
+        /// deterministic as a TLRoA (the caps count work, not time), so a
+        /// restart need not spend the seconds it took to fail again.
+        #[serde(default)]
+        failed: Vec<(f64, String)>,
     }
 
     /// The hash of everything that goes into a table: all settings (the
@@ -417,10 +428,10 @@ pub mod cache {
         if stored.key != key {
             return bad(format!("written for other settings (key {})", stored.key));
         }
-        if stored.entries.len() != settings.ramp_ka_per_s.len() {
+        if stored.entries.len() + stored.failed.len() != settings.ramp_ka_per_s.len() {
             return bad(format!(
                 "{} ramp rates, the settings have {}",
-                stored.entries.len(),
+                stored.entries.len() + stored.failed.len(),
                 settings.ramp_ka_per_s.len()
             ));
         }
@@ -428,12 +439,29 @@ pub mod cache {
             Ok(x) => x,
             Err(e) => return bad(e.to_string()),
         };
-        let mut entries = Vec::with_capacity(systems.len());
-        for (system, (ramp, t)) in systems.into_iter().zip(stored.entries) {
-            if ramp != system.ramp_a_per_s {
+        let (mut entries, mut failed) = (Vec::new(), Vec::new());
+        let (mut ok, mut not) = (stored.entries.into_iter(), stored.failed.into_iter());
+        let (mut next_ok, mut next_not) = (ok.next(), not.next());
+        // Both lists are in the settings' order; each ramp rate is in one.
+        for system in systems {
+            let ramp = system.ramp_a_per_s;
+            if next_not.as_ref().is_some_and(|(r, _)| *r == ramp) {
+                let (_, reason) = next_not.take().expect("just checked");
+                next_not = not.next();
+                failed.push(FailedRamp {
+                    ramp_a_per_s: ramp,
+                    system,
+                    reason,
+                });
+                continue;
+            }
+            let Some((stored_ramp, t)) = next_ok.take() else {
+                return bad(format!("no TLRoA or failure stored for {ramp} A/s"));
+            };
+            next_ok = ok.next();
+            if stored_ramp != ramp {
                 return bad(format!(
-                    "ramp rate {ramp} A/s, the settings' is {}",
-                    system.ramp_a_per_s
+                    "ramp rate {stored_ramp} A/s, the settings' is {ramp}"
                 ));
             }
             if let Err(why) = check_stored(&t) {
@@ -449,6 +477,9 @@ pub mod cache {
                 tlroa,
             });
         }
+        if entries.is_empty() {
+            return bad("no ramp rate with a TLRoA".into());
+        }
         // Used: the newest in the pruning order.
         let _ = std::fs::File::options()
             .append(true)
@@ -456,7 +487,7 @@ pub mod cache {
             .and_then(|f| f.set_modified(std::time::SystemTime::now()));
         Lookup::Hit(Box::new(TlroaTable {
             entries,
-            failed: Vec::new(),
+            failed,
             ..shell
         }))
     }
@@ -488,15 +519,17 @@ pub mod cache {
         Ok(removed)
     }
 
-    /// Store a table (atomically: write, then rename). A table with a ramp
-    /// rate that failed is not stored (the next start tries again): an
-    /// [`std::io::ErrorKind::InvalidInput`] error.
+    /// Store a table (atomically: write, then rename), its failed ramp
+    /// rates with their reasons. A table computed with adjusted engine
+    /// options (not what the key stands for) or without any TLRoA is not
+    /// stored: an [`std::io::ErrorKind::InvalidInput`] error.
     pub fn store(dir: &Path, settings: &Settings, table: &TlroaTable) -> std::io::Result<PathBuf> {
-        if !table.is_complete() {
-            return Err(std::io::Error::new(
-                std::io::ErrorKind::InvalidInput,
-                "a table with a ramp rate that failed is not cached",
-            ));
+        let refuse = |why: &str| Err(std::io::Error::new(std::io::ErrorKind::InvalidInput, why));
+        if table.tuned {
+            return refuse("a table computed with adjusted engine options is not cached");
+        }
+        if table.entries.is_empty() {
+            return refuse("a table without a TLRoA is not cached");
         }
         std::fs::create_dir_all(dir)?;
         let key = key(settings);
@@ -506,6 +539,11 @@ pub mod cache {
                 .entries
                 .iter()
                 .map(|e| (e.ramp_a_per_s, e.tlroa.to_stored()))
+                .collect(),
+            failed: table
+                .ramps()
+                .filter_map(|r| r.err())
+                .map(|f| (f.ramp_a_per_s, f.reason.clone()))
                 .collect(),
         };
         let final_path = path(dir, &key);
@@ -655,7 +693,8 @@ mod tests {
 
     /// A sample cap between the two ramp rates' sample counts fails the
     /// one that needs more: the table keeps the other, says why for the
-    /// failed one, and is not cached; a cap below both fails the table.
+    /// failed one, and (its cap not the default) is not cached; a cap
+    /// below both fails the table.
     #[test]
     fn one_ramp_rate_that_fails_leaves_the_others() {
         let s = Settings::preset("paper-eq19").unwrap();
@@ -689,12 +728,62 @@ mod tests {
             t.entries[0].tlroa.vertices(),
             full.entries[small].tlroa.vertices()
         );
-        let dir = std::env::temp_dir().join(format!("tlroa-cache-failed-{}", std::process::id()));
+        // Computed with a cap of its own: not what the cache's key stands for.
+        let dir = std::env::temp_dir().join(format!("tlroa-cache-tuned-{}", std::process::id()));
         let e = cache::store(&dir, &s, &t).unwrap_err();
         assert_eq!(e.kind(), std::io::ErrorKind::InvalidInput);
         assert!(matches!(cache::load(&dir, &s), cache::Lookup::Miss));
         let none = TlroaTable::compute_with(&p, &sc, &|o| o.max_samples = 3, &|_| {});
         assert!(matches!(none, Err(crate::Error::Boundary(_))), "{none:?}");
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    /// A table with a failed ramp rate is cached with the failure's reason
+    /// (a restart does not spend the seconds it took to fail again), in its
+    /// place among the ramp rates; one whose ramp rates all failed is not
+    /// stored.
+    #[test]
+    fn a_failed_ramp_rate_is_cached_with_its_reason() {
+        let s = Settings::preset("paper-eq19").unwrap();
+        let full = TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}).unwrap();
+        let dir = std::env::temp_dir().join(format!("tlroa-cache-failure-{}", std::process::id()));
+        for gone in 0..2 {
+            let mut t = full.clone();
+            let e = t.entries.remove(gone);
+            let reason = format!("more than 4000000 point-intervals ({gone})");
+            t.failed.push(FailedRamp {
+                ramp_a_per_s: e.ramp_a_per_s,
+                system: e.system,
+                reason: reason.clone(),
+            });
+            cache::store(&dir, &s, &t).unwrap();
+            let back = cache::load(&dir, &s).hit().unwrap();
+            let slots: Vec<Result<f64, String>> = back
+                .ramps()
+                .map(|r| r.map(|e| e.ramp_a_per_s).map_err(|f| f.reason.clone()))
+                .collect();
+            let mut want: Vec<Result<f64, String>> =
+                full.entries.iter().map(|e| Ok(e.ramp_a_per_s)).collect();
+            want[gone] = Err(reason);
+            assert_eq!(slots, want);
+            let kept = &back.entries[0];
+            assert_eq!(
+                kept.tlroa.vertices(),
+                full.entries[1 - gone].tlroa.vertices()
+            );
+            assert_eq!(back.failed[0].system.ramp_a_per_s, e.ramp_a_per_s);
+        }
+        // Every ramp rate failed: not a table to keep.
+        let mut none = full.clone();
+        for e in std::mem::take(&mut none.entries) {
+            none.failed.push(FailedRamp {
+                ramp_a_per_s: e.ramp_a_per_s,
+                system: e.system,
+                reason: "x".into(),
+            });
+        }
+        let e = cache::store(&dir, &s, &none).unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::InvalidInput);
         let _ = std::fs::remove_dir_all(dir);
     }
 

@@ -82,16 +82,17 @@ fn a_trace_over_the_caps_is_retried_with_tighter_integration() {
     assert_eq!(table.entries.len(), 1, "{:?}", table.failed);
     let e = &table.entries[0];
     assert!(
-        e.tlroa.stats.settle_integrated_s < 0.5 * s.settle_s,
+        e.tlroa.stats.retried && e.tlroa.stats.settle_integrated_s < 0.5 * s.settle_s,
         "the tighter trace stills: {:?}",
         e.tlroa.stats
     );
     let f = &table.failed[0];
+    let r = &f.reason;
     assert!(
-        f.reason.contains("rtol 1e-7") && !f.reason.contains('\n'),
-        "{}",
-        f.reason
+        r.contains("rtol 1e-7") && r.contains("rtol 1e-5") && !r.contains('\n'),
+        "{r}"
     );
+    assert_eq!(r.matches("--settle-s").count(), 1, "the advice once: {r}");
     agrees_with_brute_force("seed 7 draw 7", &table, s.horizon_s, &flags);
 }
 

@@ -1047,7 +1047,7 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             return Ok(());
         };
         Err(Error::Boundary(format!(
-            "{over}, {:.2} s into the {:.2} s traced back from the end of the settling time ({points} points; shorten --settle-s or raise --boundary-tol)",
+            "{over}, {:.2} s into the {:.2} s traced back from the end of the settling time ({points} points)",
             self.t_end - t,
             self.t_end
         )))

@@ -94,6 +94,10 @@ pub struct TraceStats {
     /// ... of them, those of points taken from their families' polylines.
     #[serde(default)]
     pub rhs_family_splits: usize,
+    /// Traced at [`RETRY_RTOL`] because the first try was over the caps
+    /// (the counts above are the second try's).
+    #[serde(default)]
+    pub retried: bool,
 }
 
 /// A TLRoA as stored on disk (plane units: δ [rad], ω [rad/s]).
@@ -219,6 +223,13 @@ impl Tlroa {
             .map(|k| lyap.level_point(opts.level, std::f64::consts::TAU * k as f64 / 8.0))
             .collect();
         let ccw = signed_area(&ellipse) > 0.0;
+        // What a user can change when the engine cannot trace it, said once.
+        let advise = |e: Error| match e {
+            Error::Boundary(why) => {
+                Error::Boundary(format!("{why}; shorten --settle-s or raise --boundary-tol"))
+            }
+            e => e,
+        };
         let (boundary, stats) = match front::trace(sys, lyap, opts, t_end) {
             // Over a cap, or a segment unresolved: traced long, the points'
             // integration error amplified into windings that are not there
@@ -229,15 +240,18 @@ impl Tlroa {
             Err(Error::Boundary(why)) if opts.integration.rtol > RETRY_RTOL => {
                 let mut tight = *opts;
                 tight.integration.rtol = RETRY_RTOL;
-                front::trace(sys, lyap, &tight, t_end).map_err(|e| match e {
-                    Error::Boundary(again) => Error::Boundary(format!(
-                        "{again} (integrated at rtol {RETRY_RTOL:e}, after at rtol {:e}: {why})",
-                        opts.integration.rtol
-                    )),
-                    e => e,
-                })?
+                let (b, mut stats) =
+                    front::trace(sys, lyap, &tight, t_end).map_err(|e| match e {
+                        Error::Boundary(again) => advise(Error::Boundary(format!(
+                            "{again} at rtol {RETRY_RTOL:e} (at rtol {:e}: {why})",
+                            opts.integration.rtol
+                        ))),
+                        e => e,
+                    })?;
+                stats.retried = true;
+                (b, stats)
             }
-            r => r?,
+            r => r.map_err(advise)?,
         };
         let band = opts.band_x2.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
         let mut tl = Self::from_boundary(boundary, ccw, t_end, opts, sys.period(), band, stats)?;
