@@ -2,13 +2,16 @@
 //! (`tlroa::model::space`) and the presets: time, points, refusals, and
 //! optionally brute-force agreement. Release build recommended:
 //!
-//!     cargo run --release --no-default-features --example survey -- 20 [seed] [--validate] [--boundary [--probe-offset-tols=K]] [--no-presets] [--limiter]
+//!     cargo run --release --no-default-features --example survey -- 20 [seed] [--validate] [--boundary [--probe-offset-tols=K]] [--no-presets] [--limiter] [--tight] [--rtol=X]
 //!
 //! `--boundary`: probes one tolerance (K) to either side of 400 in-band
 //! boundary segments per ramp rate (`--probe-segments=N`), simulated (`validate::validate_boundary`).
 //! `--limiter`: each draw with a PLL frequency limit at 60 % of its
 //! fault-on peak (`model::space::sweep_limit_hz`, as `tests/engine_limiter.rs`),
 //! and only the draws that such a limit engages (≥ 1.2 Hz).
+//! `--tight`: each table traced again at `tlroa::RETRY_RTOL`, and how far
+//! apart the two in-band boundaries are (the integration error's share).
+//! `--rtol=X`: the first trace's integration tolerance (default the engine's).
 
 use rand::SeedableRng;
 use tlroa::assessment::FaultOnPrediction;
@@ -33,6 +36,7 @@ fn main() {
     let only: Option<usize> = value(&args, "--only=");
     let offset_tols: f64 = value(&args, "--probe-offset-tols=").unwrap_or(1.0);
     let probe_segments: usize = value(&args, "--probe-segments=").unwrap_or(400);
+    let rtol: Option<f64> = value(&args, "--rtol=");
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let mut sets: Vec<(String, Settings)> = Vec::new();
     if !flag("--no-presets") {
@@ -60,7 +64,16 @@ fn main() {
     let mut boundary_bad = 0;
     for (name, s) in &sets {
         let started = std::time::Instant::now();
-        let r = TlroaTable::compute(&s.system(), &s.scenario(), &|_| {});
+        let r = TlroaTable::compute_with(
+            &s.system(),
+            &s.scenario(),
+            &|o| {
+                if let Some(rtol) = rtol {
+                    o.integration.rtol = rtol;
+                }
+            },
+            &|_| {},
+        );
         let ms = started.elapsed().as_secs_f64() * 1e3;
         match r {
             Err(e @ (tlroa::Error::NoEquilibrium(_) | tlroa::Error::NotHurwitz(_))) => {
@@ -182,6 +195,43 @@ fn main() {
                             }
                         }
                         Err(e) => line += &format!(" | validate error {e}"),
+                    }
+                }
+                if flag("--tight") {
+                    // The same table traced at the retry's tolerance: how far
+                    // apart the two boundaries are inside the band.
+                    let tight = TlroaTable::compute_with(
+                        &s.system(),
+                        &s.scenario(),
+                        &|o| o.integration.rtol = tlroa::tlroa::RETRY_RTOL,
+                        &|_| {},
+                    );
+                    for e in &t.entries {
+                        let other = tight.as_ref().ok().and_then(|tt| {
+                            tt.entries.iter().find(|x| x.ramp_a_per_s == e.ramp_a_per_s)
+                        });
+                        let Some(o) = other else {
+                            line +=
+                                &format!(" | tight {:.1} kA/s: not computed", e.ramp_a_per_s / 1e3);
+                            continue;
+                        };
+                        let far = |a: &tlroa::tlroa::Tlroa, b: &tlroa::tlroa::Tlroa| {
+                            a.vertices()
+                                .iter()
+                                .filter(|v| b.covers(v))
+                                .map(|v| b.signed_distance(v).abs())
+                                .fold(0.0, f64::max)
+                        };
+                        let h = far(&e.tlroa, &o.tlroa).max(far(&o.tlroa, &e.tlroa));
+                        let still = e.tlroa.stats.settle_integrated_s < s.settle_s - 1e-9;
+                        line += &format!(
+                            " | tight {:.1} kA/s: {:.2} tol apart (stilled {still}, tight settle {:.2} s, work {} vs {})",
+                            e.ramp_a_per_s / 1e3,
+                            h / e.tlroa.boundary_tol,
+                            o.tlroa.stats.settle_integrated_s,
+                            e.tlroa.stats.work,
+                            o.tlroa.stats.work
+                        );
                     }
                 }
                 if flag("--boundary") {
