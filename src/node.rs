@@ -52,6 +52,9 @@ pub struct NodeOptions {
     /// Measurements queued for the observer (the logger) at most; what does
     /// not fit is not observed (counted: [`NodeReport::observer_dropped`]).
     pub observer_queue: usize,
+    /// A table whose ramp rates are not all done this long after the first
+    /// is served as it stands meanwhile ([`PARTIAL_TABLE_AFTER`]).
+    pub partial_table_after: Duration,
 }
 
 /// What the node did, for the final report.
@@ -75,6 +78,8 @@ pub struct NodeReport {
     pub tables_loaded: u64,
     /// Tables that failed (no ramp rate could be computed).
     pub tables_failed: u64,
+    /// Tables served in part while a slow ramp rate was still computed.
+    pub tables_partial: u64,
     /// Seconds from start until every table asked for at start-up was
     /// ready (NaN if some never was).
     pub tables_ready_s: f64,
@@ -161,12 +166,19 @@ enum Control {
     Stop,
 }
 
-/// A table job's end.
+/// A table job's end, or what it has so far.
 struct TableDone {
     key: TableKey,
     from_cache: bool,
     result: Result<TlroaTable, crate::Error>,
+    /// Some ramp rates are still being computed (the job goes on).
+    partial: bool,
 }
+
+/// The default of [`NodeOptions::partial_table_after`]: most tables' ramp
+/// rates finish within milliseconds of each other, one that is slow to
+/// trace or to fail takes seconds.
+pub const PARTIAL_TABLE_AFTER: Duration = Duration::from_millis(300);
 
 /// What the observer thread is given, in the order it happened.
 enum Observed {
@@ -506,19 +518,34 @@ impl Worker {
         self.tables_asked += 1;
         let tx = self.to_control.clone();
         let cache_dir = self.opts.cache_dir.clone();
+        let partial_after = self.opts.partial_table_after;
         let pool = if r.drift {
             &self.retable_pool
         } else {
             &self.tables_pool
         };
         pool.spawn(move || {
-            let TableRequest { key, settings, .. } = r;
-            let done = |from_cache, result| {
+            let TableRequest {
+                key,
+                settings,
+                drift,
+            } = r;
+            // The latest partial table not yet sent, and whether the job
+            // is over: sends happen under this lock, so a partial table
+            // never arrives after the whole one.
+            let state: Arc<Mutex<(bool, Option<TlroaTable>)>> = Arc::default();
+            let send = |partial: bool, from_cache: bool, result| {
                 let _ = tx.send(Control::Table(Box::new(TableDone {
                     key: key.clone(),
                     from_cache,
                     result,
+                    partial,
                 })));
+            };
+            let done = |from_cache, result| {
+                let mut st = state.lock().unwrap_or_else(|p| p.into_inner());
+                st.0 = true;
+                send(false, from_cache, result);
             };
             if let Some(dir) = &cache_dir {
                 match cache::load(dir, &settings) {
@@ -531,7 +558,32 @@ impl Worker {
                     cache::Lookup::Miss => {}
                 }
             }
-            let result = TlroaTable::compute(&settings.system(), &settings.scenario(), &|_| {});
+            // A drifted converter keeps its whole table until the new one
+            // is whole; at start the ramp rates that are ready are served.
+            let on_partial = |t: TlroaTable| {
+                if drift {
+                    return;
+                }
+                state.lock().unwrap_or_else(|p| p.into_inner()).1 = Some(t);
+                let (state, tx, key) = (Arc::clone(&state), tx.clone(), key.clone());
+                std::thread::spawn(move || {
+                    std::thread::sleep(partial_after);
+                    let mut st = state.lock().unwrap_or_else(|p| p.into_inner());
+                    if let (false, Some(t)) = (st.0, st.1.take()) {
+                        let _ = tx.send(Control::Table(Box::new(TableDone {
+                            key,
+                            from_cache: false,
+                            result: Ok(t),
+                            partial: true,
+                        })));
+                    }
+                });
+            };
+            let result = TlroaTable::compute_progressive(
+                &settings.system(),
+                &settings.scenario(),
+                &on_partial,
+            );
             // (A failed ramp rate too: its failure is as repeatable.)
             if let (Ok(table), Some(dir)) = (&result, &cache_dir) {
                 if let Err(e) = cache::store(dir, &settings, table) {
@@ -546,6 +598,9 @@ impl Worker {
     /// take it), say so, announce the boundaries of the converters whose
     /// table changed.
     fn table(&mut self, done: TableDone) {
+        if done.partial {
+            return self.partial_table(done);
+        }
         self.tables_done += 1;
         let progress = format!("{} of {}", self.tables_done, self.tables_asked);
         let key = done.key;
@@ -587,13 +642,36 @@ impl Worker {
         if let Ok(t) = &result {
             self.observe(Observed::Table(Arc::clone(t)));
         }
-        let changed = self.monitor.table_ready(&key, result);
+        self.hand_over(&key, result);
+    }
+
+    /// Give a table to the monitor; announce the boundaries of the
+    /// converters that took it.
+    fn hand_over(&mut self, key: &TableKey, result: Result<Arc<TlroaTable>, String>) {
+        let changed = self.monitor.table_ready(key, result);
         for id in changed {
             self.report.tables_swapped += 1;
             for b in self.monitor.boundaries(&id) {
                 self.publish(Outbound::Boundary(b));
             }
         }
+    }
+
+    /// Some ramp rates of a table are ready, others still computed: its
+    /// converters are served with these meanwhile (the others not known),
+    /// and take the whole table when it comes.
+    fn partial_table(&mut self, done: TableDone) {
+        let Ok(t) = done.result else {
+            return;
+        };
+        self.report.tables_partial += 1;
+        self.status.line(&format!(
+            "TLRoA table partly ready, served meanwhile: {}",
+            describe(&t, false)
+        ));
+        let t = Arc::new(t);
+        self.observe(Observed::Table(Arc::clone(&t)));
+        self.hand_over(&done.key, Ok(t));
     }
 
     fn inbound(&mut self, inbound: Inbound, from: Source, received: Instant) {

@@ -54,10 +54,16 @@ pub struct TlroaTable {
     /// Computed with engine options other than the defaults
     /// ([`TlroaTable::compute_with`]): not what the cache's key stands for.
     tuned: bool,
+    /// Some ramp rates still being computed ([`STILL_COMPUTING`]).
+    partial: bool,
 }
 
+/// The reason of a ramp rate that a partial table
+/// ([`TlroaTable::compute_progressive`]) does not have yet.
+pub const STILL_COMPUTING: &str = "TLRoA still being computed";
+
 /// Boundary segments probed per ramp rate of a limited PLL
-/// ([`TlroaTable::probe_limited`]): 400 finds the 5 wrong probes of the one
+/// ([`TlroaTable::checked`]): 400 finds the 5 wrong probes of the one
 /// limited converter of the space known to need it (seed 92026 draw 5 of
 /// `model::space`, 43.6 kA/s); 0.22–0.29 s of CPU per ramp rate on the 3 Hz
 /// presets (release, measured through `tlroa validate`).
@@ -85,6 +91,29 @@ impl TlroaTable {
         tune: &(dyn Fn(&mut TlroaOptions) + Sync),
         on_done: &(dyn Fn(f64) + Sync),
     ) -> Result<TlroaTable, Error> {
+        Self::compute_inner(params, scenario, tune, on_done, None)
+    }
+
+    /// [`TlroaTable::compute`], and `on_partial` called (from any thread)
+    /// with the table as it stands each time a ramp rate is done while
+    /// others are not: those are not known, with [`STILL_COMPUTING`] as
+    /// their reason. A monitor can serve the ramp rates that are ready
+    /// instead of waiting seconds for one that is slow to trace or to fail.
+    pub fn compute_progressive(
+        params: &SystemParams,
+        scenario: &Scenario,
+        on_partial: &(dyn Fn(TlroaTable) + Sync),
+    ) -> Result<TlroaTable, Error> {
+        Self::compute_inner(params, scenario, &|_| {}, &|_| {}, Some(on_partial))
+    }
+
+    fn compute_inner(
+        params: &SystemParams,
+        scenario: &Scenario,
+        tune: &(dyn Fn(&mut TlroaOptions) + Sync),
+        on_done: &(dyn Fn(f64) + Sync),
+        on_partial: Option<&(dyn Fn(TlroaTable) + Sync)>,
+    ) -> Result<TlroaTable, Error> {
         let (shell, systems) = Self::prepare(params, scenario)?;
         let mut opts = TlroaOptions::new(
             shell.level,
@@ -100,15 +129,21 @@ impl TlroaTable {
             .and_then(|post| crate::assessment::clearing_band(params, scenario, post).ok());
         let defaults = opts;
         tune(&mut opts);
+        let tuned = opts != defaults;
         let lyapunov = shell.lyapunov;
+        let all = systems.clone();
+        // The ramp rates done so far, in the scenario's order (for partial tables).
+        let done: std::sync::Mutex<Vec<Option<Result<RampEntry, FailedRamp>>>> =
+            std::sync::Mutex::new(vec![None; all.len()]);
         // Boxed: a failure is rare and large beside an entry.
         let results: Vec<Result<RampEntry, Box<(FailedRamp, Error)>>> = systems
             .into_par_iter()
-            .map(|system| {
+            .enumerate()
+            .map(|(k, system)| {
                 let r = Tlroa::compute(&system, &lyapunov, &opts);
                 on_done(system.ramp_a_per_s);
-                match r {
-                    Ok(tlroa) => Ok(RampEntry {
+                let r = match r {
+                    Ok(tlroa) => shell.checked(RampEntry {
                         ramp_a_per_s: system.ramp_a_per_s,
                         system,
                         tlroa,
@@ -121,7 +156,21 @@ impl TlroaTable {
                         },
                         e,
                     ))),
+                };
+                if let Some(on_partial) = on_partial {
+                    let partial = {
+                        let mut done = done.lock().unwrap_or_else(|p| p.into_inner());
+                        done[k] = Some(match &r {
+                            Ok(e) => Ok(e.clone()),
+                            Err(b) => Err(b.0.clone()),
+                        });
+                        shell.partial(&done, &all, tuned)
+                    };
+                    if let Some(t) = partial {
+                        on_partial(t);
+                    }
                 }
+                r
             })
             .collect();
         let (mut entries, mut failed, mut first_error) = (Vec::new(), Vec::new(), None);
@@ -135,18 +184,46 @@ impl TlroaTable {
                 }
             }
         }
-        let mut table = TlroaTable {
-            entries,
-            failed,
-            tuned: opts != defaults,
-            ..shell
-        };
-        let probe_error = table.probe_limited();
-        // (The probes' rejection first: it emptied the table.)
-        match probe_error.or(first_error) {
-            Some(e) if table.entries.is_empty() => Err(e),
-            _ => Ok(table),
+        match first_error {
+            Some(e) if entries.is_empty() => Err(e),
+            _ => Ok(TlroaTable {
+                entries,
+                failed,
+                tuned,
+                ..shell
+            }),
         }
+    }
+
+    /// The table as it stands while some ramp rates are still computed
+    /// (`None` once all are done, or while none is usable).
+    fn partial(
+        &self,
+        done: &[Option<Result<RampEntry, FailedRamp>>],
+        systems: &[PostFault],
+        tuned: bool,
+    ) -> Option<TlroaTable> {
+        let ready = done.iter().any(|d| matches!(d, Some(Ok(_))));
+        if !ready || done.iter().all(Option::is_some) {
+            return None;
+        }
+        let mut t = TlroaTable {
+            tuned,
+            partial: true,
+            ..self.clone()
+        };
+        for (d, system) in done.iter().zip(systems) {
+            match d {
+                Some(Ok(e)) => t.entries.push(e.clone()),
+                Some(Err(f)) => t.failed.push(f.clone()),
+                None => t.failed.push(FailedRamp {
+                    ramp_a_per_s: system.ramp_a_per_s,
+                    system: system.clone(),
+                    reason: STILL_COMPUTING.into(),
+                }),
+            }
+        }
+        Some(t)
     }
 
     /// With a PLL frequency limiter the backward problem can be ill
@@ -155,39 +232,29 @@ impl TlroaTable {
     /// limited TLRoA is checked against brute force before it is served:
     /// boundary probes ([`validate_boundary`], [`LIMITED_PROBE_SEGMENTS`]
     /// segments, one tolerance off). A ramp rate with a probe called stable
-    /// that does not settle becomes not known. Returns the first such
-    /// rejection as an error (the table's, should no ramp rate be left).
-    fn probe_limited(&mut self) -> Option<Error> {
+    /// that does not settle is not known, with the rejection as its error.
+    fn checked(&self, e: RampEntry) -> Result<RampEntry, Box<(FailedRamp, Error)>> {
         // (Only a limited PLL is probed.)
-        self.params.pll.freq_limit_rad_s?;
-        let checks = self
-            .entries
-            .par_iter()
-            .map(|e| validate_boundary(self, e, LIMITED_PROBE_SEGMENTS, 1.0))
-            .collect::<Vec<_>>();
-        let mut first = None;
-        let entries = std::mem::take(&mut self.entries);
-        for (e, check) in entries.into_iter().zip(checks) {
-            let reason = match check {
-                Ok(b) if b.false_stable == 0 => {
-                    self.entries.push(e);
-                    continue;
-                }
-                Err(err) => format!("TLRoA not checked against brute force: {err}"),
-                Ok(b) => format!(
+        if self.params.pll.freq_limit_rad_s.is_none() {
+            return Ok(e);
+        }
+        let reason = match validate_boundary(self, &e, LIMITED_PROBE_SEGMENTS, 1.0) {
+            Ok(b) if b.false_stable == 0 => return Ok(e),
+            Err(err) => format!("TLRoA not checked against brute force: {err}"),
+            Ok(b) => format!(
                 "TLRoA not trusted: {} states one boundary tolerance inside it do not settle by brute force ({} probed to either side; a PLL frequency limiter makes the backward problem ill-conditioned here)",
                 b.false_stable, b.probes
             ),
-            };
-            let reason = one_line(&reason);
-            first.get_or_insert_with(|| Error::Boundary(reason.clone()));
-            self.failed.push(FailedRamp {
+        };
+        let reason = one_line(&reason);
+        Err(Box::new((
+            FailedRamp {
                 ramp_a_per_s: e.ramp_a_per_s,
                 system: e.system,
-                reason,
-            });
-        }
-        first
+                reason: reason.clone(),
+            },
+            Error::Boundary(reason),
+        )))
     }
 
     /// Every ramp rate of the scenario, in its order: the TLRoA, or why not.
@@ -213,6 +280,12 @@ impl TlroaTable {
     /// Whether every ramp rate's TLRoA was computed.
     pub fn is_complete(&self) -> bool {
         self.failed.is_empty()
+    }
+
+    /// Whether some ramp rates are still being computed (a table given
+    /// out by [`TlroaTable::compute_progressive`] before its end).
+    pub fn is_partial(&self) -> bool {
+        self.partial
     }
 
     /// Everything but the TLRoAs: the systems, the Lyapunov function, the level.
@@ -243,6 +316,7 @@ impl TlroaTable {
                 entries: Vec::new(),
                 failed: Vec::new(),
                 tuned: false,
+                partial: false,
             },
             systems,
         ))
@@ -341,7 +415,7 @@ pub mod cache {
     // of libm's: the same steps, states differing in the last bits).
     // 10: the lanes' step control in vector arithmetic (`wide`'s ln, exp).
     // 11: a limited PLL's TLRoA is served only if its boundary probes agree
-    // with brute force (`TlroaTable::probe_limited`).
+    // with brute force (`TlroaTable::checked`).
     const ENGINE_VERSION: u32 = 11;
 
     #[derive(serde::Serialize, serde::Deserialize)]
@@ -521,8 +595,8 @@ pub mod cache {
 
     /// Store a table (atomically: write, then rename), its failed ramp
     /// rates with their reasons. A table computed with adjusted engine
-    /// options (not what the key stands for) or without any TLRoA is not
-    /// stored: an [`std::io::ErrorKind::InvalidInput`] error.
+    /// options (not what the key stands for), without any TLRoA or still
+    /// partial is not stored: an [`std::io::ErrorKind::InvalidInput`] error.
     pub fn store(dir: &Path, settings: &Settings, table: &TlroaTable) -> std::io::Result<PathBuf> {
         let refuse = |why: &str| Err(std::io::Error::new(std::io::ErrorKind::InvalidInput, why));
         if table.tuned {
@@ -530,6 +604,9 @@ pub mod cache {
         }
         if table.entries.is_empty() {
             return refuse("a table without a TLRoA is not cached");
+        }
+        if table.partial {
+            return refuse("a table whose ramp rates are still being computed is not cached");
         }
         std::fs::create_dir_all(dir)?;
         let key = key(settings);
@@ -784,6 +861,44 @@ mod tests {
         }
         let e = cache::store(&dir, &s, &none).unwrap_err();
         assert_eq!(e.kind(), std::io::ErrorKind::InvalidInput);
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    /// While a ramp rate is still traced the table as it stands is given
+    /// out: the ready ramp rates, the others not known with
+    /// [`STILL_COMPUTING`], never cached; the whole table then has the same
+    /// TLRoAs.
+    #[test]
+    fn a_partial_table_has_the_ramp_rates_that_are_ready() {
+        let s = Settings::preset("paper-eq19").unwrap();
+        let partials = std::sync::Mutex::new(Vec::new());
+        let t = TlroaTable::compute_progressive(&s.system(), &s.scenario(), &|p| {
+            partials.lock().unwrap().push(p)
+        })
+        .unwrap();
+        assert!(t.is_complete() && !t.is_partial());
+        let partials = partials.into_inner().unwrap();
+        // Two ramp rates: the first one done leaves one to go.
+        assert_eq!(partials.len(), 1);
+        let p = &partials[0];
+        assert!(p.is_partial());
+        assert_eq!((p.entries.len(), p.failed.len()), (1, 1));
+        assert_eq!(p.failed[0].reason, STILL_COMPUTING);
+        let ready = &p.entries[0];
+        let whole = t
+            .entries
+            .iter()
+            .find(|e| e.ramp_a_per_s == ready.ramp_a_per_s);
+        assert_eq!(whole.unwrap().tlroa.vertices(), ready.tlroa.vertices());
+        let order: Vec<f64> = p
+            .ramps()
+            .map(|r| r.map_or_else(|f| f.ramp_a_per_s, |e| e.ramp_a_per_s))
+            .collect();
+        assert_eq!(order, s.scenario().ramp_rates_a_per_s);
+        let dir = std::env::temp_dir().join(format!("tlroa-cache-partial-{}", std::process::id()));
+        let e = cache::store(&dir, &s, p).unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::InvalidInput);
+        assert!(matches!(cache::load(&dir, &s), cache::Lookup::Miss));
         let _ = std::fs::remove_dir_all(dir);
     }
 

@@ -172,7 +172,7 @@ fn converters_of_the_space_with_an_engaged_limiter_agree_with_brute_force() {
             }
             // Set 5 (1.24 Hz, k_i/k_p 44 /s): its limited TLRoA is not
             // served, its boundary probes call states stable that do not
-            // settle (`TlroaTable::probe_limited`); loud, not known. Any
+            // settle (`TlroaTable::checked`); loud, not known. Any
             // other set so rejected is this test's failure.
             Err(tlroa::Error::Boundary(why)) if why.contains("not trusted") => {
                 eprintln!("set {k}: {why}\n  tlroa windows {flags} --pll-freq-limit-hz {hz}");

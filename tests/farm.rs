@@ -16,7 +16,7 @@ use tlroa::monitor::farm::Farm;
 use tlroa::monitor::profile::Profile;
 use tlroa::monitor::tables::{TableKey, TableRequest};
 use tlroa::monitor::{Event, Monitor, MonitorConfig, Output};
-use tlroa::table::TlroaTable;
+use tlroa::table::{FailedRamp, TlroaTable, STILL_COMPUTING};
 use tlroa::wire::{DataStatus, StabilityMargin};
 
 /// The tables asked for, computed as the node would, counted per key.
@@ -371,6 +371,93 @@ fn no_table_is_not_known_and_an_unknown_id_is_rejected() {
         Some("no ramp rate converged")
     );
     assert!(monitor.prefetch().is_empty());
+}
+
+/// A table served in part (one ramp rate still being computed, as the
+/// node serves a table whose last ramp rate is slow to trace or to fail):
+/// that ramp rate is not known (never stable), the other is served; the
+/// whole table, arriving mid-fault, is taken at the next NORMAL
+/// measurement, and in the next fault both ramp rates are known.
+#[test]
+fn a_partial_table_serves_its_ready_ramp_rates_until_the_whole_one_comes() {
+    let farm = Farm {
+        default: None,
+        entries: vec![("wt-a".into(), profile("paper-eq19", |_| {}))],
+    };
+    let mut monitor = Monitor::farm(farm, MonitorConfig::default());
+    let startup = monitor.prefetch();
+    assert_eq!(startup.len(), 1);
+    let key = startup[0].key.clone();
+    let s = &startup[0].settings;
+    let full = Arc::new(TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}).unwrap());
+    let mut partial = (*full).clone();
+    let pending = partial.entries.remove(1);
+    partial.failed.push(FailedRamp {
+        ramp_a_per_s: pending.ramp_a_per_s,
+        system: pending.system,
+        reason: STILL_COMPUTING.into(),
+    });
+    // (Before its first measurement: no converter to announce yet.)
+    monitor.table_ready(&key, Ok(Arc::new(partial)));
+    let scenario = FarmScenario::from_toml_str(
+        r#"
+        duration_s = 5.0
+        output_rate_hz = 2000
+        [system]
+        preset = "paper-eq19"
+        [[fault]]
+        inception_s = 0.1
+        clearing_s = 0.25
+        ramp_ka_per_s = 28.4
+        [[fault]]
+        inception_s = 4.0
+        clearing_s = 4.15
+        ramp_ka_per_s = 28.4
+        [[converter]]
+        id = "wt-a"
+        "#,
+    )
+    .unwrap();
+    // (stamp, in the first fault, both ramp rates' distances known)
+    let mut seen: Vec<(f64, bool, [bool; 2])> = Vec::new();
+    let mut delivered_at = None;
+    for (_, r) in FarmSimulation::new(&scenario).unwrap() {
+        let out = monitor.push(&r.unwrap().sample.to_measurement());
+        assert!(out.table_requests.is_empty(), "nothing asked again");
+        let Some(m) = out.margin else { continue };
+        if m.phase != StabilityMargin::PHASE_FAULT {
+            continue;
+        }
+        let t = m.stamp.as_secs_f64();
+        let known = [0, 1].map(|k| m.ramps[k].boundary_distance.is_finite());
+        assert!(
+            known[1] || !m.ramps[1].stable_if_cleared_now,
+            "not known is never stable"
+        );
+        seen.push((t, t < 2.0, known));
+        if delivered_at.is_none() && t > 0.15 {
+            // Mid-fault: staged, not swapped in.
+            assert!(monitor.table_ready(&key, Ok(Arc::clone(&full))).is_empty());
+            delivered_at = Some(t);
+        }
+    }
+    let first: Vec<_> = seen.iter().filter(|s| s.1).collect();
+    let second: Vec<_> = seen.iter().filter(|s| !s.1).collect();
+    assert!(
+        first.len() > 100 && second.len() > 100,
+        "{} {}",
+        first.len(),
+        second.len()
+    );
+    assert!(
+        first.iter().all(|s| s.2 == [true, false]),
+        "the first fault on the partial table, before and after the whole one came"
+    );
+    assert!(
+        second.iter().all(|s| s.2 == [true, true]),
+        "the second fault on the whole table"
+    );
+    assert!(Arc::ptr_eq(monitor.table_of("wt-a").unwrap(), &full));
 }
 
 /// The commented example farm file reads as it says.

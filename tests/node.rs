@@ -168,6 +168,7 @@ impl RunningNode {
             transport,
             cache_dir: None,
             observer_queue,
+            partial_table_after: node::PARTIAL_TABLE_AFTER,
         };
         let (line_tx, mut lines) = mpsc::unbounded_channel::<String>();
         let status = move |l: &str| {
@@ -667,6 +668,64 @@ fn rclpy_sees_the_running_node() {
 /// The bench → monitor path of `tlroa demo`, Rust only: `Feed` publishes the
 /// averaged plant's stream over Zenoh on loopback, the real node assesses
 /// it, a Rust Zenoh subscriber decodes what it publishes.
+/// A table whose last ramp rate is still being traced is served as it
+/// stands (that ramp rate not known), then whole: the node says so in
+/// that order and counts it (`partial_table_after` 0: every partial table
+/// goes out; `paper-table1`'s two ramp rates take ~0.6 and ~0.4 s here in
+/// a debug build, so the first is done well before the second).
+#[test]
+fn a_table_is_served_in_part_while_a_ramp_rate_is_computed() {
+    let _machine = shared_machine();
+    let opts = NodeOptions {
+        settings: Settings::preset("paper-table1").unwrap(),
+        monitor: MonitorConfig::default(),
+        farm: None,
+        transport: zenoh_node(free_port()),
+        cache_dir: None,
+        observer_queue: 1 << 10,
+        partial_table_after: Duration::ZERO,
+    };
+    let (whole, seen, report) = runtime().block_on(async {
+        let (line_tx, mut lines) = mpsc::unbounded_channel::<String>();
+        let status = move |l: &str| {
+            let _ = line_tx.send(l.to_string());
+        };
+        let (stop, stopped) = oneshot::channel::<()>();
+        let task = tokio::spawn(node::run(opts, None, status, async move {
+            let _ = stopped.await;
+        }));
+        let mut seen = Vec::new();
+        let whole = tokio::time::timeout(Duration::from_secs(180), async {
+            while let Some(l) = lines.recv().await {
+                let done = l.contains("TLRoA table ready");
+                seen.push(l);
+                if done {
+                    return true;
+                }
+            }
+            false
+        })
+        .await;
+        let _ = stop.send(());
+        let report = tokio::time::timeout(Duration::from_secs(60), task)
+            .await
+            .expect("the node stops within 60 s")
+            .expect("node task")
+            .expect("node::run");
+        (whole, seen, report)
+    });
+    assert_eq!(whole, Ok(true), "{seen:#?}");
+    let at = |what: &str| seen.iter().position(|l| l.contains(what));
+    let partly = at("partly ready").unwrap_or_else(|| panic!("{seen:#?}"));
+    assert!(
+        seen[partly].contains("NOT KNOWN: TLRoA still being computed"),
+        "{}",
+        seen[partly]
+    );
+    assert!(partly < at("TLRoA table ready").unwrap());
+    assert_eq!((report.tables_partial, report.tables_computed), (1, 1));
+}
+
 #[test]
 fn bench_feed_through_the_node_over_zenoh() {
     let _machine = shared_machine();

@@ -349,6 +349,7 @@ fn print_report(r: &NodeReport, json: bool) -> Result<()> {
                 "tables_computed": r.tables_computed,
                 "tables_loaded": r.tables_loaded,
                 "tables_failed": r.tables_failed,
+                "tables_partial": r.tables_partial,
                 "tables_ready_s": r.tables_ready_s,
                 "events": r.events,
                 "accepted": m.accepted,
@@ -429,6 +430,7 @@ pub fn monitor(cmd: &MonitorCmd) -> Result<()> {
         transport: cmd.transport.config(),
         cache_dir: cmd.monitor.cache_dir(),
         observer_queue: 1 << 16,
+        partial_table_after: node::PARTIAL_TABLE_AFTER,
     };
     #[cfg(feature = "rerun")]
     let obs = rerun_observer::observer(&cmd.rerun, &settings, &cfg, layout)?;
@@ -550,6 +552,7 @@ pub fn demo(cmd: &DemoCmd) -> Result<()> {
         transport: transport::Config::zenoh_only(vec![endpoint.clone()], vec![]),
         cache_dir: cache_dir.clone(),
         observer_queue: 1 << 16,
+        partial_table_after: node::PARTIAL_TABLE_AFTER,
     };
     let scenario_toml = format!(
         "converter_id = \"wt-demo\"\nduration_s = {}\noutput_rate_hz = 10000\n[system]\n{}\n[[fault]]\ninception_s = 0.5\nclearing_s = {}\nramp_ka_per_s = {}\n[plant]\nkind = \"averaged\"\n",

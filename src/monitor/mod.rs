@@ -773,8 +773,11 @@ impl Monitor {
 
     /// The table of `key` is computed (or failed, with the reason): every
     /// converter waiting for it takes it (at once in NORMAL, else at its next
-    /// NORMAL measurement). Returns the converters whose table changed now
-    /// (announce their boundaries).
+    /// NORMAL measurement). A table may come again for the same key, more
+    /// complete (a partial one first, [`crate::table::STILL_COMPUTING`]):
+    /// the converters holding the earlier one take it the same way.
+    /// Returns the converters whose table changed now (announce their
+    /// boundaries).
     pub fn table_ready(
         &mut self,
         key: &TableKey,
@@ -791,8 +794,9 @@ impl Monitor {
         self.tables.insert(key.clone(), Arc::clone(&table));
         let mut changed = Vec::new();
         for (id, c) in &mut self.converters {
-            let waits =
-                c.wanted.as_ref() == Some(key) || (c.table().is_none() && &c.table_key == key);
+            // (A converter's `table_key` is the key of the table it holds,
+            // or waits for at start.)
+            let waits = c.wanted.as_ref() == Some(key) || &c.table_key == key;
             if waits {
                 c.wanted = None;
                 if c.offer_table(key.clone(), Arc::clone(&table)) {
