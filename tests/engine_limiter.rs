@@ -139,7 +139,7 @@ fn converters_of_the_space_with_an_engaged_limiter_agree_with_brute_force() {
     // stable throughout (2 needs 3.7 M point-intervals: over the work cap
     // until it was raised to 4 M). Later draws that engage a limit: 67 and
     // 77 computed, 38 and 52 since the retry at rtol 1e-7; 71 exceeds the
-    // caps with it (and without it): ARCHITECTURE.md, known gap.
+    // caps with it (and without it): README, "The engine in detail", known gap.
     const WANTED: usize = 1;
     let mut rng = rand::rngs::StdRng::seed_from_u64(SEED);
     let mut checked = 0;
