@@ -65,6 +65,7 @@ fn main() {
         transport: transport::Config::zenoh_only(vec![endpoint.clone()], vec![]),
         cache_dir: None,
         observer_queue: 1 << 16,
+        partial_table_after: node::PARTIAL_TABLE_AFTER,
     };
     let node = rt.spawn(node::run(
         opts,
