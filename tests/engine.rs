@@ -185,3 +185,67 @@ fn windows_of_converters_of_the_space_equal_a_dense_scan() {
     }
     assert!(scanned == 6 && edges > 0, "{scanned} draws, {edges} edges");
 }
+
+/// A ramp rate whose TLRoA cannot be had (0.5 kA/s on `paper-eq19`: a
+/// 2.9 s ramp, over the work cap at both tolerances) is said to be not
+/// known, beside the other ramp rate's answer, and the command exits 2:
+/// never a silent omission. Text and `--json`, run side by side.
+#[test]
+fn a_ramp_rate_without_a_tlroa_is_reported_not_known_and_fails_the_command() {
+    let run = |json: bool| {
+        let mut args = vec![
+            "windows",
+            "--preset",
+            "paper-eq19",
+            "--ramp-ka-per-s",
+            "28.4",
+            "--ramp-ka-per-s",
+            "0.5",
+        ];
+        if json {
+            args.push("--json");
+        }
+        std::process::Command::new(env!("CARGO_BIN_EXE_tlroa"))
+            .args(args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (text, json) = (run(false), run(true));
+    for (child, is_json) in [(text, false), (json, true)] {
+        let out = child.wait_with_output().unwrap();
+        let (stdout, stderr) = (
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr),
+        );
+        assert_eq!(out.status.code(), Some(2), "{stdout}\n{stderr}");
+        let errors: Vec<&str> = stderr
+            .lines()
+            .filter(|l| l.starts_with("tlroa: "))
+            .collect();
+        assert_eq!(
+            errors,
+            ["tlroa: the TLRoA of 1 of 2 ramp rate(s) is not known: 0.5 kA/s (reasons above)"],
+            "{stderr}"
+        );
+        if is_json {
+            let doc: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+            assert_eq!(doc["ramp_rates"].as_array().unwrap().len(), 1);
+            assert_eq!(doc["ramp_rates"][0]["ramp_ka_per_s"], 28.4);
+            let nk = doc["not_known"].as_array().unwrap();
+            assert_eq!(nk.len(), 1);
+            assert_eq!(nk[0]["ramp_ka_per_s"], 0.5);
+            assert!(nk[0]["not_known"]
+                .as_str()
+                .unwrap()
+                .contains("point-intervals"));
+        } else {
+            assert!(stdout.contains("ramp 28.4 kA/s  (TLRoA:"), "{stdout}");
+            assert!(
+                stdout.contains("ramp 0.5 kA/s  NOT KNOWN (no TLRoA; never read as stable): TLRoA boundary did not converge"),
+                "{stdout}"
+            );
+        }
+    }
+}

@@ -671,13 +671,15 @@ fn rclpy_sees_the_running_node() {
 /// A table whose last ramp rate is still being traced is served as it
 /// stands (that ramp rate not known), then whole: the node says so in
 /// that order and counts it (`partial_table_after` 0: every partial table
-/// goes out; `paper-table1`'s two ramp rates take ~0.6 and ~0.4 s here in
-/// a debug build, so the first is done well before the second).
+/// goes out; `paper-eq19` at 28.4 and 2 kA/s takes 10 ms and 0.7 s per
+/// ramp rate in release, so the first is done long before the second).
 #[test]
 fn a_table_is_served_in_part_while_a_ramp_rate_is_computed() {
     let _machine = shared_machine();
+    let mut settings = Settings::preset("paper-eq19").unwrap();
+    settings.ramp_ka_per_s = vec![28.4, 2.0];
     let opts = NodeOptions {
-        settings: Settings::preset("paper-table1").unwrap(),
+        settings,
         monitor: MonitorConfig::default(),
         farm: None,
         transport: zenoh_node(free_port()),

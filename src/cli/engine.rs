@@ -48,6 +48,48 @@ pub fn compute_table(settings: &Settings) -> Result<TlroaTable, tlroa::Error> {
     table
 }
 
+/// The ramp rates whose TLRoA could not be had, as JSON entries in the
+/// scenario's order (beside the others' in each command's output).
+fn not_known_json(table: &TlroaTable) -> Vec<serde_json::Value> {
+    table
+        .ramps()
+        .filter_map(|r| r.err())
+        .map(|f| json!({"ramp_ka_per_s": f.ramp_a_per_s / 1e3, "not_known": f.reason}))
+        .collect()
+}
+
+/// Say which ramp rates are not known, in plain words.
+fn write_not_known(out: &mut impl Write, table: &TlroaTable) -> std::io::Result<()> {
+    for f in table.ramps().filter_map(|r| r.err()) {
+        writeln!(
+            out,
+            "\nramp {:.1} kA/s  NOT KNOWN (no TLRoA; never read as stable): {}",
+            f.ramp_a_per_s / 1e3,
+            f.reason
+        )?;
+    }
+    Ok(())
+}
+
+/// After the output: a ramp rate asked for and not answered is a failure
+/// of the command (exit code 2), never a silent omission.
+fn fail_if_not_known(table: &TlroaTable) -> Result<()> {
+    let missing: Vec<String> = table
+        .ramps()
+        .filter_map(|r| r.err())
+        .map(|f| format!("{:.1} kA/s", f.ramp_a_per_s / 1e3))
+        .collect();
+    if missing.is_empty() {
+        return Ok(());
+    }
+    anyhow::bail!(
+        "the TLRoA of {} of {} ramp rate(s) is not known: {} (reasons above)",
+        missing.len(),
+        table.scenario.ramp_rates_a_per_s.len(),
+        missing.join(", ")
+    )
+}
+
 fn header(settings: &Settings, table: &TlroaTable) -> serde_json::Value {
     json!({
         "settings": settings,
@@ -86,9 +128,10 @@ pub fn windows(args: &EngineArgs) -> Result<()> {
                 })
             })
             .collect();
+        doc["not_known"] = json!(not_known_json(&table));
         doc["windows_ms"] = json!(windows_ms);
         writeln!(out, "{}", serde_json::to_string(&doc)?)?;
-        return Ok(());
+        return fail_if_not_known(&table);
     }
     let (a, b, c) = table.lyapunov.coefficients();
     writeln!(
@@ -132,7 +175,8 @@ pub fn windows(args: &EngineArgs) -> Result<()> {
             }
         )?;
     }
-    Ok(())
+    write_not_known(&mut out, &table)?;
+    fail_if_not_known(&table)
 }
 
 pub fn boundary(args: &EngineArgs) -> Result<()> {
@@ -159,8 +203,9 @@ pub fn boundary(args: &EngineArgs) -> Result<()> {
                 })
             })
             .collect();
+        doc["not_known"] = json!(not_known_json(&table));
         writeln!(out, "{}", serde_json::to_string(&doc)?)?;
-        return Ok(());
+        return fail_if_not_known(&table);
     }
     for e in &table.entries {
         let v = e.tlroa.vertices();
@@ -185,8 +230,9 @@ pub fn boundary(args: &EngineArgs) -> Result<()> {
             settings.settle_s,
         )?;
     }
+    write_not_known(&mut out, &table)?;
     writeln!(out, "(use --json for the polygons)")?;
-    Ok(())
+    fail_if_not_known(&table)
 }
 
 pub fn validate_cmd(args: &ValidateArgs) -> Result<()> {
@@ -232,6 +278,7 @@ pub fn validate_cmd(args: &ValidateArgs) -> Result<()> {
         doc["edge_margin_s"] = json!(args.edge_margin_s);
         doc["agree"] = json!(ok);
         doc["boundary_probes"] = json!(boundary);
+        doc["not_known"] = json!(not_known_json(&table));
         doc["ramp_rates"] = report
             .iter()
             .map(|r| {
@@ -298,6 +345,7 @@ pub fn validate_cmd(args: &ValidateArgs) -> Result<()> {
                 )?;
             }
         }
+        write_not_known(&mut out, &table)?;
         writeln!(
             out,
             "{}",
@@ -311,7 +359,7 @@ pub fn validate_cmd(args: &ValidateArgs) -> Result<()> {
     if !ok {
         anyhow::bail!("validation failed: the TLRoA answer differs from brute force");
     }
-    Ok(())
+    fail_if_not_known(&table)
 }
 
 fn fmt_intervals(v: &[[f64; 2]]) -> String {

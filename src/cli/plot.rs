@@ -710,5 +710,13 @@ pub fn plot(args: &PlotArgs) -> Result<()> {
     for p in written {
         println!("{}", p.display());
     }
+    // The figures show the ramp rates that have a TLRoA; say which do not.
+    for r in f.table.ramps().filter_map(|r| r.err()) {
+        eprintln!(
+            "tlroa: ramp {:.1} kA/s is not in the figures, its TLRoA is NOT KNOWN: {}",
+            r.ramp_a_per_s / 1e3,
+            r.reason
+        );
+    }
     Ok(())
 }
