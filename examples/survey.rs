@@ -240,9 +240,10 @@ fn main() {
                         {
                             Ok(b) => {
                                 line += &format!(
-                                    " | boundary {:.1} kA/s: {} probes ({} skipped), {} false stable, {} false unstable",
+                                    " | boundary {:.1} kA/s: {} probes ({} in tongues, {} skipped), {} false stable, {} false unstable",
                                     e.ramp_a_per_s / 1e3,
                                     b.probes,
+                                    b.tongue_probes,
                                     b.skipped,
                                     b.false_stable,
                                     b.false_unstable

@@ -416,7 +416,9 @@ pub mod cache {
     // 10: the lanes' step control in vector arithmetic (`wide`'s ln, exp).
     // 11: a limited PLL's TLRoA is served only if its boundary probes agree
     // with brute force (`TlroaTable::checked`).
-    const ENGINE_VERSION: u32 = 11;
+    // 12: a limited PLL's probes include the middle of thin tongues
+    // (`validate::validate_boundary`), which can refuse what 11 served.
+    const ENGINE_VERSION: u32 = 12;
 
     #[derive(serde::Serialize, serde::Deserialize)]
     struct Stored {

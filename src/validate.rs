@@ -176,13 +176,22 @@ pub struct BoundaryValidation {
     /// Probes simulated.
     pub probes: usize,
     /// Probes left out: another branch of the boundary within half the
-    /// offset (a thin tongue or sliver: the sign there says nothing about
-    /// this segment), or outside the covered band.
+    /// offset and the piece between them thinner than [`TONGUE_MIN_WIDTH`]
+    /// offsets, or outside the covered band.
     pub skipped: usize,
+    /// Of the probes, those put in the middle of a thin tongue or sliver
+    /// instead (another branch within half the offset): a tongue that is
+    /// not there, or is displaced by more than half its width, shows as a
+    /// disagreement there.
+    #[serde(default)]
+    pub tongue_probes: usize,
     /// Probes the TLRoA calls stable that brute force finds unstable.
     pub false_stable: usize,
     /// Probes the TLRoA calls unstable that brute force finds stable.
     pub false_unstable: usize,
+    /// Of the wrong probes, those in tongues (stable, unstable).
+    #[serde(default)]
+    pub tongue_false: (usize, usize),
     /// The first few disagreeing probes: plane point (δ [rad], ω [rad/s])
     /// and the TLRoA's signed distance there (scaled).
     pub examples: Vec<([f64; 2], f64)>,
@@ -197,6 +206,12 @@ pub struct BoundaryValidation {
 /// one, a probe one tolerance off is on the side the TLRoA says: each
 /// disagreement is a piece of boundary that is not where the region's edge
 /// is (a spurious branch, a missed one, or an error beyond the bound).
+/// A tongue (the piece between a segment and another branch of the
+/// boundary along its normal) at least this many probe offsets wide gets a
+/// probe in its middle: narrower ones are within the boundary's own error
+/// bound (≈ 0.1 tolerance) of vanishing, and their probe would say nothing.
+pub const TONGUE_MIN_WIDTH: f64 = 0.2;
+
 pub fn validate_boundary(
     table: &TlroaTable,
     entry: &RampEntry,
@@ -210,7 +225,9 @@ pub fn validate_boundary(
     let r = offset_tols * tl.boundary_tol;
     let stride = n.div_ceil(segments.max(1)).max(1);
     let mut probes = Vec::new();
-    let mut skipped = 0;
+    let (mut skipped, mut tongue_probes) = (0, 0);
+    let mut in_tongue = Vec::new();
+    let plane = |q: Vec2| Vec2::new(q[0], q[1] * m.x2_scale);
     for i in (0..n).step_by(stride) {
         let (a, b) = (m.scale(&v[i]), m.scale(&v[(i + 1) % n]));
         let d = b - a;
@@ -220,13 +237,37 @@ pub fn validate_boundary(
         let normal = Vec2::new(-d[1], d[0]) / d.norm();
         let mid = 0.5 * (a + b);
         for side in [-1.0, 1.0] {
-            let q = mid + normal * (side * r);
-            let p = Vec2::new(q[0], q[1] * m.x2_scale);
+            let p = plane(mid + normal * (side * r));
             let sd = tl.signed_distance(&p);
-            if !tl.covers(&p) || sd.abs() < 0.5 * r {
+            if !tl.covers(&p) {
                 skipped += 1;
-            } else {
+            } else if sd.abs() >= 0.5 * r {
                 probes.push((p, sd));
+                in_tongue.push(false);
+            } else {
+                // Another branch near: the middle of the piece between
+                // them, found as the largest distance along the normal
+                // before the sign changes (crossing the other branch).
+                let first = tl.signed_distance(&plane(mid + normal * (side * r / 32.0)));
+                let mut best: Option<(Vec2, f64)> = None;
+                for j in 1..=32 {
+                    let p = plane(mid + normal * (side * r * j as f64 / 32.0));
+                    let sd = tl.signed_distance(&p);
+                    if sd.signum() != first.signum() || !tl.covers(&p) {
+                        break;
+                    }
+                    if best.is_none_or(|(_, b)| sd.abs() > b.abs()) {
+                        best = Some((p, sd));
+                    }
+                }
+                match best {
+                    Some((p, sd)) if sd.abs() >= 0.5 * TONGUE_MIN_WIDTH * r => {
+                        tongue_probes += 1;
+                        probes.push((p, sd));
+                        in_tongue.push(true);
+                    }
+                    _ => skipped += 1,
+                }
             }
         }
     }
@@ -235,14 +276,17 @@ pub fn validate_boundary(
         .map(|(p, _)| time_limited_stable(table, entry, &entry.system.from_plane(0.0, p)))
         .collect::<Result<_, Error>>()?;
     let (mut false_stable, mut false_unstable) = (0, 0);
+    let mut tongue_false = (0, 0);
     let mut examples = Vec::new();
-    for ((p, sd), stable) in probes.iter().zip(&brute) {
+    for (((p, sd), stable), in_tongue) in probes.iter().zip(&brute).zip(&in_tongue) {
         let claimed = *sd > 0.0;
         if claimed != *stable {
             if claimed {
                 false_stable += 1;
+                tongue_false.0 += usize::from(*in_tongue);
             } else {
                 false_unstable += 1;
+                tongue_false.1 += usize::from(*in_tongue);
             }
             if examples.len() < 8 {
                 examples.push(([p[0], p[1]], *sd));
@@ -254,8 +298,10 @@ pub fn validate_boundary(
         offset_tols,
         probes: probes.len(),
         skipped,
+        tongue_probes,
         false_stable,
         false_unstable,
+        tongue_false,
         examples,
     })
 }

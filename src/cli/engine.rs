@@ -329,10 +329,11 @@ pub fn validate_cmd(args: &ValidateArgs) -> Result<()> {
         for b in &boundary {
             writeln!(
                 out,
-                "ramp {:.1} kA/s, boundary probes {} tolerance(s) off: {} simulated ({} next to another branch or outside the band, left out), {} called stable that do not settle, {} called unstable that settle",
+                "ramp {:.1} kA/s, boundary probes {} tolerance(s) off: {} simulated ({} of them in the middle of a thin tongue; {} in a thinner one or outside the band, left out), {} called stable that do not settle, {} called unstable that settle",
                 b.ramp_a_per_s / 1e3,
                 b.offset_tols,
                 b.probes,
+                b.tongue_probes,
                 b.skipped,
                 b.false_stable,
                 b.false_unstable

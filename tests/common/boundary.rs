@@ -7,8 +7,9 @@ use tlroa::validate::validate_boundary;
 
 /// For every ramp rate of `table`: at least `min_probes` points one
 /// tolerance to either side of up to `segments` in-band boundary segments
-/// were simulated, and each is on the side the TLRoA says (brute force).
-/// `rerun` goes into the failure message (how to reproduce it).
+/// (or in the middle of a thin tongue there) were simulated, and each is on
+/// the side the TLRoA says (brute force). `rerun` goes into the failure
+/// message (how to reproduce it).
 pub fn boundary_agrees(
     name: &str,
     table: &TlroaTable,
@@ -16,14 +17,32 @@ pub fn boundary_agrees(
     min_probes: usize,
     rerun: &str,
 ) {
+    boundary_agrees_but(name, table, segments, min_probes, rerun, &|_| 0);
+}
+
+/// [`boundary_agrees`], but with `tongue_false_unstable(ramp [A/s])`
+/// probes in the middle of an unstable tongue that brute force does not
+/// have allowed (stable states called unstable: conservative; the measured
+/// count of a known set). Never one called stable that does not settle.
+#[allow(dead_code)] // (not every test file that includes this uses it)
+pub fn boundary_agrees_but(
+    name: &str,
+    table: &TlroaTable,
+    segments: usize,
+    min_probes: usize,
+    rerun: &str,
+    tongue_false_unstable: &dyn Fn(f64) -> usize,
+) {
     for e in &table.entries {
         let b = validate_boundary(table, e, segments, 1.0).unwrap();
         eprintln!("{name} {:.1} kA/s boundary: {b:?}", e.ramp_a_per_s / 1e3);
         assert!(b.probes >= min_probes, "{name}: {b:?}");
-        assert_eq!(
-            (b.false_stable, b.false_unstable),
-            (0, 0),
-            "{name}, {} A/s: the boundary is not where brute force puts the edge: {b:?}{rerun}",
+        let allowed = tongue_false_unstable(e.ramp_a_per_s);
+        assert!(
+            b.false_stable == 0
+                && b.false_unstable == b.tongue_false.1
+                && b.tongue_false.1 <= allowed,
+            "{name}, {} A/s: the boundary is not where brute force puts the edge (allowed: {allowed} false unstable in tongues): {b:?}{rerun}",
             e.ramp_a_per_s
         );
     }
