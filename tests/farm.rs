@@ -45,6 +45,15 @@ fn profile(preset: &str, f: impl FnOnce(&mut Settings)) -> Arc<Profile> {
     Arc::new(Profile::new(s, MonitorConfig::default()).unwrap())
 }
 
+/// A farm monitor whose one entry, `pattern`, is `paper-eq19` (no defaults).
+fn paper_eq19_farm(pattern: &str) -> Monitor {
+    let farm = Farm {
+        default: None,
+        entries: vec![(pattern.into(), profile("paper-eq19", |_| {}))],
+    };
+    Monitor::farm(farm, MonitorConfig::default())
+}
+
 /// Stream the farm through the monitor, serving every table request at
 /// once (in line, as if computed in no time); each converter's outputs.
 fn stream(
@@ -330,11 +339,7 @@ fn a_hundred_converters_from_ten_sets_share_ten_tables() {
 /// no entry of a farm without defaults is rejected (counted).
 #[test]
 fn no_table_is_not_known_and_an_unknown_id_is_rejected() {
-    let farm = Farm {
-        default: None,
-        entries: vec![("wt-*".into(), profile("paper-eq19", |_| {}))],
-    };
-    let mut monitor = Monitor::farm(farm, MonitorConfig::default());
+    let mut monitor = paper_eq19_farm("wt-*");
     let scenario = FarmScenario::from_toml_str(
         "duration_s = 0.5\noutput_rate_hz = 2000\n[system]\npreset = \"paper-eq19\"\n[[converter]]\nid = \"wt-1\"\n[[converter]]\nid = \"pv-1\"\n",
     )
@@ -380,11 +385,7 @@ fn no_table_is_not_known_and_an_unknown_id_is_rejected() {
 /// measurement, and in the next fault both ramp rates are known.
 #[test]
 fn a_partial_table_serves_its_ready_ramp_rates_until_the_whole_one_comes() {
-    let farm = Farm {
-        default: None,
-        entries: vec![("wt-a".into(), profile("paper-eq19", |_| {}))],
-    };
-    let mut monitor = Monitor::farm(farm, MonitorConfig::default());
+    let mut monitor = paper_eq19_farm("wt-a");
     let startup = monitor.prefetch();
     assert_eq!(startup.len(), 1);
     let key = startup[0].key.clone();
