@@ -378,6 +378,68 @@ fn no_table_is_not_known_and_an_unknown_id_is_rejected() {
     assert!(monitor.prefetch().is_empty());
 }
 
+/// `table` as the node serves it while its second ramp rate is still
+/// being computed.
+fn partial_of(table: &TlroaTable) -> Arc<TlroaTable> {
+    let mut partial = table.clone();
+    let pending = partial.entries.remove(1);
+    partial.failed.push(FailedRamp {
+        ramp_a_per_s: pending.ramp_a_per_s,
+        system: pending.system,
+        reason: STILL_COMPUTING.into(),
+    });
+    Arc::new(partial)
+}
+
+/// A converter that drifts while its table is still partial: the whole
+/// table of its old key, coming after the drift asked for a new one, is
+/// not swapped in (it would reset the drift, reported a second time) and
+/// does not make it forget the new key: it takes that table when it comes.
+#[test]
+fn a_drift_while_the_table_is_partial_still_takes_the_new_table() {
+    let mut monitor = paper_eq19_farm("wt-b");
+    let startup = monitor.prefetch();
+    let key = startup[0].key.clone();
+    let s = &startup[0].settings;
+    let full = Arc::new(TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}).unwrap());
+    monitor.table_ready(&key, Ok(partial_of(&full)));
+    // Runs at 0.8 pu where its profile says 1.0: a drift after 4 s of NORMAL.
+    let scenario = FarmScenario::from_toml_str(
+        "duration_s = 6.5\noutput_rate_hz = 2000\n[system]\npreset = \"paper-eq19\"\n\
+         [[converter]]\nid = \"wt-b\"\n[converter.system]\npre_id_pu = 0.8\npost_id_pu = 0.8\n",
+    )
+    .unwrap();
+    let (mut drift, mut reported): (Option<TableRequest>, usize) = (None, 0);
+    for (_, r) in FarmSimulation::new(&scenario).unwrap() {
+        let out = monitor.push(&r.unwrap().sample.to_measurement());
+        reported += out
+            .events
+            .iter()
+            .filter(|e| matches!(e, Event::TableRequested { .. }))
+            .count();
+        for req in out.table_requests {
+            assert!(req.drift && drift.is_none(), "{req:?}");
+            // The old key's whole table comes right after the drift.
+            monitor.table_ready(&key, Ok(Arc::clone(&full)));
+            drift = Some(req);
+        }
+    }
+    let req = drift.expect("the drift asked for its own table");
+    assert_ne!(req.key, key);
+    assert_eq!(
+        reported, 1,
+        "the drift is reported once, not again after the update"
+    );
+    assert_eq!(monitor.table_key_of("wt-b"), Some(&key));
+    let t = TlroaTable::compute(&req.settings.system(), &req.settings.scenario(), &|_| {});
+    assert_eq!(
+        monitor.table_ready(&req.key, Ok(Arc::new(t.unwrap()))),
+        ["wt-b"],
+        "taken at once (NORMAL)"
+    );
+    assert_eq!(monitor.table_key_of("wt-b"), Some(&req.key));
+}
+
 /// A table served in part (one ramp rate still being computed, as the
 /// node serves a table whose last ramp rate is slow to trace or to fail):
 /// that ramp rate is not known (never stable), the other is served; the
@@ -391,15 +453,8 @@ fn a_partial_table_serves_its_ready_ramp_rates_until_the_whole_one_comes() {
     let key = startup[0].key.clone();
     let s = &startup[0].settings;
     let full = Arc::new(TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}).unwrap());
-    let mut partial = (*full).clone();
-    let pending = partial.entries.remove(1);
-    partial.failed.push(FailedRamp {
-        ramp_a_per_s: pending.ramp_a_per_s,
-        system: pending.system,
-        reason: STILL_COMPUTING.into(),
-    });
     // (Before its first measurement: no converter to announce yet.)
-    monitor.table_ready(&key, Ok(Arc::new(partial)));
+    monitor.table_ready(&key, Ok(partial_of(&full)));
     let scenario = FarmScenario::from_toml_str(
         r#"
         duration_s = 5.0

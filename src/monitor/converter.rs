@@ -142,6 +142,15 @@ impl ConverterMonitor {
         true
     }
 
+    /// Whether a newer table of `key` (a partial table's whole one) is for
+    /// this converter: it holds `key`'s table, or waits for it at start,
+    /// and is not moving to another key (a drift's table wanted or staged).
+    pub(super) fn takes_update_of(&self, key: &TableKey) -> bool {
+        &self.table_key == key
+            && self.wanted.is_none()
+            && self.staged.as_ref().is_none_or(|(k, _)| k == key)
+    }
+
     /// Swap the table in; nothing of the old one stays (its windows, a
     /// prediction under way with it).
     fn install(&mut self, key: TableKey, table: Arc<TlroaTable>) {

@@ -794,9 +794,7 @@ impl Monitor {
         self.tables.insert(key.clone(), Arc::clone(&table));
         let mut changed = Vec::new();
         for (id, c) in &mut self.converters {
-            // (A converter's `table_key` is the key of the table it holds,
-            // or waits for at start.)
-            let waits = c.wanted.as_ref() == Some(key) || &c.table_key == key;
+            let waits = c.wanted.as_ref() == Some(key) || c.takes_update_of(key);
             if waits {
                 c.wanted = None;
                 if c.offer_table(key.clone(), Arc::clone(&table)) {
