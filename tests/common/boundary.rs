@@ -10,6 +10,7 @@ use tlroa::validate::validate_boundary;
 /// (or in the middle of a thin tongue there) were simulated, and each is on
 /// the side the TLRoA says (brute force). `rerun` goes into the failure
 /// message (how to reproduce it).
+#[allow(dead_code)] // (not every test file that includes this uses it)
 pub fn boundary_agrees(
     name: &str,
     table: &TlroaTable,
