@@ -146,12 +146,13 @@ fn agrees_with_brute_force_but(
         );
     }
     // And the boundary across the band: probes one tolerance to either side
-    // of 200 in-band segments per ramp rate are where the TLRoA says.
+    // of 200 in-band segments per ramp rate are where the TLRoA says (at
+    // least 200 of the 400 simulated: the fewest measured is 265).
     boundary::boundary_agrees_but(
         name,
         table,
         200,
-        0,
+        200,
         &format!("\n  tlroa validate {flags}"),
         tongue_false_unstable,
     );
