@@ -98,7 +98,7 @@ fn main() {
                     .map(|e| {
                         let st = &e.tlroa.stats;
                         format!(
-                            "{:.1} kA/s {:.0} ms {} pts (max {}, {} fam, {} splits, {} coarsened, settle {:.2}/{:.2} s, retries {}, retried {}, idx {}, work {}, rhs {})",
+                            "{:.1} kA/s {:.0} ms {} pts (max {}, {} fam, {} splits, {} coarsened, settle {:.2}/{:.2} s, retries {}, retried {}, tongues {}, idx {}, work {}, rhs {})",
                             e.ramp_a_per_s / 1e3,
                             e.tlroa.compute_ms,
                             e.tlroa.samples(),
@@ -110,6 +110,7 @@ fn main() {
                             s.settle_s,
                             st.convergence_retries,
                             st.retried,
+                            st.tongues_retraced,
                             e.tlroa.indexed_segments(),
                             st.work,
                             st.rhs_evaluations,

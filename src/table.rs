@@ -418,7 +418,9 @@ pub mod cache {
     // with brute force (`TlroaTable::checked`).
     // 12: a limited PLL's probes include the middle of thin tongues
     // (`validate::validate_boundary`), which can refuse what 11 served.
-    const ENGINE_VERSION: u32 = 12;
+    // 13: a TLRoA with thin tongues is traced again at rtol 10⁻⁷
+    // (`Tlroa::has_thin_tongue`).
+    const ENGINE_VERSION: u32 = 13;
 
     #[derive(serde::Serialize, serde::Deserialize)]
     struct Stored {

@@ -47,13 +47,7 @@ fn random_converters_get_tlroas_that_agree_with_brute_force() {
             }
             Err(e) => panic!("set {k} failed: {e}\n  tlroa windows {flags}"),
         };
-        // Set 8's 35.6 kA/s TLRoA has an unstable tongue 0.6 tolerances wide
-        // at δ 10.8, ω −123 rad/s that brute force does not have (stable
-        // states called unstable: conservative; traced at rtol 1e-7 it is
-        // gone): its integration error (README, "The boundary itself
-        // against brute force").
-        let known = |ramp: f64| usize::from(k == 8 && (ramp - 35_622.6).abs() < 1.0);
-        agrees_with_brute_force_but(&format!("set {k}"), &table, s.horizon_s, &flags, &known);
+        agrees_with_brute_force(&format!("set {k}"), &table, s.horizon_s, &flags);
         checked += 1;
     }
     // The space is mostly solvable: most draws were checked, not refused.
@@ -102,6 +96,33 @@ fn a_trace_over_the_caps_is_retried_with_tighter_integration() {
     agrees_with_brute_force("seed 7 draw 7", &table, s.horizon_s, &flags);
 }
 
+/// Draw 19 of seed 7: at rtol 10⁻⁵ its TLRoA has a stable sliver a
+/// fraction of a tolerance wide that brute force does not have (states
+/// called stable that do not settle: the points' integration error decides
+/// a piece that thin). It has thin tongues, so it is traced again at
+/// `tlroa::tlroa::RETRY_RTOL`, and every probe, those in the middle of the
+/// tongues included, is on its side.
+#[test]
+fn a_tlroa_with_thin_tongues_is_traced_again_tighter() {
+    let (_, flags, table) = seed_7_draw(19);
+    assert!(
+        table.entries.iter().any(|e| e.tlroa.stats.tongues_retraced),
+        "{:?}",
+        table
+            .entries
+            .iter()
+            .map(|e| e.tlroa.stats)
+            .collect::<Vec<_>>()
+    );
+    boundary::boundary_agrees(
+        "seed 7 draw 19",
+        &table,
+        400,
+        200,
+        &format!("\n  tlroa validate {flags}"),
+    );
+}
+
 /// Draw `k` of seed 7, its flags (printed, to rerun it) and its table.
 fn seed_7_draw(k: usize) -> (tlroa::model::Settings, String, TlroaTable) {
     let mut rng = rand::rngs::StdRng::seed_from_u64(7);
@@ -117,18 +138,6 @@ fn seed_7_draw(k: usize) -> (tlroa::model::Settings, String, TlroaTable) {
 /// (±0.5 ms), every window is stable at its middle, and time-limited stable
 /// implies eventually stable.
 fn agrees_with_brute_force(name: &str, table: &TlroaTable, horizon_s: f64, flags: &str) {
-    agrees_with_brute_force_but(name, table, horizon_s, flags, &|_| 0);
-}
-
-/// [`agrees_with_brute_force`], with `tongue_false_unstable(ramp [A/s])`
-/// unstable tongues that brute force does not have allowed.
-fn agrees_with_brute_force_but(
-    name: &str,
-    table: &TlroaTable,
-    horizon_s: f64,
-    flags: &str,
-    tongue_false_unstable: &dyn Fn(f64) -> usize,
-) {
     let pred =
         FaultOnPrediction::from_pre_fault(&table.params, &table.scenario, horizon_s).unwrap();
     for r in validate(table, &pred, 2e-3, 0.5e-3, &|| {}).unwrap() {
@@ -148,12 +157,11 @@ fn agrees_with_brute_force_but(
     // And the boundary across the band: probes one tolerance to either side
     // of 200 in-band segments per ramp rate are where the TLRoA says (at
     // least 200 of the 400 simulated: the fewest measured is 265).
-    boundary::boundary_agrees_but(
+    boundary::boundary_agrees(
         name,
         table,
         200,
         200,
         &format!("\n  tlroa validate {flags}"),
-        tongue_false_unstable,
     );
 }

@@ -98,6 +98,10 @@ pub struct TraceStats {
     /// (the counts above are the second try's).
     #[serde(default)]
     pub retried: bool,
+    /// Traced again at [`RETRY_RTOL`] because the first trace had thin
+    /// tongues ([`Tlroa::has_thin_tongue`]); the counts are the second's.
+    #[serde(default)]
+    pub tongues_retraced: bool,
 }
 
 /// A TLRoA as stored on disk (plane units: δ [rad], ω [rad/s]).
@@ -121,6 +125,14 @@ pub struct StoredTlroa {
 /// The integration tolerance of the second try of a TLRoA that the first
 /// could not trace within the caps ([`Tlroa::compute`]).
 pub const RETRY_RTOL: f64 = 1e-7;
+
+/// How far along a segment's normal another branch makes a thin tongue
+/// ([`Tlroa::has_thin_tongue`]), in tolerances.
+pub const TONGUE_REACH: f64 = 1.0;
+/// The least half-width of a thin tongue that is traced again, in
+/// tolerances: narrower ones are within the boundary's own error bound of
+/// vanishing (`validate::TONGUE_MIN_WIDTH` probes none of them).
+pub const TONGUE_HALF_WIDTH: f64 = 0.1;
 
 /// How a TLRoA is computed.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -255,6 +267,20 @@ impl Tlroa {
         };
         let band = opts.band_x2.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
         let mut tl = Self::from_boundary(boundary, ccw, t_end, opts, sys.period(), band, stats)?;
+        // A tongue a fraction of a tolerance wide is where the points'
+        // integration error (up to ~0.7 ε at rtol 10⁻⁵, README) decides
+        // the sign: of 121 ramp rates of three seeds, the five whose tongue
+        // probes brute force contradicts had all theirs right at 10⁻⁷
+        // (one of them a false stable). Traced again that tight; kept if
+        // that trace stays within the caps, else the first one stands.
+        if opts.integration.rtol > RETRY_RTOL && !tl.stats.retried && tl.has_thin_tongue() {
+            let mut tight = *opts;
+            tight.integration.rtol = RETRY_RTOL;
+            if let Ok((b, mut stats)) = front::trace(sys, lyap, &tight, t_end) {
+                stats.tongues_retraced = true;
+                tl = Self::from_boundary(b, ccw, t_end, opts, sys.period(), band, stats)?;
+            }
+        }
         tl.compute_ms = started.elapsed().as_secs_f64() * 1e3;
         Ok(tl)
     }
@@ -427,6 +453,61 @@ impl Tlroa {
     /// Far-field distance error bound (half a grid cell diagonal), [`Metric`] units.
     pub fn distance_error_bound(&self) -> f64 {
         self.index.cell_size() * std::f64::consts::FRAC_1_SQRT_2
+    }
+
+    /// Whether the in-band boundary has a thin tongue or sliver: along the
+    /// normal of some segment, another branch within [`TONGUE_REACH`]
+    /// tolerances and the piece between them at least
+    /// [`TONGUE_HALF_WIDTH`] tolerances from both (what
+    /// `validate::validate_boundary` probes in its middle). The band's
+    /// edges, put in by the clip, are not boundary and are passed over.
+    pub fn has_thin_tongue(&self) -> bool {
+        let (m, eps) = (self.metric, self.boundary_tol);
+        let (lo, hi) = self.covered_x2;
+        let plane = |q: Vec2| Vec2::new(q[0], q[1] * m.x2_scale);
+        let v = &self.display;
+        let n = v.len();
+        const STEPS: usize = 32;
+        for i in 0..n {
+            let (pa, pb) = (v[i], v[(i + 1) % n]);
+            if (pa[1] == lo && pb[1] == lo) || (pa[1] == hi && pb[1] == hi) {
+                continue;
+            }
+            let (a, b) = (m.scale(&pa), m.scale(&pb));
+            let d = b - a;
+            if d.norm() == 0.0 {
+                continue;
+            }
+            let normal = Vec2::new(-d[1], d[0]) / d.norm();
+            let mid = 0.5 * (a + b);
+            let reach = TONGUE_REACH * eps;
+            for side in [-1.0, 1.0] {
+                let at = |f: f64| plane(mid + normal * (side * reach * f));
+                let first = self.signed_distance(&at(1.0 / STEPS as f64));
+                let far = self.signed_distance(&at(1.0));
+                // Nothing else near on this side (the common case: two
+                // lookups per segment).
+                if far.signum() == first.signum() && far.abs() >= 0.5 * reach {
+                    continue;
+                }
+                let mut widest = 0.0f64;
+                for j in 1..=STEPS {
+                    let p = at(j as f64 / STEPS as f64);
+                    if !self.covers(&p) {
+                        break;
+                    }
+                    let sd = self.signed_distance(&p);
+                    if sd.signum() != first.signum() {
+                        if widest >= TONGUE_HALF_WIDTH * eps {
+                            return true;
+                        }
+                        break;
+                    }
+                    widest = widest.max(sd.abs());
+                }
+            }
+        }
+        false
     }
 }
 

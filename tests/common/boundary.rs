@@ -18,32 +18,13 @@ pub fn boundary_agrees(
     min_probes: usize,
     rerun: &str,
 ) {
-    boundary_agrees_but(name, table, segments, min_probes, rerun, &|_| 0);
-}
-
-/// [`boundary_agrees`], but with `tongue_false_unstable(ramp [A/s])`
-/// probes in the middle of an unstable tongue that brute force does not
-/// have allowed (stable states called unstable: conservative; the measured
-/// count of a known set). Never one called stable that does not settle.
-#[allow(dead_code)] // (not every test file that includes this uses it)
-pub fn boundary_agrees_but(
-    name: &str,
-    table: &TlroaTable,
-    segments: usize,
-    min_probes: usize,
-    rerun: &str,
-    tongue_false_unstable: &dyn Fn(f64) -> usize,
-) {
     for e in &table.entries {
         let b = validate_boundary(table, e, segments, 1.0).unwrap();
         eprintln!("{name} {:.1} kA/s boundary: {b:?}", e.ramp_a_per_s / 1e3);
         assert!(b.probes >= min_probes, "{name}: {b:?}");
-        let allowed = tongue_false_unstable(e.ramp_a_per_s);
         assert!(
-            b.false_stable == 0
-                && b.false_unstable == b.tongue_false.1
-                && b.tongue_false.1 <= allowed,
-            "{name}, {} A/s: the boundary is not where brute force puts the edge (allowed: {allowed} false unstable in tongues): {b:?}{rerun}",
+            b.false_stable == 0 && b.false_unstable == 0,
+            "{name}, {} A/s: the boundary is not where brute force puts the edge: {b:?}{rerun}",
             e.ramp_a_per_s
         );
     }
