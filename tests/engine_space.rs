@@ -6,9 +6,10 @@
 //! rotating periodic orbit that dips into the band (a new winding every
 //! ~70 ms of backward time, each a few 10⁻⁴ from the last); it exceeded the
 //! work cap until the convergence test compared fronts folded onto one
-//! period of δ. No set may exceed the caps now. Draws 2 and 7 of seed 7
-//! have their own tests below (a family stretched past its precision; a
-//! trace over the caps retried with tighter integration).
+//! period of δ. No set may exceed the caps now. Draws 2, 7 and 19 of
+//! seed 7 have their own tests below (a family stretched past its
+//! precision; a trace over the caps retried with tighter integration; thin
+//! tongues traced again tighter).
 
 use rand::SeedableRng;
 use tlroa::assessment::FaultOnPrediction;
