@@ -74,27 +74,35 @@ fn a_family_stretched_past_its_precision_does_not_scatter_the_front() {
 /// rtol 10⁻⁵ its backward front never stills and runs over the work cap
 /// (raised to 20 M, it got there and was 0.7 ε off at the band's edge: its
 /// own integration error, amplified). Traced once more at
-/// `tlroa::tlroa::RETRY_RTOL` its 24.6 kA/s front stills after 1.9 s of
-/// settling and brute force agrees; 35.2 kA/s stays over the caps: not
-/// known, with both tries in its reason.
+/// `tlroa::tlroa::RETRY_RTOL` (with `RETRY_WORK_FACTOR` times the cap) its
+/// 24.6 kA/s front stills after 1.9 s of settling, its 35.2 kA/s one needs
+/// 5.3 M point-intervals, and brute force agrees with both. With a cap
+/// too small for that, 35.2 kA/s is not known, with both tries in its
+/// reason, and 24.6 kA/s is still served.
 #[test]
 fn a_trace_over_the_caps_is_retried_with_tighter_integration() {
     let (s, flags, table) = seed_7_draw(7);
-    assert_eq!(table.entries.len(), 1, "{:?}", table.failed);
-    let e = &table.entries[0];
-    assert!(
-        e.tlroa.stats.retried && e.tlroa.stats.settle_integrated_s < 0.5 * s.settle_s,
-        "the tighter trace stills: {:?}",
-        e.tlroa.stats
-    );
-    let f = &table.failed[0];
+    assert_eq!(table.entries.len(), 2, "{:?}", table.failed);
+    for e in &table.entries {
+        assert!(
+            e.tlroa.stats.retried && e.tlroa.stats.settle_integrated_s < 0.5 * s.settle_s,
+            "the tighter trace stills: {:?}",
+            e.tlroa.stats
+        );
+    }
+    agrees_with_brute_force("seed 7 draw 7", &table, s.horizon_s, &flags);
+    // An eighth of the cap: the retry gets 3 M, enough for 24.6 kA/s only.
+    let small = TlroaTable::compute_with(&s.system(), &s.scenario(), &|o| o.max_work /= 8, &|_| {})
+        .unwrap();
+    assert_eq!(small.entries.len(), 1, "{:?}", small.failed);
+    assert!(small.entries[0].tlroa.stats.retried);
+    let f = &small.failed[0];
     let r = &f.reason;
     assert!(
         r.contains("rtol 1e-7") && r.contains("rtol 1e-5") && !r.contains('\n'),
         "{r}"
     );
     assert_eq!(r.matches("--settle-s").count(), 1, "the advice once: {r}");
-    agrees_with_brute_force("seed 7 draw 7", &table, s.horizon_s, &flags);
 }
 
 /// Draw 19 of seed 7: at rtol 10⁻⁵ its TLRoA has a stable sliver a

@@ -126,6 +126,17 @@ pub struct StoredTlroa {
 /// could not trace within the caps ([`Tlroa::compute`]).
 pub const RETRY_RTOL: f64 = 1e-7;
 
+/// The second try's work cap, as a multiple of [`TlroaOptions::max_work`]:
+/// at [`RETRY_RTOL`] the points' integration error is too small to wind
+/// the front into windings that are not there, which is what a larger
+/// cap at rtol 10⁻⁵ served (seed 7 draw 7, 0.7 ε off). Measured
+/// (2026-12-18, release): seed 7 draw 7 at 35.2 kA/s needs 5.3·10⁶
+/// point-intervals at 10⁻⁷ (13 s), draw 10 7.8·10⁶ and 2.1·10⁷ (14 s,
+/// 46 s), brute force agreeing with all three (windows, and 2,614 to 3,820
+/// boundary probes of 2,000 segments); seed 92026 draw 71 is not traced
+/// within 4·10⁷ and fails after 23 s at this cap (both ramp rates, two cores).
+pub const RETRY_WORK_FACTOR: usize = 6;
+
 /// How far along a segment's normal another branch makes a thin tongue
 /// ([`Tlroa::has_thin_tongue`]), in tolerances.
 pub const TONGUE_REACH: f64 = 1.0;
@@ -155,13 +166,12 @@ pub struct TlroaOptions {
     /// Hard cap on point-intervals integrated; exceeding it is an error.
     /// 4·10⁶ is 3–5 s of one core here: draw 2 of the space's seed 92026
     /// needs 3.7·10⁶ (4.9 s; brute force agrees); seed 7's draw 7 needs
-    /// 1.47·10⁷ per ramp rate at rtol 10⁻⁵ (12–16 s for both); its draw 10
-    /// is not resolved within 4·10⁷. (2·10⁷
-    /// served draw 7, whose boundary where its front never stills, at the
-    /// band's top edge, is 0.7 tolerances off, stable slivers included:
-    /// not raised until that is traced right. A trace over the caps is
-    /// tried once more at [`RETRY_RTOL`]: draw 7's first ramp rate then
-    /// needs 1.9·10⁶ and brute force agrees.)
+    /// 1.47·10⁷ per ramp rate at rtol 10⁻⁵. (2·10⁷ served draw 7, whose
+    /// boundary where its front never stills, at the band's top edge, is
+    /// 0.7 tolerances off at 10⁻⁵, stable slivers included: not raised.)
+    /// A trace over the caps is tried once more at [`RETRY_RTOL`] with
+    /// [`RETRY_WORK_FACTOR`] times this cap: draw 7 then needs 1.9·10⁶
+    /// and 5.3·10⁶, and brute force agrees.
     pub max_work: usize,
     /// Integrator settings of each backward trajectory.
     pub integration: Tolerances,
@@ -252,6 +262,7 @@ impl Tlroa {
             Err(Error::Boundary(why)) if opts.integration.rtol > RETRY_RTOL => {
                 let mut tight = *opts;
                 tight.integration.rtol = RETRY_RTOL;
+                tight.max_work = opts.max_work.saturating_mul(RETRY_WORK_FACTOR);
                 let (b, mut stats) =
                     front::trace(sys, lyap, &tight, t_end).map_err(|e| match e {
                         Error::Boundary(again) => advise(Error::Boundary(format!(
