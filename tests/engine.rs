@@ -186,8 +186,8 @@ fn windows_of_converters_of_the_space_equal_a_dense_scan() {
     assert!(scanned == 6 && edges > 0, "{scanned} draws, {edges} edges");
 }
 
-/// A ramp rate whose TLRoA cannot be had (0.5 kA/s on `paper-eq19`: a
-/// 2.9 s ramp, over the work cap at both tolerances) is said to be not
+/// A ramp rate whose TLRoA cannot be had (0.2 kA/s on `paper-eq19`: a
+/// 70 s ramp, over the work cap at both tolerances, 24 s to fail in release) is said to be not
 /// known, beside the other ramp rate's answer, and the command exits 2:
 /// never a silent omission. Text and `--json`, run side by side.
 #[test]
@@ -200,7 +200,7 @@ fn a_ramp_rate_without_a_tlroa_is_reported_not_known_and_fails_the_command() {
             "--ramp-ka-per-s",
             "28.4",
             "--ramp-ka-per-s",
-            "0.5",
+            "0.2",
         ];
         if json {
             args.push("--json");
@@ -226,7 +226,7 @@ fn a_ramp_rate_without_a_tlroa_is_reported_not_known_and_fails_the_command() {
             .collect();
         assert_eq!(
             errors,
-            ["tlroa: the TLRoA of 1 of 2 ramp rate(s) is not known: 0.5 kA/s (reasons above)"],
+            ["tlroa: the TLRoA of 1 of 2 ramp rate(s) is not known: 0.2 kA/s (reasons above)"],
             "{stderr}"
         );
         if is_json {
@@ -235,7 +235,7 @@ fn a_ramp_rate_without_a_tlroa_is_reported_not_known_and_fails_the_command() {
             assert_eq!(doc["ramp_rates"][0]["ramp_ka_per_s"], 28.4);
             let nk = doc["not_known"].as_array().unwrap();
             assert_eq!(nk.len(), 1);
-            assert_eq!(nk[0]["ramp_ka_per_s"], 0.5);
+            assert_eq!(nk[0]["ramp_ka_per_s"], 0.2);
             assert!(nk[0]["not_known"]
                 .as_str()
                 .unwrap()
@@ -243,7 +243,7 @@ fn a_ramp_rate_without_a_tlroa_is_reported_not_known_and_fails_the_command() {
         } else {
             assert!(stdout.contains("ramp 28.4 kA/s  (TLRoA:"), "{stdout}");
             assert!(
-                stdout.contains("ramp 0.5 kA/s  NOT KNOWN (no TLRoA; never read as stable): TLRoA boundary did not converge"),
+                stdout.contains("ramp 0.2 kA/s  NOT KNOWN (no TLRoA; never read as stable): TLRoA boundary did not converge"),
                 "{stdout}"
             );
         }
