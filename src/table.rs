@@ -420,7 +420,9 @@ pub mod cache {
     // (`validate::validate_boundary`), which can refuse what 11 served.
     // 13: a TLRoA with thin tongues is traced again at rtol 10⁻⁷
     // (`Tlroa::has_thin_tongue`).
-    const ENGINE_VERSION: u32 = 13;
+    // 14: the retry at rtol 10⁻⁷ has 6× the work cap: ramp rates that
+    // failed (and were cached as failed) can be computed now.
+    const ENGINE_VERSION: u32 = 14;
 
     #[derive(serde::Serialize, serde::Deserialize)]
     struct Stored {
