@@ -121,6 +121,9 @@ fn main() {
                     .pll_freq_limit_hz
                     .map_or(String::new(), |hz| format!(" (limit {hz:.2} Hz)"));
                 let mut line = format!("{name}{limit}: {ms:.0} ms; {}", per.join("; "));
+                for f in &t.failed {
+                    line += &format!("; {:.1} kA/s NOT KNOWN: {}", f.ramp_a_per_s / 1e3, f.reason);
+                }
                 if flag("--windows") {
                     let pred =
                         FaultOnPrediction::from_pre_fault(&t.params, &t.scenario, s.horizon_s)
