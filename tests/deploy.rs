@@ -351,9 +351,14 @@ impl Tap {
             .expect("get");
         let mut out = Vec::new();
         while let Ok(r) = replies.recv_async().await {
-            if let Ok(s) = r.result() {
-                let b = wire::decode::<TlroaBoundary>(&s.payload().to_bytes()).expect("boundary");
-                out.push((b.converter_id, attachment(s.attachment())));
+            match r.result() {
+                Ok(s) => {
+                    let b =
+                        wire::decode::<TlroaBoundary>(&s.payload().to_bytes()).expect("boundary");
+                    out.push((b.converter_id, attachment(s.attachment())));
+                }
+                // Said, not dropped: evidence for the empty get below.
+                Err(e) => eprintln!("boundary query: an error reply: {e:?}"),
             }
         }
         out
@@ -769,7 +774,7 @@ fn the_secure_router_refuses_what_the_access_list_forbids() {
     let mut mon = farm.monitor(&farm.ep);
     mon.wait_ready();
 
-    common::runtime().block_on(async {
+    let no_boundary = common::runtime().block_on(async {
         // Refused at the door.
         let no_cert = farm.without_certificate(&farm.ep);
         let mut rogue = farm.client("operator", "operator");
@@ -879,15 +884,21 @@ fn the_secure_router_refuses_what_the_access_list_forbids() {
             "an injected measurement reached the monitor"
         );
         assert!(seen.len() > 100, "{} margins", seen.len());
-        assert!(!boundaries.is_empty(), "no boundary reply");
         assert!(boundaries
             .iter()
             .all(|(c, from)| c == "wt-01" && from == "monitor-1"));
         let _ = intruder.close().await;
         let _ = bench_identity.close().await;
         tap.close().await;
+        boundaries.is_empty()
     });
     let (report, _) = mon.stop_monitor();
+    // After the monitor's report (its takeovers, lost and failed outputs):
+    // what it says is the evidence should the get come back empty again.
+    assert!(
+        !no_boundary,
+        "no boundary reply; the monitor's report: {report}"
+    );
     // The bench's 3,501 samples and nothing else (50 injected would show).
     let received = report["sources"]["zenoh"]["received"].as_u64();
     assert!(received <= Some(3501), "{report}");
