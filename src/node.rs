@@ -175,6 +175,13 @@ struct TableDone {
     partial: bool,
 }
 
+impl TableDone {
+    /// To the control thread (gone when the node stops: nothing to do).
+    fn send(self, tx: &mpsc::Sender<Control>) {
+        let _ = tx.send(Control::Table(Box::new(self)));
+    }
+}
+
 /// The default of [`NodeOptions::partial_table_after`]: most tables' ramp
 /// rates finish within milliseconds of each other, one that is slow to
 /// trace or to fail takes seconds.
@@ -534,18 +541,16 @@ impl Worker {
             // is over: sends happen under this lock, so a partial table
             // never arrives after the whole one.
             let state: Arc<Mutex<(bool, Option<TlroaTable>)>> = Arc::default();
-            let send = |partial: bool, from_cache: bool, result| {
-                let _ = tx.send(Control::Table(Box::new(TableDone {
-                    key: key.clone(),
-                    from_cache,
-                    result,
-                    partial,
-                })));
-            };
             let done = |from_cache, result| {
                 let mut st = state.lock().unwrap_or_else(|p| p.into_inner());
                 st.0 = true;
-                send(false, from_cache, result);
+                TableDone {
+                    key: key.clone(),
+                    from_cache,
+                    result,
+                    partial: false,
+                }
+                .send(&tx);
             };
             if let Some(dir) = &cache_dir {
                 match cache::load(dir, &settings) {
@@ -570,12 +575,13 @@ impl Worker {
                     std::thread::sleep(partial_after);
                     let mut st = state.lock().unwrap_or_else(|p| p.into_inner());
                     if let (false, Some(t)) = (st.0, st.1.take()) {
-                        let _ = tx.send(Control::Table(Box::new(TableDone {
+                        TableDone {
                             key,
                             from_cache: false,
                             result: Ok(t),
                             partial: true,
-                        })));
+                        }
+                        .send(&tx);
                     }
                 });
             };

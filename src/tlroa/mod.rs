@@ -178,6 +178,15 @@ pub struct TlroaOptions {
 }
 
 impl TlroaOptions {
+    /// These options integrated at [`RETRY_RTOL`], with `work_factor`
+    /// times the work cap: the second trace of [`Tlroa::compute`].
+    fn tighter(&self, work_factor: usize) -> TlroaOptions {
+        let mut tight = *self;
+        tight.integration.rtol = RETRY_RTOL;
+        tight.max_work = self.max_work.saturating_mul(work_factor);
+        tight
+    }
+
     pub fn new(level: f64, settle_s: f64, boundary_tol: f64, x2_scale: f64) -> Self {
         TlroaOptions {
             level,
@@ -260,9 +269,7 @@ impl Tlroa {
             // band's edge; 1.9 M at 10⁻⁷ and brute force agrees). Once more,
             // integrated 100× tighter, within the same caps.
             Err(Error::Boundary(why)) if opts.integration.rtol > RETRY_RTOL => {
-                let mut tight = *opts;
-                tight.integration.rtol = RETRY_RTOL;
-                tight.max_work = opts.max_work.saturating_mul(RETRY_WORK_FACTOR);
+                let tight = opts.tighter(RETRY_WORK_FACTOR);
                 let (b, mut stats) =
                     front::trace(sys, lyap, &tight, t_end).map_err(|e| match e {
                         Error::Boundary(again) => advise(Error::Boundary(format!(
@@ -285,9 +292,7 @@ impl Tlroa {
         // (one of them a false stable). Traced again that tight; kept if
         // that trace stays within the caps, else the first one stands.
         if opts.integration.rtol > RETRY_RTOL && !tl.stats.retried && tl.has_thin_tongue() {
-            let mut tight = *opts;
-            tight.integration.rtol = RETRY_RTOL;
-            if let Ok((b, mut stats)) = front::trace(sys, lyap, &tight, t_end) {
+            if let Ok((b, mut stats)) = front::trace(sys, lyap, &opts.tighter(1), t_end) {
                 stats.tongues_retraced = true;
                 tl = Self::from_boundary(b, ccw, t_end, opts, sys.period(), band, stats)?;
             }
