@@ -196,7 +196,8 @@ fn router(config: &Path, listen: &str, port: u16, cwd: &Path) -> Proc {
 }
 
 /// zenohd listening on every endpoint of `listen` (replacing the config's),
-/// the first a TCP one on `port` (how it is seen to be up).
+/// the first one on `port` (how it is seen to be up: a TCP connection, or
+/// for QUIC the UDP socket bound).
 fn router_on(config: &Path, listen: &[&str], port: u16, cwd: &Path) -> Proc {
     let mut cmd = Command::new(common::zenohd());
     cmd.current_dir(cwd).arg("-c").arg(config);
@@ -205,12 +206,32 @@ fn router_on(config: &Path, listen: &[&str], port: u16, cwd: &Path) -> Proc {
     }
     cmd.arg("--no-multicast-scouting").env("RUST_LOG", "warn");
     let p = Proc::spawn("zenohd", cmd);
+    let quic = listen.first().is_some_and(|l| l.starts_with("quic/"));
     let end = Instant::now() + Duration::from_secs(20);
-    while TcpStream::connect(("127.0.0.1", port)).is_err() {
+    while !(if quic {
+        udp_bound(port)
+    } else {
+        TcpStream::connect(("127.0.0.1", port)).is_ok()
+    }) {
         assert!(Instant::now() < end, "zenohd did not listen on {listen:?}");
         std::thread::sleep(Duration::from_millis(20));
     }
     p
+}
+
+/// Whether a UDP socket of this namespace is bound to `port` (a QUIC
+/// listener answers nothing that is not QUIC).
+fn udp_bound(port: u16) -> bool {
+    let needle = format!(":{port:04X} ");
+    ["/proc/net/udp", "/proc/net/udp6"].iter().any(|f| {
+        std::fs::read_to_string(f).is_ok_and(|t| {
+            t.lines().skip(1).any(|l| {
+                l.split_whitespace()
+                    .nth(1)
+                    .is_some_and(|a| format!("{a} ").ends_with(&needle))
+            })
+        })
+    })
 }
 
 /// A plain router (no security): the sharding and standby tests.
@@ -590,10 +611,8 @@ fn a_hot_standby_takes_over_when_the_active_monitor_is_killed() {
 /// here (a CA; router, monitor, bench and operator certificates; a rogue CA).
 struct Farm {
     dir: PathBuf,
-    /// The router's TLS endpoint …
+    /// The router's endpoint (QUIC).
     ep: String,
-    /// … and its QUIC one (the same port, over UDP).
-    quic: String,
     _router: Proc,
 }
 
@@ -622,18 +641,16 @@ fn secure_farm(dir: &Path) -> Farm {
     )
     .unwrap();
     let port = free_port();
-    let ep = format!("tls/127.0.0.1:{port}");
-    let quic = format!("quic/127.0.0.1:{port}");
+    let ep = format!("quic/127.0.0.1:{port}");
     let router = router_on(
         &repo().join("launch-scripts/deploy/router.json5"),
-        &[&ep, &quic],
+        &[&ep],
         port,
         &dir.join("router"),
     );
     Farm {
         dir: dir.to_path_buf(),
         ep,
-        quic,
         _router: router,
     }
 }
@@ -643,11 +660,6 @@ impl Farm {
     /// made absolute (this process cannot change directory), connecting to
     /// the router.
     fn client(&self, role: &str, host: &str) -> zenoh::Config {
-        self.client_via(role, host, &self.ep)
-    }
-
-    /// The same over the router endpoint `ep` (TLS or QUIC).
-    fn client_via(&self, role: &str, host: &str, ep: &str) -> zenoh::Config {
         let mut c =
             zenoh::Config::from_file(repo().join(format!("launch-scripts/deploy/{role}.json5")))
                 .expect("role config");
@@ -661,14 +673,14 @@ impl Farm {
             c.insert_json5(&format!("transport/link/tls/{key}"), &q(certs.join(file)))
                 .unwrap();
         }
-        c.insert_json5("connect/endpoints", &format!("[{ep:?}]"))
+        c.insert_json5("connect/endpoints", &format!("[{:?}]", self.ep))
             .unwrap();
         c
     }
 
-    /// An operator's client over `ep` that offers no certificate of its own.
-    fn without_certificate(&self, ep: &str) -> zenoh::Config {
-        let mut c = self.client_via("operator", "operator", ep);
+    /// An operator's client that offers no certificate of its own.
+    fn without_certificate(&self) -> zenoh::Config {
+        let mut c = self.client("operator", "operator");
         c.insert_json5("transport/link/tls/enable_mtls", "false")
             .unwrap();
         for key in ["connect_certificate", "connect_private_key"] {
@@ -679,82 +691,23 @@ impl Farm {
     }
 
     /// `monitor-1` (`paper-table1`, Zenoh only) with the reference monitor
-    /// config and its certificates, a client of the router at `ep`.
-    fn monitor(&self, ep: &str) -> Proc {
+    /// config and its certificates, a client of the router.
+    fn monitor(&self) -> Proc {
         let mut cmd = tlroa();
         cmd.current_dir(self.dir.join("monitor-1"))
             .args(["monitor", "--preset", "paper-table1", "--no-dds"])
             .args(["--node-id", "monitor-1", "--json"])
             .arg("--zenoh-config")
             .arg(repo().join("launch-scripts/deploy/monitor.json5"))
-            .args(["--zenoh-connect", ep])
+            .args(["--zenoh-connect", &self.ep])
             .env("XDG_CACHE_HOME", &self.dir);
         Proc::spawn("monitor-1", cmd)
     }
 }
 
-/// The secure router over QUIC (TLS 1.3 over UDP, the same certificates,
-/// the same access-control list): a client without a certificate is
-/// refused; bench → router → monitor → router → operator works, every link
-/// QUIC, margins attributed to the monitor.
-#[test]
-fn the_secure_router_speaks_quic_with_the_same_rights() {
-    let _one = serial();
-    if !isolated("the_secure_router_speaks_quic_with_the_same_rights") {
-        return;
-    }
-    let dir = scratch("quic");
-    let farm = secure_farm(&dir);
-    let cfg = |role: &str| repo().join(format!("launch-scripts/deploy/{role}.json5"));
-    let mut mon = farm.monitor(&farm.quic);
-    mon.wait_ready();
-    common::runtime().block_on(async {
-        let no_cert = farm.without_certificate(&farm.quic);
-        assert!(
-            zenoh::open(no_cert).await.is_err(),
-            "a QUIC client without a certificate was let in"
-        );
-        let tap = Tap::open(farm.client_via("operator", "operator", &farm.quic)).await;
-        let mut feed = bench(
-            "bench",
-            &scenario(&dir, "wt-01", 3.5),
-            &[
-                "--zenoh-config",
-                cfg("bench").to_str().unwrap(),
-                "--zenoh-connect",
-                &farm.quic,
-            ],
-            &dir.join("bench"),
-        );
-        tokio::task::block_in_place(|| {
-            assert!(feed.wait_exit(Duration::from_secs(60)).success());
-        });
-        tokio::time::sleep(Duration::from_millis(300)).await;
-        let seen = tap.seen();
-        assert!(seen.len() > 100, "{} margins over QUIC", seen.len());
-        assert!(seen.iter().all(|s| s.from == "monitor-1"));
-        assert!(
-            seen.iter().any(|s| s.margin.phase() == Some(Phase::Fault)),
-            "the fault seen over QUIC"
-        );
-        tap.close().await;
-    });
-    // Each process was given the QUIC endpoint only: their sessions opened
-    // over QUIC or not at all.
-    let (report, _) = mon.stop_monitor();
-    // Every sample, or all but one at an end of the stream: once in a few
-    // runs over QUIC one of the 3,501 did not arrive (accepted 3,500 with
-    // no gap counted, so not one in between: the first, before the
-    // router's route to the monitor was complete, or the last, put as the
-    // bench closed its session). Not yet explained; a loss inside the
-    // stream is a gap and fails here.
-    let accepted = report["accepted"].as_u64().unwrap_or(0);
-    assert!((3500..=3501).contains(&accepted), "{report}");
-    assert_eq!(report["missing"], 0, "{report}");
-}
-
-/// TLS with mutual authentication, user/password and the router's
-/// access-control list, all from `launch-scripts/deploy/`:
+/// QUIC (TLS 1.3 over UDP) with mutual authentication, user/password and
+/// the router's access-control list, all from `launch-scripts/deploy/`,
+/// every link QUIC (each process is given the QUIC endpoint only):
 /// - refused: no client certificate; a certificate of another CA; a valid
 ///   certificate with a wrong password;
 /// - an authenticated operator cannot inject a measurement (the monitor
@@ -771,12 +724,12 @@ fn the_secure_router_refuses_what_the_access_list_forbids() {
     let dir = scratch("secure");
     let farm = secure_farm(&dir);
     let cfg = |role: &str| repo().join(format!("launch-scripts/deploy/{role}.json5"));
-    let mut mon = farm.monitor(&farm.ep);
+    let mut mon = farm.monitor();
     mon.wait_ready();
 
     let no_boundary = common::runtime().block_on(async {
         // Refused at the door.
-        let no_cert = farm.without_certificate(&farm.ep);
+        let no_cert = farm.without_certificate();
         let mut rogue = farm.client("operator", "operator");
         let rogue_certs = dir.join("rogue/operator/certs");
         for (key, file) in [
@@ -862,18 +815,17 @@ fn the_secure_router_refuses_what_the_access_list_forbids() {
         tokio::task::block_in_place(|| {
             assert!(feed.wait_exit(Duration::from_secs(60)).success());
         });
-        // Asked up to three times: one get came back empty twice so far,
-        // both times with the machine loaded by other builds (not
-        // explained; the monitor had published margins by then).
-        let mut boundaries = Vec::new();
-        for attempt in 1..=3 {
-            boundaries = tap.boundaries().await;
-            if !boundaries.is_empty() {
-                break;
-            }
-            eprintln!("boundary query {attempt}: no reply");
-        }
+        // Over `tls/` this get came back empty 3 times in ~40 runs under
+        // load: the monitor had died of SIGSEGV in a `tx-0` thread (the
+        // kernel log: a write into read-only memory in rustls) — zenoh
+        // 1.10.2's TLS link races its reader and writer on one rustls
+        // stream (eclipse-zenoh/zenoh#2557). Hence QUIC, and `tls/` refused.
+        let boundaries = tap.boundaries().await;
         let seen = tap.seen();
+        assert!(
+            seen.iter().any(|s| s.margin.phase() == Some(Phase::Fault)),
+            "the fault seen over QUIC"
+        );
         assert!(
             seen.iter().all(|s| s.from == "monitor-1"),
             "an output not from the monitor reached an operator: {:?}",
@@ -903,6 +855,7 @@ fn the_secure_router_refuses_what_the_access_list_forbids() {
     let received = report["sources"]["zenoh"]["received"].as_u64();
     assert!(received <= Some(3501), "{report}");
     assert!(report["accepted"].as_u64() > Some(3000), "{report}");
+    assert_eq!(report["missing"], 0, "{report}");
 }
 
 /// Hosts of the multi-host test: network namespaces made here (inside the

@@ -155,6 +155,8 @@ fn every_launch_file_command_passes_the_real_parser() {
         {"tlroa": tlroa, "zenoh": "false", "dds": "false"},
         {"tlroa": tlroa, "monitor_args": "--fault-enter-pu -1"},
         {"tlroa": tlroa, "monitor_args": "--no-such-flag"},
+        // Zenoh's `tls/` link is unsound (eclipse-zenoh/zenoh#2557): refused.
+        {"tlroa": tlroa, "monitor_args": "--zenoh-mode client --zenoh-connect tls/127.0.0.1:7447"},
         {"tlroa": tlroa, "bench": "true", "scenario": dir.join("missing.toml")},
     ]);
     for (case, got) in bad_cases

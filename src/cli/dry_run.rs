@@ -28,10 +28,13 @@ pub fn check(command: &Command) -> Result<String> {
             let mut on = Vec::new();
             if t.zenoh {
                 #[cfg(feature = "zenoh")]
-                if let Some(f) = tlroa::transport::zenoh::config_file(&t) {
-                    // Read as the node would (a bad file is an error here).
+                {
+                    // Made as the node would (a bad file or endpoint is an
+                    // error here).
                     tlroa::transport::zenoh::session_config(&t)?;
-                    on.push(format!("Zenoh (config {})", f.display()));
+                    if let Some(f) = tlroa::transport::zenoh::config_file(&t) {
+                        on.push(format!("Zenoh (config {})", f.display()));
+                    }
                 }
                 on.push(format!(
                     "Zenoh (mode {}, listen {:?}, connect {:?}, converters {})",

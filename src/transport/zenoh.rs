@@ -169,6 +169,14 @@ pub fn session_config(config: &Config) -> Result<zenoh::Config, TransportError> 
     set("adminspace/enabled", "true")?;
     set("adminspace/permissions/read", "true")?;
     set("adminspace/permissions/write", "false")?;
+    if let Some(ep) = tls_endpoint(&c) {
+        return Err(TransportError::Config(format!(
+            "zenoh endpoint {ep:?}: the `tls/` link is refused. Zenoh 1.10.2's TLS link reads \
+             and writes one rustls stream from two threads at once (eclipse-zenoh/zenoh#2557); \
+             it crashed this monitor with SIGSEGV under load. Use `quic/` (TLS 1.3 over UDP, \
+             the same `transport/link/tls` certificates and keys), as launch-scripts/deploy/ does"
+        )));
+    }
     match session_mode(&c).as_str() {
         "peer" => {}
         "client" if !config.zenoh_listen.is_empty() => {
@@ -184,6 +192,25 @@ pub fn session_config(config: &Config) -> Result<zenoh::Config, TransportError> 
         }
     }
     Ok(c)
+}
+
+/// The first `tls/` endpoint `c` listens on or connects to, if any (the
+/// endpoints may be a list or one list per mode).
+fn tls_endpoint(c: &zenoh::Config) -> Option<String> {
+    fn find(v: &serde_json::Value) -> Option<String> {
+        match v {
+            serde_json::Value::String(s) if s.starts_with("tls/") => Some(s.clone()),
+            serde_json::Value::Array(a) => a.iter().find_map(find),
+            serde_json::Value::Object(o) => o.values().find_map(find),
+            _ => None,
+        }
+    }
+    ["listen/endpoints", "connect/endpoints"]
+        .iter()
+        .find_map(|key| {
+            let json = c.get_json(key).ok()?;
+            find(&serde_json::from_str(&json).ok()?)
+        })
 }
 
 /// The mode a session of `c` runs in (`peer` when it does not say).
@@ -755,6 +782,7 @@ fn answer_boundary_query(query: &Query, store: &BoundaryStore, attachment: &ZByt
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::Path;
 
     fn get(c: &zenoh::Config, key: &str) -> serde_json::Value {
         serde_json::from_str(&c.get_json(key).expect(key)).expect("json")
@@ -777,6 +805,50 @@ mod tests {
         assert_eq!(get(&c, "connect/endpoints"), serde_json::json!([]));
         assert_eq!(get(&c, "scouting/multicast/enabled"), false);
         assert_eq!(get(&c, "scouting/gossip/enabled"), false);
+    }
+
+    #[test]
+    fn a_tls_endpoint_is_refused_with_the_reason_and_quic_is_not() {
+        let flag = Config {
+            zenoh_connect: vec!["tls/127.0.0.1:7447".into()],
+            ..Config::default()
+        };
+        let e = session_config(&flag).unwrap_err().to_string();
+        assert!(
+            e.contains("\"tls/127.0.0.1:7447\"") && e.contains("#2557"),
+            "{e}"
+        );
+        assert!(e.contains("quic/"), "{e}");
+        // In a file too, per mode or not.
+        let path = file(
+            "tls",
+            r#"{ mode: "peer", listen: { endpoints: { peer: ["tls/127.0.0.1:17004"] } } }"#,
+        );
+        let from_file = Config {
+            zenoh_config_file: Some(path.clone()),
+            zenoh_listen: vec![],
+            ..Config::default()
+        };
+        let e = session_config(&from_file).unwrap_err().to_string();
+        assert!(e.contains("tls/127.0.0.1:17004"), "{e}");
+        let _ = std::fs::remove_file(path);
+        // The deployment's configs, as shipped: QUIC, accepted.
+        for role in ["monitor", "bench", "operator"] {
+            let shipped = Config {
+                zenoh_config_file: Some(
+                    Path::new(env!("CARGO_MANIFEST_DIR"))
+                        .join(format!("launch-scripts/deploy/{role}.json5")),
+                ),
+                zenoh_listen: vec![],
+                ..Config::default()
+            };
+            let c = session_config(&shipped).unwrap_or_else(|e| panic!("{role}: {e}"));
+            assert_eq!(
+                get(&c, "connect/endpoints"),
+                serde_json::json!(["quic/router.tlroa.invalid:7447"]),
+                "{role}"
+            );
+        }
     }
 
     #[test]
