@@ -416,54 +416,13 @@ fn publish_setup(args: &RunArgs) -> Result<(tlroa::transport::Config, tokio::run
 /// samples sent, interrupted).
 #[cfg(any(feature = "zenoh", feature = "ros2"))]
 fn publish(sc: &Scenario, args: &RunArgs) -> Result<(Outcome, u64, bool)> {
-    use std::time::{Duration, SystemTime, UNIX_EPOCH};
-    use tlroa::bench::Simulation;
-    use tlroa::transport::feed::Feed;
-    use tlroa::wire::{ConverterMeasurement, Time};
-    let (config, rt) = publish_setup(args)?;
-    rt.block_on(async {
-        let mut feed = Feed::open(&config).await?;
-        let wait = Duration::from_secs_f64(args.wait_subscribers_s);
-        let alone = feed.wait_for_subscribers(&sc.converter_id, wait).await?;
-        if !alone.is_empty() {
-            eprintln!(
-                "tlroa: no subscriber on {} after {:.1} s; streaming anyway",
-                alone.join(", "),
-                args.wait_subscribers_s
-            );
-        }
-        tokio::time::sleep(Duration::from_secs_f64(args.start_delay_s)).await;
-        let mut sim = Simulation::new(sc).map_err(bench_err)?;
-        let epoch = SystemTime::now()
-            .duration_since(UNIX_EPOCH)
-            .unwrap_or_default();
-        let t0 = tokio::time::Instant::now();
-        let ctrl_c = tokio::signal::ctrl_c();
-        tokio::pin!(ctrl_c);
-        let (mut sent, mut interrupted) = (0u64, false);
-        for r in sim.by_ref() {
-            let s = r.map_err(bench_err)?.sample;
-            let at = Duration::from_secs_f64(s.time.max(0.0));
-            if !args.as_fast_as_possible {
-                tokio::select! {
-                    _ = tokio::time::sleep_until(t0 + at) => {}
-                    _ = &mut ctrl_c => { interrupted = true; break; }
-                }
-            }
-            let stamp = epoch + at;
-            let m = ConverterMeasurement {
-                stamp: Time {
-                    sec: i32::try_from(stamp.as_secs()).unwrap_or(i32::MAX),
-                    nanosec: stamp.subsec_nanos(),
-                },
-                ..s.to_measurement()
-            };
-            feed.send(&m).await?;
-            sent += 1;
-        }
-        feed.close().await;
-        Ok((sim.outcome(), sent, interrupted))
-    })
+    let mut sim = tlroa::bench::Simulation::new(sc).map_err(bench_err)?;
+    let (sent, interrupted) = publish_samples(
+        args,
+        std::slice::from_ref(&sc.converter_id),
+        &mut sim.by_ref().map(|r| r.map(|r| r.sample)),
+    )?;
+    Ok((sim.outcome(), sent, interrupted))
 }
 
 /// Publish a farm's converters from one process: each on its own key,
