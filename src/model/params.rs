@@ -219,6 +219,40 @@ pub const PAPER_EQ19_SCR: f64 = 1.1097;
 /// Names of the built-in presets.
 pub const PRESETS: &[&str] = &["paper-table1", "paper-eq19"];
 
+/// The fields that [`Settings`] and [`Overrides`] share by name (the
+/// overrides' `Option`s replace the settings' values), listed once for
+/// [`Settings::apply`] and [`Overrides::then`]. (`pll_freq_limit_hz` is
+/// an `Option` on both sides; `preset` is an override's alone.)
+macro_rules! settings_fields {
+    ($m:ident) => {
+        $m!(
+            rated_mva,
+            grid_kv_ll,
+            freq_hz,
+            scr,
+            x_over_r,
+            kp,
+            ki,
+            pre_vg_pu,
+            pre_id_pu,
+            pre_iq_pu,
+            fault_vg_pu,
+            fault_id_pu,
+            fault_iq_pu,
+            post_vg_pu,
+            post_id_pu,
+            post_iq_pu,
+            ramp_ka_per_s,
+            settle_s,
+            level,
+            q,
+            horizon_s,
+            boundary_tol,
+            omega_scale_rad_s
+        )
+    };
+}
+
 impl Settings {
     /// A built-in preset by name.
     pub fn preset(name: &str) -> Result<Settings, Error> {
@@ -266,31 +300,7 @@ impl Settings {
         macro_rules! set {
             ($($f:ident),*) => { $( if let Some(v) = &o.$f { self.$f = v.clone(); } )* };
         }
-        set!(
-            rated_mva,
-            grid_kv_ll,
-            freq_hz,
-            scr,
-            x_over_r,
-            kp,
-            ki,
-            pre_vg_pu,
-            pre_id_pu,
-            pre_iq_pu,
-            fault_vg_pu,
-            fault_id_pu,
-            fault_iq_pu,
-            post_vg_pu,
-            post_id_pu,
-            post_iq_pu,
-            ramp_ka_per_s,
-            settle_s,
-            level,
-            q,
-            horizon_s,
-            boundary_tol,
-            omega_scale_rad_s
-        );
+        settings_fields!(set);
         if o.pll_freq_limit_hz.is_some() {
             self.pll_freq_limit_hz = o.pll_freq_limit_hz;
         }
@@ -454,43 +464,18 @@ impl Settings {
 }
 
 impl Overrides {
-    /// Read a `--config FILE.toml`.
     /// These overrides with `later`'s set fields on top.
     pub fn then(&self, later: &Overrides) -> Overrides {
         let mut o = self.clone();
         macro_rules! set {
             ($($f:ident),*) => { $( if later.$f.is_some() { o.$f = later.$f.clone(); } )* };
         }
-        set!(
-            preset,
-            rated_mva,
-            grid_kv_ll,
-            freq_hz,
-            scr,
-            x_over_r,
-            kp,
-            ki,
-            pre_vg_pu,
-            pre_id_pu,
-            pre_iq_pu,
-            fault_vg_pu,
-            fault_id_pu,
-            fault_iq_pu,
-            post_vg_pu,
-            post_id_pu,
-            post_iq_pu,
-            ramp_ka_per_s,
-            settle_s,
-            level,
-            q,
-            horizon_s,
-            boundary_tol,
-            omega_scale_rad_s,
-            pll_freq_limit_hz
-        );
+        set!(preset, pll_freq_limit_hz);
+        settings_fields!(set);
         o
     }
 
+    /// Read a `--config FILE.toml`.
     pub fn from_toml_file(path: &std::path::Path) -> Result<Overrides, Error> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| Error::Config(format!("cannot read {}: {e}", path.display())))?;
