@@ -248,19 +248,7 @@ pub fn validate_boundary(
                 // Another branch near: the middle of the piece between
                 // them, found as the largest distance along the normal
                 // before the sign changes (crossing the other branch).
-                let first = tl.signed_distance(&plane(mid + normal * (side * r / 32.0)));
-                let mut best: Option<(Vec2, f64)> = None;
-                for j in 1..=32 {
-                    let p = plane(mid + normal * (side * r * j as f64 / 32.0));
-                    let sd = tl.signed_distance(&p);
-                    if sd.signum() != first.signum() || !tl.covers(&p) {
-                        break;
-                    }
-                    if best.is_none_or(|(_, b)| sd.abs() > b.abs()) {
-                        best = Some((p, sd));
-                    }
-                }
-                match best {
+                match tl.normal_scan(mid, normal * (side * r)).widest {
                     Some((p, sd)) if sd.abs() >= 0.5 * TONGUE_MIN_WIDTH * r => {
                         tongue_probes += 1;
                         probes.push((p, sd));

@@ -145,6 +145,19 @@ pub const TONGUE_REACH: f64 = 1.0;
 /// vanishing (`validate::TONGUE_MIN_WIDTH` probes none of them).
 pub const TONGUE_HALF_WIDTH: f64 = 0.1;
 
+/// Steps of a [`Tlroa::normal_scan`].
+pub const NORMAL_SCAN_STEPS: usize = 32;
+
+/// What a [`Tlroa::normal_scan`] found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NormalScan {
+    /// The point farthest from the boundary before the scan stopped (plane
+    /// units) and its signed distance.
+    pub widest: Option<(Vec2, f64)>,
+    /// It stopped because another branch of the boundary was crossed.
+    pub crossed: bool,
+}
+
 /// How a TLRoA is computed.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TlroaOptions {
@@ -471,6 +484,38 @@ impl Tlroa {
         self.index.cell_size() * std::f64::consts::FRAC_1_SQRT_2
     }
 
+    /// From `from` (scaled) along `step` (scaled; its length is the reach)
+    /// in [`NORMAL_SCAN_STEPS`] steps: the point farthest from the boundary
+    /// (plane units, with its signed distance) before the sign of the first
+    /// step's distance changes (another branch crossed) or the scan leaves
+    /// the covered band. What a thin tongue is found and probed by
+    /// ([`Self::has_thin_tongue`], `validate::validate_boundary`).
+    pub fn normal_scan(&self, from: Vec2, step: Vec2) -> NormalScan {
+        let m = self.metric;
+        let plane = |q: Vec2| Vec2::new(q[0], q[1] * m.x2_scale);
+        let at = |j: usize| plane(from + step * (j as f64 / NORMAL_SCAN_STEPS as f64));
+        let first = self.signed_distance(&at(1));
+        let mut scan = NormalScan {
+            widest: None,
+            crossed: false,
+        };
+        for j in 1..=NORMAL_SCAN_STEPS {
+            let p = at(j);
+            if !self.covers(&p) {
+                break;
+            }
+            let sd = self.signed_distance(&p);
+            if sd.signum() != first.signum() {
+                scan.crossed = true;
+                break;
+            }
+            if scan.widest.is_none_or(|(_, w)| sd.abs() > w.abs()) {
+                scan.widest = Some((p, sd));
+            }
+        }
+        scan
+    }
+
     /// Whether the in-band boundary has a thin tongue or sliver: along the
     /// normal of some segment, another branch within [`TONGUE_REACH`]
     /// tolerances and the piece between them at least
@@ -483,7 +528,6 @@ impl Tlroa {
         let plane = |q: Vec2| Vec2::new(q[0], q[1] * m.x2_scale);
         let v = &self.display;
         let n = v.len();
-        const STEPS: usize = 32;
         for i in 0..n {
             let (pa, pb) = (v[i], v[(i + 1) % n]);
             if (pa[1] == lo && pb[1] == lo) || (pa[1] == hi && pb[1] == hi) {
@@ -508,24 +552,17 @@ impl Tlroa {
                 if far.signum() == this_side && far.abs() >= 0.5 * reach {
                     continue;
                 }
-                let first = self.signed_distance(&at(1.0 / STEPS as f64));
+                let first = self.signed_distance(&at(1.0 / NORMAL_SCAN_STEPS as f64));
                 if far.signum() == first.signum() && far.abs() >= 0.5 * reach {
                     continue;
                 }
-                let mut widest = 0.0f64;
-                for j in 1..=STEPS {
-                    let p = at(j as f64 / STEPS as f64);
-                    if !self.covers(&p) {
-                        break;
-                    }
-                    let sd = self.signed_distance(&p);
-                    if sd.signum() != first.signum() {
-                        if widest >= TONGUE_HALF_WIDTH * eps {
-                            return true;
-                        }
-                        break;
-                    }
-                    widest = widest.max(sd.abs());
+                let scan = self.normal_scan(mid, normal * (side * reach));
+                if scan.crossed
+                    && scan
+                        .widest
+                        .is_some_and(|(_, sd)| sd.abs() >= TONGUE_HALF_WIDTH * eps)
+                {
+                    return true;
                 }
             }
         }
