@@ -1,7 +1,9 @@
 //! How much of each TLRoA's traced (unrolled) boundary is boundary on the
 //! cylinder at all: a vertex with both sides inside (any 2π copy of) the
 //! region, K tolerances off along its normal, lies inside the other
-//! windings. The backward flow commutes with 2π shifts of δ, so such a
+//! windings (or in a fold of the region's own narrower than 2K tolerances:
+//! the public membership test, folded on the cylinder, does not tell them
+//! apart). The backward flow commutes with 2π shifts of δ, so such a
 //! piece stays inside the union for the rest of the trace (the case for
 //! dropping it from the front):
 //!

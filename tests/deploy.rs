@@ -189,31 +189,25 @@ impl Drop for Proc {
     }
 }
 
-/// zenohd with `config`, listening on `listen`, in `cwd`; up once its port
-/// accepts.
+/// zenohd with `config`, listening on `listen` (replacing the config's
+/// endpoints), in `cwd`; up once its port accepts a TCP connection, or for
+/// QUIC once its UDP socket is bound.
 fn router(config: &Path, listen: &str, port: u16, cwd: &Path) -> Proc {
-    router_on(config, &[listen], port, cwd)
-}
-
-/// zenohd listening on every endpoint of `listen` (replacing the config's),
-/// the first one on `port` (how it is seen to be up: a TCP connection, or
-/// for QUIC the UDP socket bound).
-fn router_on(config: &Path, listen: &[&str], port: u16, cwd: &Path) -> Proc {
     let mut cmd = Command::new(common::zenohd());
-    cmd.current_dir(cwd).arg("-c").arg(config);
-    for l in listen {
-        cmd.args(["-l", l]);
-    }
+    cmd.current_dir(cwd)
+        .arg("-c")
+        .arg(config)
+        .args(["-l", listen]);
     cmd.arg("--no-multicast-scouting").env("RUST_LOG", "warn");
     let p = Proc::spawn("zenohd", cmd);
-    let quic = listen.first().is_some_and(|l| l.starts_with("quic/"));
+    let quic = listen.starts_with("quic/");
     let end = Instant::now() + Duration::from_secs(20);
     while !(if quic {
         udp_bound(port)
     } else {
         TcpStream::connect(("127.0.0.1", port)).is_ok()
     }) {
-        assert!(Instant::now() < end, "zenohd did not listen on {listen:?}");
+        assert!(Instant::now() < end, "zenohd did not listen on {listen}");
         std::thread::sleep(Duration::from_millis(20));
     }
     p
@@ -222,13 +216,14 @@ fn router_on(config: &Path, listen: &[&str], port: u16, cwd: &Path) -> Proc {
 /// Whether a UDP socket of this namespace is bound to `port` (a QUIC
 /// listener answers nothing that is not QUIC).
 fn udp_bound(port: u16) -> bool {
-    let needle = format!(":{port:04X} ");
+    // The local address is the second column, `ADDR:PORT` in hex.
+    let port = format!(":{port:04X}");
     ["/proc/net/udp", "/proc/net/udp6"].iter().any(|f| {
         std::fs::read_to_string(f).is_ok_and(|t| {
             t.lines().skip(1).any(|l| {
                 l.split_whitespace()
                     .nth(1)
-                    .is_some_and(|a| format!("{a} ").ends_with(&needle))
+                    .is_some_and(|a| a.ends_with(&port))
             })
         })
     })
@@ -378,7 +373,7 @@ impl Tap {
                         wire::decode::<TlroaBoundary>(&s.payload().to_bytes()).expect("boundary");
                     out.push((b.converter_id, attachment(s.attachment())));
                 }
-                // Said, not dropped: evidence for the empty get below.
+                // Said, not dropped: an empty get is then explained.
                 Err(e) => eprintln!("boundary query: an error reply: {e:?}"),
             }
         }
@@ -642,9 +637,9 @@ fn secure_farm(dir: &Path) -> Farm {
     .unwrap();
     let port = free_port();
     let ep = format!("quic/127.0.0.1:{port}");
-    let router = router_on(
+    let router = router(
         &repo().join("launch-scripts/deploy/router.json5"),
-        &[&ep],
+        &ep,
         port,
         &dir.join("router"),
     );
@@ -815,8 +810,8 @@ fn the_secure_router_refuses_what_the_access_list_forbids() {
         tokio::task::block_in_place(|| {
             assert!(feed.wait_exit(Duration::from_secs(60)).success());
         });
-        // Over `tls/` this get came back empty 3 times in ~40 runs under
-        // load: the monitor had died of SIGSEGV in a `tx-0` thread (the
+        // Over `tls/` this get came back empty in 3 CI and test-all runs
+        // under load: the monitor had died of SIGSEGV in a `tx-0` thread (the
         // kernel log: a write into read-only memory in rustls) — zenoh
         // 1.10.2's TLS link races its reader and writer on one rustls
         // stream (eclipse-zenoh/zenoh#2557). Hence QUIC, and `tls/` refused.

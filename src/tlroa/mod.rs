@@ -491,10 +491,23 @@ impl Tlroa {
     /// the covered band. What a thin tongue is found and probed by
     /// ([`Self::has_thin_tongue`], `validate::validate_boundary`).
     pub fn normal_scan(&self, from: Vec2, step: Vec2) -> NormalScan {
-        let m = self.metric;
-        let plane = |q: Vec2| Vec2::new(q[0], q[1] * m.x2_scale);
-        let at = |j: usize| plane(from + step * (j as f64 / NORMAL_SCAN_STEPS as f64));
-        let first = self.signed_distance(&at(1));
+        self.normal_scan_from(
+            from,
+            step,
+            self.signed_distance(&self.scan_point(from, step, 1)),
+        )
+    }
+
+    /// The plane point of step `j` of a [`Self::normal_scan`].
+    fn scan_point(&self, from: Vec2, step: Vec2, j: usize) -> Vec2 {
+        let q = from + step * (j as f64 / NORMAL_SCAN_STEPS as f64);
+        Vec2::new(q[0], q[1] * self.metric.x2_scale)
+    }
+
+    /// A [`Self::normal_scan`] whose first step's signed distance, `first`,
+    /// is known already.
+    fn normal_scan_from(&self, from: Vec2, step: Vec2, first: f64) -> NormalScan {
+        let at = |j: usize| self.scan_point(from, step, j);
         let mut scan = NormalScan {
             widest: None,
             crossed: false,
@@ -525,7 +538,6 @@ impl Tlroa {
     pub fn has_thin_tongue(&self) -> bool {
         let (m, eps) = (self.metric, self.boundary_tol);
         let (lo, hi) = self.covered_x2;
-        let plane = |q: Vec2| Vec2::new(q[0], q[1] * m.x2_scale);
         let v = &self.display;
         let n = v.len();
         for i in 0..n {
@@ -542,21 +554,21 @@ impl Tlroa {
             let mid = 0.5 * (a + b);
             let reach = TONGUE_REACH * eps;
             for side in [-1.0, 1.0] {
-                let at = |f: f64| plane(mid + normal * (side * reach * f));
+                let step = normal * (side * reach);
                 // Nothing else near on this side, the common case: one
                 // lookup (the region is to the left of a counter-clockwise
                 // boundary). Measured: 0.36–1.3 ms on the benchmark's sets
                 // without tongues with a second lookup for this side's sign.
-                let far = self.signed_distance(&at(1.0));
+                let far = self.signed_distance(&self.scan_point(mid, step, NORMAL_SCAN_STEPS));
                 let this_side = if self.ccw { side } else { -side };
                 if far.signum() == this_side && far.abs() >= 0.5 * reach {
                     continue;
                 }
-                let first = self.signed_distance(&at(1.0 / NORMAL_SCAN_STEPS as f64));
+                let first = self.signed_distance(&self.scan_point(mid, step, 1));
                 if far.signum() == first.signum() && far.abs() >= 0.5 * reach {
                     continue;
                 }
-                let scan = self.normal_scan(mid, normal * (side * reach));
+                let scan = self.normal_scan_from(mid, step, first);
                 if scan.crossed
                     && scan
                         .widest
