@@ -422,7 +422,9 @@ pub mod cache {
     // (`Tlroa::has_thin_tongue`).
     // 14: the retry at rtol 10⁻⁷ has 6× the work cap: ramp rates that
     // failed (and were cached as failed) can be computed now.
-    const ENGINE_VERSION: u32 = 14;
+    // 15: the settling phase is skipped once the front covers the compared
+    // band on the cylinder (`front.rs`, `band_covered`).
+    const ENGINE_VERSION: u32 = 15;
 
     #[derive(serde::Serialize, serde::Deserialize)]
     struct Stored {

@@ -12,7 +12,7 @@
 //! tongues traced again tighter).
 
 use rand::SeedableRng;
-use tlroa::assessment::FaultOnPrediction;
+use tlroa::assessment::{all_windows, FaultOnPrediction};
 use tlroa::model::space::{as_flags, random_settings};
 use tlroa::table::TlroaTable;
 use tlroa::validate::validate;
@@ -130,6 +130,81 @@ fn a_tlroa_with_thin_tongues_is_traced_again_tighter() {
         200,
         &format!("\n  tlroa validate {flags}"),
     );
+}
+
+/// Draw 4 of this seed (`space-4` of the benchmarks): 0.2 s into its
+/// settling time every point of its backward front near the band has the
+/// region on both sides on the cylinder (its other windings lie against it,
+/// the gap between them narrower than an eighth of a tolerance), so the rest
+/// of the settling time is skipped. The windows and the band's membership
+/// are those of the trace without the skip, and brute force agrees.
+#[test]
+fn a_front_that_covers_the_band_skips_the_rest_of_the_settling_time() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(SEED);
+    let s = (0..=4).map(|_| random_settings(&mut rng)).last().unwrap();
+    let flags = as_flags(&s);
+    let table = TlroaTable::compute(&s.system(), &s.scenario(), &|_| {}).unwrap();
+    let without = TlroaTable::compute_with(
+        &s.system(),
+        &s.scenario(),
+        &|o| o.skip_when_covered = false,
+        &|_| {},
+    )
+    .unwrap();
+    assert_eq!(table.entries.len(), 2, "{:?}", table.failed);
+    for (e, w) in table.entries.iter().zip(&without.entries) {
+        let (a, b) = (&e.tlroa, &w.tlroa);
+        assert!(
+            a.stats.covered_skips >= 1
+                && b.stats.covered_skips == 0
+                && a.stats.settle_integrated_s < 0.5 * b.stats.settle_integrated_s,
+            "{:?}\n{:?}",
+            a.stats,
+            b.stats
+        );
+        // Membership over the band, one period of δ, where either is
+        // more than a tolerance from its boundary.
+        let (lo, hi) = a.covered_x2;
+        let tol_plane = a.boundary_tol * a.metric.x2_scale;
+        let mut compared = 0;
+        for i in 0..400 {
+            for j in 0..100 {
+                let p = tlroa::model::Vec2::new(
+                    std::f64::consts::TAU * (i as f64 + 0.5) / 400.0,
+                    lo + (hi - lo) * (j as f64 + 0.5) / 100.0,
+                );
+                let (da, db) = (a.signed_distance(&p), b.signed_distance(&p));
+                if da.abs().max(db.abs()) > a.boundary_tol {
+                    compared += 1;
+                    assert_eq!(
+                        da > 0.0,
+                        db > 0.0,
+                        "at {p:?}: {da} vs {db} ({tol_plane} rad/s)"
+                    );
+                }
+            }
+        }
+        assert!(compared > 30_000, "{compared}");
+    }
+    let pred =
+        FaultOnPrediction::from_pre_fault(&table.params, &table.scenario, s.horizon_s).unwrap();
+    for (a, b) in all_windows(&pred, &table)
+        .iter()
+        .zip(&all_windows(&pred, &without))
+    {
+        assert_eq!(
+            a.stable_intervals_s.len(),
+            b.stable_intervals_s.len(),
+            "{a:?} {b:?}"
+        );
+        for (x, y) in a.stable_intervals_s.iter().zip(&b.stable_intervals_s) {
+            assert!(
+                (x[0] - y[0]).abs() < 1e-4 && (x[1] - y[1]).abs() < 1e-4,
+                "{a:?} {b:?}"
+            );
+        }
+    }
+    agrees_with_brute_force("space-4", &table, s.horizon_s, &flags);
 }
 
 /// Draw `k` of seed 7, its flags (printed, to rerun it) and its table.

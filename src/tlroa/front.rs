@@ -99,6 +99,12 @@ const ACCURATE_REACH: usize = 2;
 /// stays below this fraction of the tolerance ([`Tracer::family_conditioned`]).
 /// Beyond, it is trusted near the segment it splits only.
 const FAMILY_CONDITION: f64 = 0.1;
+/// The band is covered when, at every point of the front in the compared
+/// region, both sides this many tolerances off along the normal are inside
+/// the region on the cylinder at least half as deep ([`Tracer::band_covered`]).
+const COVER_OFFSET: f64 = 0.25;
+/// Points of the initial set's boundary where V̇ < 0 is checked.
+const ELLIPSE_VDOT_SAMPLES: usize = 256;
 /// Refinement passes per interval before giving up.
 const MAX_PASSES: usize = 48;
 
@@ -339,6 +345,14 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
         // than what was traced before it (cheaper than a trace from the
         // start with a wider margin).
         let mut at_skip: Option<AtSkip> = None;
+        // The initial set is forward invariant under the final dynamics
+        // (V̇ < 0 on its boundary): the region then only grows with the
+        // settling time, which the covered band's skip relies on.
+        let invariant = self.opts.skip_when_covered
+            && (0..ELLIPSE_VDOT_SAMPLES).all(|k| {
+                let th = TAU * k as f64 / ELLIPSE_VDOT_SAMPLES as f64;
+                lyap.derivative(self.sys, &lyap.level_point(self.opts.level, th)) < 0.0
+            });
         let mut before: Vec<(Vec2, Vec2, Option<f64>)> = Vec::new();
         let mut runs_before: Vec<Option<Run<2>>> = Vec::new();
         loop {
@@ -428,13 +442,18 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                     // error, which does not add up, then weighs little) or a
                     // shorter one (a transient has just left the band).
                     let n = fronts.len();
-                    let still = n >= CONVERGED_CHECKS
-                        && [CONVERGED_CHECKS, (CONVERGED_CHECKS + n) / 2, n]
-                            .iter()
-                            .any(|&back| {
-                                let (t_old, old) = &fronts[n - back];
-                                front.within(old, allowed * (t_old - t) / remaining)
-                            });
+                    let covered = invariant && self.band_covered(&pts);
+                    if covered {
+                        self.stats.covered_skips += 1;
+                    }
+                    let still = covered
+                        || n >= CONVERGED_CHECKS
+                            && [CONVERGED_CHECKS, (CONVERGED_CHECKS + n) / 2, n]
+                                .iter()
+                                .any(|&back| {
+                                    let (t_old, old) = &fronts[n - back];
+                                    front.within(old, allowed * (t_old - t) / remaining)
+                                });
                     log::trace!(
                         "t {t:.3} s: {} points, in-band front still: {still}",
                         pts.len()
@@ -912,6 +931,68 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             self.scaled(t_s, &on_polyline(&f.ys, sa)) - self.scaled(t_s, &on_polyline(&f.ys, sb));
         let stretch = (qa - qb).norm() / was.norm();
         stretch <= FAMILY_CONDITION * self.band.tol / self.opts.integration.rtol
+    }
+
+    /// Whether every point of the front in the compared region lies, but
+    /// for a gap narrower than half [`COVER_OFFSET`] tolerances, inside the
+    /// region on the cylinder: both sides of it are then inside some period
+    /// copy of the region (the copies never overlap, so what lies between
+    /// them and the point is such a gap: the thickened stable manifold of a
+    /// saddle, thinning as the backward time grows). With a forward-invariant
+    /// initial set the region only grows in the settling phase, so it holds
+    /// the compared region for the rest of the settling time as well: the
+    /// front now stands in for the front at the ramp's end, wrong by at most
+    /// those gaps (states in them that would settle, inside the rest of the
+    /// settling time, are reported unstable).
+    fn band_covered(&self, pts: &[Point]) -> bool {
+        let Some(period) = self.sys.period() else {
+            return false;
+        };
+        let n = pts.len();
+        let (lo, hi) = (self.band.lo, self.band.hi);
+        let reach = self.band.compare + 4.0 * self.band.tol;
+        if n < 3 || !(hi - lo + reach).is_finite() {
+            return false;
+        }
+        // Another winding must be there to cover the front (a fold of the
+        // region's own that does is rare, and missing it costs only time):
+        // the compared region's front spans a period, or no index is built.
+        let (x_lo, x_hi) = pts
+            .iter()
+            .filter(|p| self.band.excess(&p.q) <= self.band.compare)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), p| {
+                (l.min(p.q[0]), h.max(p.q[0]))
+            });
+        if !(x_hi - x_lo >= period) {
+            return false;
+        }
+        let qs: Vec<Vec2> = pts.iter().map(|p| p.q).collect();
+        let area: f64 = (0..n)
+            .map(|i| {
+                let j = if i + 1 == n { 0 } else { i + 1 };
+                qs[i][0] * qs[j][1] - qs[j][0] * qs[i][1]
+            })
+            .sum();
+        let Ok(index) = super::index::BandIndex::near_only(
+            qs.clone(),
+            area > 0.0,
+            Some(period),
+            (lo - reach, hi + reach),
+        ) else {
+            return false;
+        };
+        let o = COVER_OFFSET * self.band.tol;
+        (0..n)
+            .filter(|&i| self.band.excess(&qs[i]) <= self.band.compare)
+            .all(|i| {
+                let d = qs[if i + 1 == n { 0 } else { i + 1 }] - qs[if i == 0 { n - 1 } else { i - 1 }];
+                let len = d.norm();
+                len > 0.0
+                    && [o, -o].iter().all(|&side| {
+                        let q = qs[i] + Vec2::new(-d[1], d[0]) * (side / len);
+                        matches!(index.lookup_graded(q), (super::index::Lookup::Known(sd), false) if sd >= 0.5 * o)
+                    })
+            })
     }
 
     /// Runs of far points that belong to no family become one.

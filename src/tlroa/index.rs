@@ -68,10 +68,32 @@ impl BandIndex {
     /// coordinates; `ccw` says which way round it runs; `band` the covered
     /// scaled x₂ range (infinite ends allowed).
     pub fn new(
+        verts: Vec<Vec2>,
+        ccw: bool,
+        period: Option<f64>,
+        band: (f64, f64),
+    ) -> Result<Self, Error> {
+        Self::build(verts, ccw, period, band, true)
+    }
+
+    /// As [`Self::new`] without the far field: only lookups near the
+    /// boundary (exact, [`Self::lookup_graded`] says so) have a distance;
+    /// the others only the sign. (The far field is most of the cost.)
+    pub fn near_only(
+        verts: Vec<Vec2>,
+        ccw: bool,
+        period: Option<f64>,
+        band: (f64, f64),
+    ) -> Result<Self, Error> {
+        Self::build(verts, ccw, period, band, false)
+    }
+
+    fn build(
         mut verts: Vec<Vec2>,
         ccw: bool,
         period: Option<f64>,
         band: (f64, f64),
+        far_field: bool,
     ) -> Result<Self, Error> {
         if verts.len() < 3
             || verts
@@ -184,7 +206,7 @@ impl BandIndex {
             indexed_x2: (gy0, gy1),
             pad,
         };
-        idx.fill_center_distances();
+        idx.fill_center_distances(far_field);
         Ok(idx)
     }
 
@@ -260,13 +282,13 @@ impl BandIndex {
     /// raster sweep (a vector distance transform), walking along the
     /// boundary while that gets nearer. Signs: per row, an anchor's from its
     /// nearest segment, then one flip per crossing of the row.
-    fn fill_center_distances(&mut self) {
+    fn fill_center_distances(&mut self, far_field: bool) {
         let n = self.verts.len() as u32;
         let (nx, ny) = (self.nx, self.ny);
         const NONE: (u32, f64) = (u32::MAX, 0.0);
         let mut nearest = vec![NONE; nx * ny];
         let mut dist = vec![f64::INFINITY; nx * ny];
-        for j in 0..ny {
+        for j in (0..ny).filter(|_| far_field) {
             for i in 0..nx {
                 let c = self.center(i, j);
                 for &e in self.cell_entries(i, j) {
@@ -348,7 +370,7 @@ impl BandIndex {
         // Forward (rows up, s = 1) then backward (rows down, s = −1): each
         // row first from the row before and the cell behind, then from the
         // cell ahead on the way back.
-        for s in [1isize, -1] {
+        for s in [1isize, -1].into_iter().filter(|_| far_field) {
             let rows: Vec<usize> = if s > 0 {
                 (0..ny).collect()
             } else {

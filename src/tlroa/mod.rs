@@ -102,6 +102,10 @@ pub struct TraceStats {
     /// tongues ([`Tlroa::has_thin_tongue`]); the counts are the second's.
     #[serde(default)]
     pub tongues_retraced: bool,
+    /// Settling-phase skips taken because the front covered the compared
+    /// region on the cylinder (`front.rs`, `band_covered`).
+    #[serde(default)]
+    pub covered_skips: usize,
 }
 
 /// A TLRoA as stored on disk (plane units: δ [rad], ω [rad/s]).
@@ -188,6 +192,10 @@ pub struct TlroaOptions {
     pub max_work: usize,
     /// Integrator settings of each backward trajectory.
     pub integration: Tolerances,
+    /// Skip the rest of the settling time once the front covers the
+    /// compared band on the cylinder (`front.rs`, `band_covered`); off only
+    /// to compare with the trace without it.
+    pub skip_when_covered: bool,
 }
 
 impl TlroaOptions {
@@ -220,6 +228,7 @@ impl TlroaOptions {
                 h_max: f64::INFINITY,
                 max_steps: 100_000,
             },
+            skip_when_covered: true,
         }
     }
 }
