@@ -157,7 +157,8 @@ fn a_front_that_covers_the_band_skips_the_rest_of_the_settling_time() {
         assert!(
             a.stats.covered_skips >= 1
                 && b.stats.covered_skips == 0
-                && a.stats.settle_integrated_s < 0.5 * b.stats.settle_integrated_s,
+                && a.stats.settle_integrated_s < 0.7 * b.stats.settle_integrated_s
+                && (a.stats.rhs_evaluations as f64) < 0.7 * b.stats.rhs_evaluations as f64,
             "{:?}\n{:?}",
             a.stats,
             b.stats
