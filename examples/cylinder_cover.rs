@@ -1,11 +1,11 @@
-//! How much of each TLRoA's traced (unrolled) boundary is boundary on the
-//! cylinder at all: a vertex with both sides inside (any 2π copy of) the
-//! region, K tolerances off along its normal, lies inside the other
-//! windings (or in a fold of the region's own narrower than 2K tolerances:
-//! the public membership test, folded on the cylinder, does not tell them
-//! apart). The backward flow commutes with 2π shifts of δ, so such a
-//! piece stays inside the union for the rest of the trace (the case for
-//! dropping it from the front):
+//! How much of each TLRoA's traced (unrolled) boundary is a double line on
+//! the cylinder: a vertex with both sides inside (any 2π copy of) the
+//! region, K tolerances off along its normal, has another winding lying
+//! against it (or a fold of the region's own: the public membership test,
+//! folded on the cylinder, does not tell them apart). The copies never
+//! overlap (the region is an embedded disk on the cylinder), so between the
+//! vertex and that winding is a gap narrower than K tolerances;
+//! `examples/thin_gaps` measures it (on the benchmark's sets < 0.001 ε):
 //!
 //!     cargo run --release --no-default-features --example cylinder_cover [-- --draw24]
 //!
