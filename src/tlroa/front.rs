@@ -442,18 +442,19 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
                     // error, which does not add up, then weighs little) or a
                     // shorter one (a transient has just left the band).
                     let n = fronts.len();
-                    let covered = invariant && self.band_covered(&pts);
-                    if covered {
+                    let mut still = n >= CONVERGED_CHECKS
+                        && [CONVERGED_CHECKS, (CONVERGED_CHECKS + n) / 2, n]
+                            .iter()
+                            .any(|&back| {
+                                let (t_old, old) = &fronts[n - back];
+                                front.within(old, allowed * (t_old - t) / remaining)
+                            });
+                    // Or the front covers the band (as good as still for
+                    // what the band holds).
+                    if !still && invariant && self.band_covered(&pts) {
                         self.stats.covered_skips += 1;
+                        still = true;
                     }
-                    let still = covered
-                        || n >= CONVERGED_CHECKS
-                            && [CONVERGED_CHECKS, (CONVERGED_CHECKS + n) / 2, n]
-                                .iter()
-                                .any(|&back| {
-                                    let (t_old, old) = &fronts[n - back];
-                                    front.within(old, allowed * (t_old - t) / remaining)
-                                });
                     log::trace!(
                         "t {t:.3} s: {} points, in-band front still: {still}",
                         pts.len()
