@@ -729,6 +729,32 @@ mod tests {
     }
 
     #[test]
+    fn without_the_far_field_the_signs_and_the_exact_distances_are_the_same() {
+        let v = winding_strip(6.0, 4000);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(12);
+        let (p, band) = (Some(std::f64::consts::TAU), (1.0, 7.0));
+        let full = BandIndex::new(v.clone(), true, p, band).unwrap();
+        let near = BandIndex::near_only(v, true, p, band).unwrap();
+        let mut exact = 0;
+        for _ in 0..3000 {
+            let q = Vec2::new(rng.random_range(-20.0..60.0), rng.random_range(0.0..8.0));
+            let (a, b) = (full.lookup_graded(q), near.lookup_graded(q));
+            match (a.0, b.0) {
+                (Lookup::Known(x), Lookup::Known(y)) => {
+                    assert_eq!(x > 0.0, y > 0.0, "sign at {q}");
+                    // Exact ones are equal; the others are not claimed.
+                    if !b.1 {
+                        assert_eq!((x, a.1), (y, false), "at {q}");
+                        exact += 1;
+                    }
+                }
+                (x, y) => assert_eq!(x, y, "at {q}"),
+            }
+        }
+        assert!(exact > 1000, "{exact}");
+    }
+
+    #[test]
     fn a_strip_winding_around_the_cylinder_folds_onto_one_period() {
         let v = winding_strip(6.0, 4000);
         let mut rng = rand::rngs::StdRng::seed_from_u64(11);
