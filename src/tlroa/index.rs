@@ -277,18 +277,28 @@ impl BandIndex {
         (best.0, best.1, max_rings >= max_r)
     }
 
+    /// Signed distances at cell centres; without the far field only their
+    /// signs (the magnitudes ∞: lookups that need them are not exact).
+    fn fill_center_distances(&mut self, far_field: bool) {
+        let dist = if far_field {
+            self.center_distances()
+        } else {
+            vec![f64::INFINITY; self.nx * self.ny]
+        };
+        self.fill_signs(&dist);
+    }
+
     /// Distances at cell centres: exact in cells that hold segments, then
     /// propagated with the nearest segment by a forward and a backward
     /// raster sweep (a vector distance transform), walking along the
-    /// boundary while that gets nearer. Signs: per row, an anchor's from its
-    /// nearest segment, then one flip per crossing of the row.
-    fn fill_center_distances(&mut self, far_field: bool) {
+    /// boundary while that gets nearer.
+    fn center_distances(&self) -> Vec<f64> {
         let n = self.verts.len() as u32;
         let (nx, ny) = (self.nx, self.ny);
         const NONE: (u32, f64) = (u32::MAX, 0.0);
         let mut nearest = vec![NONE; nx * ny];
         let mut dist = vec![f64::INFINITY; nx * ny];
-        for j in (0..ny).filter(|_| far_field) {
+        for j in 0..ny {
             for i in 0..nx {
                 let c = self.center(i, j);
                 for &e in self.cell_entries(i, j) {
@@ -370,7 +380,7 @@ impl BandIndex {
         // Forward (rows up, s = 1) then backward (rows down, s = −1): each
         // row first from the row before and the cell behind, then from the
         // cell ahead on the way back.
-        for s in [1isize, -1].into_iter().filter(|_| far_field) {
+        for s in [1isize, -1] {
             let rows: Vec<usize> = if s > 0 {
                 (0..ny).collect()
             } else {
@@ -400,6 +410,13 @@ impl BandIndex {
                 }
             }
         }
+        dist
+    }
+
+    /// Signs at cell centres, on the distances `dist`: per row, the
+    /// crossings of the whole lifted boundary with the row's line.
+    fn fill_signs(&mut self, dist: &[f64]) {
+        let (nx, ny) = (self.nx, self.ny);
         // Signs: per row, the crossings of the whole lifted boundary with
         // the row's line; a centre is inside if any period copy of it has
         // an odd number of crossings to its left (the copies never overlap).
