@@ -76,16 +76,6 @@ fn main() {
                     elsewhere.push(i);
                 }
             }
-            println!(
-                "  not covered: {} by the band's edges (3 tol), {} elsewhere: {:?}",
-                by_edge,
-                elsewhere.len(),
-                elsewhere
-                    .iter()
-                    .take(8)
-                    .map(|&i| (v[i][0], v[i][1]))
-                    .collect::<Vec<_>>()
-            );
             let stride = covered.len().div_ceil(SAMPLE).max(1);
             // Per sampled vertex: the polygon's runs along its normal
             // (offset of the middle in tolerances, width in tolerances,
@@ -149,6 +139,16 @@ fn main() {
                 covered.len().div_ceil(stride),
                 summary(&mut gaps),
                 summary(&mut strips),
+            );
+            println!(
+                "  not covered: {} by the band's edges (3 tol), {} elsewhere: {:?}",
+                by_edge,
+                elsewhere.len(),
+                elsewhere
+                    .iter()
+                    .take(8)
+                    .map(|&i| (v[i][0], v[i][1]))
+                    .collect::<Vec<_>>()
             );
         }
     }

@@ -185,6 +185,10 @@ fn a_front_that_covers_the_band_skips_the_rest_of_the_settling_time() {
                 }
             }
         }
+        eprintln!(
+            "space-4 {:.1} kA/s: membership compared at {compared} of 40000 grid points",
+            e.ramp_a_per_s / 1e3
+        );
         assert!(compared > 30_000, "{compared}");
     }
     let pred =

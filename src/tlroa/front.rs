@@ -968,15 +968,10 @@ impl<S: PlanarSystem + ?Sized> Tracer<'_, S> {
             return false;
         }
         let qs: Vec<Vec2> = pts.iter().map(|p| p.q).collect();
-        let area: f64 = (0..n)
-            .map(|i| {
-                let j = if i + 1 == n { 0 } else { i + 1 };
-                qs[i][0] * qs[j][1] - qs[j][0] * qs[i][1]
-            })
-            .sum();
+        let ccw = super::signed_area(&qs) > 0.0;
         let Ok(index) = super::index::BandIndex::near_only(
             qs.clone(),
-            area > 0.0,
+            ccw,
             Some(period),
             (lo - reach, hi + reach),
         ) else {

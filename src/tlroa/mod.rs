@@ -592,7 +592,7 @@ impl Tlroa {
 }
 
 /// Shoelace area, positive when counter-clockwise.
-fn signed_area(v: &[Vec2]) -> f64 {
+pub(super) fn signed_area(v: &[Vec2]) -> f64 {
     let n = v.len();
     0.5 * (0..n)
         .map(|i| {
